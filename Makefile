@@ -1,0 +1,39 @@
+# Two commands on a fresh machine: `make demo` and `make test`. Both install first.
+SHELL := /bin/bash
+UV_VERSION := 0.13.8
+UV := $(shell command -v uv 2>/dev/null || echo .tools/bin/uv)
+PY := .venv/bin/python
+SAFEX := .venv/bin/safex
+export UV_LINK_MODE := copy
+
+.PHONY: install demo test test-fast lint bench clean
+
+install: .venv/.installed
+
+.tools/bin/uv:
+	python3 -m venv .tools
+	.tools/bin/pip install --quiet uv==$(UV_VERSION)
+
+.venv/.installed: pyproject.toml uv.lock $(UV)
+	$(UV) sync --frozen --all-extras --quiet
+	touch $@
+
+demo: install
+	$(SAFEX) reproduce --profile quick
+
+lint: install
+	.venv/bin/ruff check .
+
+test: install lint
+	$(PY) -m pytest -q
+
+test-fast: install
+	$(PY) -m pytest -q -m "not slow"
+
+bench: install
+	$(PY) bench/throughput.py
+	$(PY) bench/learning.py
+	$(PY) bench/pretrain.py
+
+clean:
+	rm -rf .venv .tools .pytest_cache .ruff_cache

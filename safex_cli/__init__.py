@@ -1,0 +1,1 @@
+"""safex: safe exploration using demonstrations."""

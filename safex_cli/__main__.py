@@ -1,0 +1,3 @@
+from safex_cli.cli import main
+
+main()

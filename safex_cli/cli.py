@@ -1,0 +1,174 @@
+"""The ``safex`` command line: parse, call one function, print. No logic lives here."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from safex_cli.errors import SafexError
+
+app = typer.Typer(
+    help="Safe exploration using demonstrations: demos -> safety labels -> safety model -> "
+    "training runs (SAC, Proto, L2E, each with and without the safety reward) -> Table 1 and "
+    "Figures 2-3.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+demos_app = typer.Typer(help="Inspect and check demonstration files.", no_args_is_help=True)
+app.add_typer(demos_app, name="demos")
+out = Console()
+
+FORCE = typer.Option(False, "--force", help="Replace an existing output.")
+
+
+@app.command("record-demos")
+def record_demos_cmd(
+    task: str = typer.Argument(..., help="hopper, walker2d, humanoid, idp, or a Gymnasium id."),
+    episodes: int = typer.Option(100, "--episodes", "-n", help="Episodes to record."),
+    policy: str = typer.Option(
+        "random", help="random, sac (train a demonstrator first), or a run directory/checkpoint."
+    ),
+    demonstrator_steps: int = typer.Option(
+        20_000, help="Environment steps to train the SAC demonstrator (with --policy sac)."
+    ),
+    seed: int = typer.Option(0, help="Seed of the environment and the policy."),
+    out_file: Path = typer.Option(
+        None, "--out", help="Output file [default: data/demos/<task>.h5]."
+    ),
+    force: bool = FORCE,
+) -> None:
+    """Record labelled demonstrations of a policy into an HDF5 file."""
+    from safex_cli.demos.record import record_demos
+
+    path = record_demos(task, episodes, policy, seed, out_file, force, demonstrator_steps)
+    out.print(f"wrote {path}")
+
+
+@app.command("import-demos")
+def import_demos_cmd(
+    source: str = typer.Argument(
+        ..., help="A Minari dataset id or folder, or a D4RL-layout HDF5 file."
+    ),
+    task: str = typer.Option(
+        None, help="Task the demonstrations are for [default: the dataset's]."
+    ),
+    out_file: Path = typer.Option(
+        None, "--out", help="Output file [default: data/demos/<task>.h5]."
+    ),
+    force: bool = FORCE,
+) -> None:
+    """Import demonstrations (Minari or D4RL) into a labelled safex demonstration file."""
+    from safex_cli.demos.importers import import_demos
+
+    out.print(f"wrote {import_demos(source, task, out_file, force)}")
+
+
+@app.command("export-demos")
+def export_demos_cmd(
+    file: Path = typer.Argument(..., help="A safex demonstration file."),
+    minari_id: str = typer.Option(..., help="Dataset id to create, e.g. safex/hopper/random-v0."),
+    force: bool = FORCE,
+) -> None:
+    """Write a demonstration file as a Minari dataset under MINARI_DATASETS_PATH."""
+    from safex_cli.demos.importers import export_demos
+
+    out.print(f"wrote {export_demos(file, minari_id, force)}")
+
+
+@app.command("label")
+def label_cmd(
+    file: Path = typer.Argument(..., help="A safex demonstration file."),
+    c: float = typer.Option(500.0, "--c", help="Normalising constant C (the episode cap)."),
+    eps: float = typer.Option(1e-10, "--eps", help="The small constant eps of the formula."),
+) -> None:
+    """(Re)compute the safety labels of every state: log(N+eps-i)/log(N+eps) * N/C."""
+    from safex_cli.demos.store import label_file, summarize
+
+    if c <= 0 or eps <= 0:
+        raise SafexError("--c and --eps must be positive.")
+    lo, hi = summarize(label_file(file, c, eps))["labels"]
+    out.print(f"labelled {file}: safety in [{lo:.4f}, {hi:.4f}]")
+
+
+@demos_app.command("list")
+def demos_list_cmd(
+    directory: Path = typer.Argument(Path("data/demos"), help="Folder to list."),
+) -> None:
+    """List the demonstration files of a folder."""
+    from safex_cli.demos.store import read_attrs
+
+    if not directory.is_dir():
+        raise SafexError(f"{directory} is not a folder.")
+    table = Table("file", "environment", "episodes", "steps", "source")
+    for path in sorted(directory.glob("*.h5")):
+        try:
+            a = read_attrs(path)
+            table.add_row(
+                path.name,
+                a["env_id"],
+                str(a.get("total_episodes", "?")),
+                str(a.get("total_steps", "?")),
+                str(a.get("source", "?")),
+            )
+        except SafexError as e:
+            table.add_row(path.name, "[red]unreadable", "", "", str(e))
+    out.print(table)
+
+
+@demos_app.command("show")
+def demos_show_cmd(file: Path = typer.Argument(..., help="A safex demonstration file.")) -> None:
+    """Summarise a demonstration file: environment, source, lengths, returns, labels."""
+    from safex_cli.demos.store import read_demos, summarize
+
+    s = summarize(read_demos(file, require_labels=False))
+    table = Table(show_header=False, box=None)
+    for key in ("file", "env_id", "source", "policy", "seed", "episodes", "steps"):
+        table.add_row(key, str(s[key]))
+    table.add_row("spaces", f"obs {s['obs_dim']}, action {s['act_dim']}")
+    table.add_row("length", "min {} / mean {:.1f} / max {}".format(*s["length"]))
+    table.add_row("return", "min {:.1f} / mean {:.1f} / max {:.1f}".format(*s["return"]))
+    table.add_row("ends", f"{s['terminated']} terminated, {s['truncated']} truncated")
+    table.add_row(
+        "safety",
+        "[{:.4f}, {:.4f}]".format(*s["labels"]) + f"  (C={s['safety_c']}, eps={s['safety_eps']})",
+    )
+    out.print(table)
+
+
+@demos_app.command("validate")
+def demos_validate_cmd(
+    file: Path = typer.Argument(..., help="A safex demonstration file."),
+) -> None:
+    """Check a demonstration file; exit 0 when valid, else print the first problem and exit 2."""
+    from safex_cli.demos.store import read_demos
+
+    d = read_demos(file)
+    out.print(f"{file} is valid: {len(d.episodes)} episodes of {d.env_id}")
+
+
+def main() -> None:
+    """Entry point: user errors become one sentence on stderr and exit status 2."""
+    try:
+        app(standalone_mode=False)
+    except SafexError as e:
+        Console(stderr=True).print(f"[red]error:[/red] {e}", highlight=False, soft_wrap=True)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        Console(stderr=True).print("interrupted")
+        sys.exit(130)
+    except typer.Exit as e:
+        sys.exit(e.exit_code)
+    except typer.Abort:
+        sys.exit(1)
+    except Exception as e:  # click usage errors
+        import click
+
+        if isinstance(e, click.ClickException):
+            e.show()
+            sys.exit(e.exit_code)
+        raise

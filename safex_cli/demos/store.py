@@ -1,0 +1,330 @@
+"""The HDF5 demonstration file: Minari's episode layout in one file, plus safex attributes.
+
+Layout (DESIGN.md): a group ``episode_<k>`` per episode with ``observations`` (N+1 rows),
+``actions``, ``rewards``, ``terminations``, ``truncations`` (N rows) and ``infos/safety``
+(N+1 rows). File attributes name the environment, spaces, source, seed and label constants.
+Episodes are appended and flushed one at a time, under a temporary group name that is renamed
+once complete, so a writer killed at any moment leaves a readable file of finished episodes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from safex_cli.errors import SafexError
+from safex_cli.safety.labels import DEFAULT_C, DEFAULT_EPS, safety_labels
+
+FORMAT = "safex-demos/1"
+_PARTIAL = "_partial_episode"
+
+
+@dataclass
+class Episode:
+    """One demonstration: N transitions and the N+1 states they visit."""
+
+    observations: np.ndarray  # (N+1, obs_dim)
+    actions: np.ndarray  # (N, act_dim)
+    rewards: np.ndarray  # (N,)
+    terminations: np.ndarray  # (N,) bool
+    truncations: np.ndarray  # (N,) bool
+    safety: np.ndarray | None = None  # (N+1,), filled by labelling
+
+    @property
+    def length(self) -> int:
+        return len(self.actions)
+
+    @property
+    def episode_return(self) -> float:
+        return float(np.sum(self.rewards, dtype=np.float64))
+
+
+@dataclass
+class DemoSet:
+    """A demonstration file read into memory: its attributes and its episodes."""
+
+    path: Path
+    attrs: dict[str, Any]
+    episodes: list[Episode] = field(default_factory=list)
+
+    @property
+    def env_id(self) -> str:
+        return str(self.attrs["env_id"])
+
+    @property
+    def obs_dim(self) -> int:
+        return int(self.episodes[0].observations.shape[1])
+
+    @property
+    def act_dim(self) -> int:
+        return int(self.episodes[0].actions.shape[1])
+
+
+def check_episode(ep: Episode, where: str) -> None:
+    """Raise :class:`SafexError` naming ``where`` if the episode's arrays are inconsistent."""
+    n = len(ep.actions)
+    if n == 0:
+        raise SafexError(f"{where} is empty: it has no transitions.")
+    if ep.observations.ndim != 2 or ep.actions.ndim != 2:
+        raise SafexError(f"{where} has observations or actions that are not 2-D arrays.")
+    if len(ep.observations) != n + 1:
+        raise SafexError(
+            f"{where} has {len(ep.observations)} observations for {n} actions (expected {n + 1})."
+        )
+    for name in ("rewards", "terminations", "truncations"):
+        arr = getattr(ep, name)
+        if arr.shape != (n,):
+            raise SafexError(f"{where} has {len(arr)} {name} for {n} actions.")
+    for name in ("observations", "actions", "rewards"):
+        if not np.all(np.isfinite(getattr(ep, name))):
+            raise SafexError(f"{where} has NaN or infinity in its {name}.")
+    if ep.safety is not None and (
+        ep.safety.shape != (n + 1,) or not np.all(np.isfinite(ep.safety))
+    ):
+        raise SafexError(f"{where} has safety labels of the wrong length or not finite.")
+
+
+def check_sizes(demos: DemoSet, env_id: str, obs_dim: int, act_dim: int) -> None:
+    """Refuse a demonstration file made for another environment or with other space sizes."""
+    if demos.env_id != env_id:
+        raise SafexError(f"{demos.path} holds demonstrations of {demos.env_id}, not {env_id}.")
+    if demos.obs_dim != obs_dim or demos.act_dim != act_dim:
+        raise SafexError(
+            f"{demos.path} has observations of size {demos.obs_dim} and actions of size "
+            f"{demos.act_dim}, but {env_id} has {obs_dim} and {act_dim}."
+        )
+
+
+def refuse_existing(path: Path, force: bool) -> None:
+    """Refuse to overwrite an existing output unless ``force``."""
+    if path.exists() and not force:
+        raise SafexError(f"{path} already exists: pass --force to replace it.")
+
+
+class DemoWriter:
+    """Append episodes to a demonstration file, labelled and flushed one at a time.
+
+    With ``atomic=True`` the file is built under a temporary name and renamed into place on a
+    clean close (imports: all or nothing). With ``atomic=False`` it is written in place
+    (recordings: a killed recording keeps its finished episodes).
+    """
+
+    def __init__(self, path: Path | str, attrs: dict[str, Any], *, atomic: bool = False):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._target = self.path.with_name(self.path.name + ".partial") if atomic else self.path
+        self.c = float(attrs.get("safety_c", DEFAULT_C))
+        self.eps = float(attrs.get("safety_eps", DEFAULT_EPS))
+        # The default (oldest) superblock: a newer one marks the file "open for writing" and a
+        # killed writer would leave it unreadable without h5clear.
+        self._file = h5py.File(self._target, "w")
+        self._file.attrs.update(
+            {"format": FORMAT, "safety_c": self.c, "safety_eps": self.eps, **_clean(attrs)}
+        )
+        self._file.attrs["total_episodes"] = 0
+        self._file.attrs["total_steps"] = 0
+        self._file.flush()
+        self.episodes = 0
+        self.steps = 0
+
+    def append(self, ep: Episode) -> None:
+        ep.safety = safety_labels(ep.length, self.c, self.eps)
+        check_episode(ep, f"{self.path}: episode_{self.episodes}")
+        group = self._file.create_group(_PARTIAL)
+        _write_episode(group, ep, self.episodes)
+        self._file.move(_PARTIAL, f"episode_{self.episodes}")
+        self.episodes += 1
+        self.steps += ep.length
+        self._file.attrs["total_episodes"] = self.episodes
+        self._file.attrs["total_steps"] = self.steps
+        self._file.flush()
+
+    def close(self, ok: bool = True) -> None:
+        self._file.close()
+        if self._target != self.path:
+            if ok:
+                os.replace(self._target, self.path)
+            else:
+                self._target.unlink(missing_ok=True)
+
+    def __enter__(self) -> DemoWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(ok=exc_type is None)
+
+
+def _clean(attrs: dict[str, Any]) -> dict[str, Any]:
+    """HDF5 attributes cannot hold None or dicts: drop the former, JSON-encode the latter."""
+    return {
+        k: (json.dumps(v) if isinstance(v, dict | list) else v)
+        for k, v in attrs.items()
+        if v is not None
+    }
+
+
+def _write_episode(group: h5py.Group, ep: Episode, index: int) -> None:
+    group.attrs["id"] = index
+    group.attrs["total_steps"] = ep.length
+    group.create_dataset("observations", data=np.asarray(ep.observations))
+    group.create_dataset("actions", data=np.asarray(ep.actions))
+    group.create_dataset("rewards", data=np.asarray(ep.rewards, dtype=np.float64))
+    group.create_dataset("terminations", data=np.asarray(ep.terminations, dtype=bool))
+    group.create_dataset("truncations", data=np.asarray(ep.truncations, dtype=bool))
+    group.create_group("infos").create_dataset("safety", data=ep.safety)
+
+
+def episode_names(f: h5py.File) -> list[str]:
+    """The finished episodes of a file, in order (partial groups of a killed writer are skipped)."""
+    names = [k for k in f if k.startswith("episode_") and k[8:].isdigit()]
+    return sorted(names, key=lambda k: int(k[8:]))
+
+
+def _open(path: Path) -> h5py.File:
+    if not path.exists():
+        raise SafexError(f"{path} does not exist.")
+    if path.is_dir():
+        raise SafexError(f"{path} is a directory, not a demonstration file.")
+    if not h5py.is_hdf5(path):
+        raise SafexError(f"{path} is not an HDF5 file.")
+    try:
+        return h5py.File(path, "r")
+    except OSError as e:
+        raise SafexError(f"{path} is a damaged or truncated HDF5 file ({_reason(e)}).") from e
+
+
+def _reason(e: Exception) -> str:
+    return str(e).split("(")[0].strip().rstrip(".") or type(e).__name__
+
+
+def iter_episodes(path: Path | str) -> Iterator[tuple[str, Episode]]:
+    """Yield (name, episode) from a demonstration file, raising SafexError on any damage."""
+    path = Path(path)
+    with _open(path) as f:
+        for name in episode_names(f):
+            where = f"{path}: {name}"
+            try:
+                g = f[name]
+                missing = [
+                    k
+                    for k in ("observations", "actions", "rewards", "terminations", "truncations")
+                    if k not in g
+                ]
+                if missing:
+                    raise SafexError(f"{where} has no '{missing[0]}' dataset.")
+                ep = Episode(
+                    observations=g["observations"][()],
+                    actions=g["actions"][()],
+                    rewards=g["rewards"][()],
+                    terminations=g["terminations"][()].astype(bool),
+                    truncations=g["truncations"][()].astype(bool),
+                    safety=g["infos/safety"][()] if "infos/safety" in g else None,
+                )
+            except (OSError, KeyError, ValueError) as e:
+                raise SafexError(f"{where} cannot be read ({_reason(e)}).") from e
+            check_episode(ep, where)
+            yield name, ep
+
+
+def read_attrs(path: Path | str) -> dict[str, Any]:
+    path = Path(path)
+    with _open(path) as f:
+        attrs = {k: _plain(v) for k, v in f.attrs.items()}
+    if "env_id" not in attrs:
+        raise SafexError(f"{path} has no env_id attribute: it is not a safex demonstration file.")
+    return attrs
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, bytes):
+        return v.decode()
+    return v
+
+
+def read_demos(path: Path | str, *, require_labels: bool = True) -> DemoSet:
+    """Read and validate a whole demonstration file.
+
+    Raises:
+        SafexError: naming the file and the first problem found.
+    """
+    path = Path(path)
+    attrs = read_attrs(path)
+    episodes = [ep for _, ep in iter_episodes(path)]
+    if not episodes:
+        raise SafexError(f"{path} holds no episodes.")
+    dims = {(ep.observations.shape[1], ep.actions.shape[1]) for ep in episodes}
+    if len(dims) > 1:
+        raise SafexError(f"{path} mixes episodes with different observation or action sizes.")
+    if require_labels:
+        for k, ep in enumerate(episodes):
+            if ep.safety is None:
+                raise SafexError(f"{path}: episode_{k} has no safety labels: run 'safex label'.")
+    return DemoSet(path, attrs, episodes)
+
+
+def label_file(path: Path | str, c: float = DEFAULT_C, eps: float = DEFAULT_EPS) -> DemoSet:
+    """(Re)write every episode's ``infos/safety`` and the label constants, atomically.
+
+    The file is validated first; labels are written into a copy that replaces the original, so an
+    interrupted labelling leaves the old file untouched. Labelling twice gives the same bytes.
+    """
+    path = Path(path)
+    demos = read_demos(path, require_labels=False)
+    tmp = path.with_name(path.name + ".labelling")
+    tmp.write_bytes(path.read_bytes())
+    try:
+        with h5py.File(tmp, "r+") as f:
+            for name, ep in zip(episode_names(f), demos.episodes, strict=True):
+                ep.safety = safety_labels(ep.length, c, eps)
+                infos = f[name].require_group("infos")
+                if "safety" in infos and infos["safety"].shape == ep.safety.shape:
+                    infos["safety"][...] = ep.safety
+                else:
+                    if "safety" in infos:
+                        del infos["safety"]
+                    infos.create_dataset("safety", data=ep.safety)
+            f.attrs["safety_c"] = float(c)
+            f.attrs["safety_eps"] = float(eps)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    demos.attrs.update(safety_c=float(c), safety_eps=float(eps))
+    return demos
+
+
+def summarize(demos: DemoSet) -> dict[str, Any]:
+    """The figures ``safex demos show`` prints."""
+    lengths = np.array([ep.length for ep in demos.episodes])
+    returns = np.array([ep.episode_return for ep in demos.episodes])
+    labels = np.concatenate([ep.safety for ep in demos.episodes if ep.safety is not None])
+    return {
+        "file": str(demos.path),
+        "env_id": demos.env_id,
+        "source": demos.attrs.get("source", "?"),
+        "policy": demos.attrs.get("policy", "?"),
+        "seed": demos.attrs.get("seed", "?"),
+        "episodes": len(demos.episodes),
+        "steps": int(lengths.sum()),
+        "obs_dim": demos.obs_dim,
+        "act_dim": demos.act_dim,
+        "length": (int(lengths.min()), float(lengths.mean()), int(lengths.max())),
+        "return": (float(returns.min()), float(returns.mean()), float(returns.max())),
+        "terminated": int(sum(bool(ep.terminations[-1]) for ep in demos.episodes)),
+        "truncated": int(
+            sum(bool(ep.truncations[-1]) and not ep.terminations[-1] for ep in demos.episodes)
+        ),
+        "labels": (float(labels.min()), float(labels.max())) if len(labels) else (0.0, 0.0),
+        "safety_c": demos.attrs.get("safety_c"),
+        "safety_eps": demos.attrs.get("safety_eps"),
+    }

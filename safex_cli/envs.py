@@ -1,0 +1,65 @@
+"""Task names -> Gymnasium ids, environment construction with the 500-step cap, spaces."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from safex_cli.errors import SafexError
+
+EPISODE_CAP = 500  # the paper's C: the longest episode of every MuJoCo task used
+TASKS: dict[str, str] = {
+    "hopper": "Hopper-v5",
+    "walker2d": "Walker2d-v5",
+    "humanoid": "Humanoid-v5",
+    "idp": "InvertedDoublePendulum-v5",
+}
+
+
+@dataclass(frozen=True)
+class Task:
+    """A resolved task: its short name (or the Gymnasium id itself) and its Gymnasium id."""
+
+    name: str
+    env_id: str
+    obs_dim: int
+    act_dim: int
+
+
+def resolve_task(name: str) -> Task:
+    """Map a task name (``hopper``...) or any Gymnasium id with Box spaces to a :class:`Task`.
+
+    Raises:
+        SafexError: if the name is neither a known task nor a registered Box-space Gymnasium id.
+    """
+    env_id = TASKS.get(name.lower(), name)
+    if env_id not in gym.registry:
+        known = ", ".join(TASKS)
+        raise SafexError(
+            f"Unknown task '{name}': use one of {known}, or a registered Gymnasium id."
+        )
+    env = gym.make(env_id)
+    try:
+        obs_space, act_space = env.observation_space, env.action_space
+    finally:
+        env.close()
+    if not isinstance(obs_space, gym.spaces.Box) or not isinstance(act_space, gym.spaces.Box):
+        raise SafexError(f"Task '{name}' ({env_id}) needs Box observation and action spaces.")
+    short = next((k for k, v in TASKS.items() if v == env_id), env_id)
+    return Task(short, env_id, int(np.prod(obs_space.shape)), int(np.prod(act_space.shape)))
+
+
+def task_for_env_id(env_id: str) -> str:
+    """The short task name of a Gymnasium id, or the id itself."""
+    return next((k for k, v in TASKS.items() if v == env_id), env_id)
+
+
+def make_env(task: Task | str, seed: int | None = None) -> gym.Env:
+    """Make the task's environment with the 500-step cap; seed its action space if asked."""
+    env_id = task.env_id if isinstance(task, Task) else resolve_task(task).env_id
+    env = gym.make(env_id, max_episode_steps=EPISODE_CAP)
+    if seed is not None:
+        env.action_space.seed(seed)
+    return env
