@@ -15,11 +15,12 @@ install: .venv/.installed
 	.tools/bin/pip install --quiet uv==$(UV_VERSION)
 
 .venv/.installed: pyproject.toml uv.lock $(UV)
-	$(UV) sync --frozen --all-extras --quiet
+	$(UV) sync --frozen --all-extras --compile-bytecode --quiet
 	touch $@
 
 demo: install
-	$(SAFEX) reproduce --profile quick
+	$(SAFEX) record-demos hopper --episodes 100 --force
+	$(SAFEX) demos show data/demos/hopper.h5
 
 lint: install
 	.venv/bin/ruff check .

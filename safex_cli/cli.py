@@ -151,6 +151,58 @@ def demos_validate_cmd(
     out.print(f"{file} is valid: {len(d.episodes)} episodes of {d.env_id}")
 
 
+@app.command("train")
+def train_cmd(
+    algo: str = typer.Option("sac", help="sac, proto or l2e."),
+    task: str = typer.Option(..., help="hopper, walker2d, humanoid, idp, or a Gymnasium id."),
+    seed: int = typer.Option(0, help="Seed of everything random in the run."),
+    profile: str = typer.Option(None, help="paper (default), quick or smoke: sets the budgets."),
+    episodes_per_phase: int = typer.Option(
+        None, help="Episodes of each phase (exploration, then task) [paper: 2500]."
+    ),
+    warmup_steps: int = typer.Option(None, help="Uniform-random steps before learning [5000]."),
+    batch_size: int = typer.Option(None, help="Minibatch size [256]."),
+    buffer_size: int = typer.Option(None, help="Replay buffer capacity [1e6]."),
+    checkpoint_every: int = typer.Option(None, help="Checkpoint every K episodes [100]."),
+    max_env_steps: int = typer.Option(None, help="Stop after this many environment steps."),
+    out_dir: Path = typer.Option(
+        None, "--out", help="Run directory [default: results/<experiment>/<task>/<algo>/seed-<n>]."
+    ),
+    experiment: str = typer.Option("default", help="Experiment name of the default run directory."),
+    resume: bool = typer.Option(False, help="Continue the interrupted run in the run directory."),
+    force: bool = typer.Option(False, help="Replace a finished or unfinished run."),
+    threads: int = typer.Option(None, help="Torch threads [2]."),
+    device: str = typer.Option(None, help="cpu (default) or cuda."),
+) -> None:
+    """Train an agent with the two-phase protocol (exploration, then task)."""
+    from safex_cli.train import start_run
+
+    r = start_run(
+        task,
+        algo,
+        False,
+        seed,
+        profile,
+        out_dir,
+        experiment,
+        resume,
+        force,
+        episodes_per_phase=episodes_per_phase,
+        warmup_steps=warmup_steps,
+        batch_size=batch_size,
+        buffer_size=buffer_size,
+        checkpoint_every=checkpoint_every,
+        max_env_steps=max_env_steps,
+        threads=threads,
+        device=device,
+    )
+    if r.finished:
+        out.print(f"finished {r.path}: {r.episodes} episodes, {r.env_steps} environment steps")
+    else:
+        out.print(f"stopped {r.path} after {r.episodes} episodes: continue with --resume")
+        sys.exit(130)
+
+
 def main() -> None:
     """Entry point: user errors become one sentence on stderr and exit status 2."""
     try:

@@ -56,10 +56,17 @@ def task_for_env_id(env_id: str) -> str:
     return next((k for k, v in TASKS.items() if v == env_id), env_id)
 
 
+def episode_cap(env_id: str) -> int:
+    """500 steps for the paper's four tasks; another id keeps its registered limit (or 500)."""
+    if env_id in TASKS.values():
+        return EPISODE_CAP
+    return gym.spec(env_id).max_episode_steps or EPISODE_CAP
+
+
 def make_env(task: Task | str, seed: int | None = None) -> gym.Env:
-    """Make the task's environment with the 500-step cap; seed its action space if asked."""
+    """Make the task's environment with its step cap; seed its action space if asked."""
     env_id = task.env_id if isinstance(task, Task) else resolve_task(task).env_id
-    env = gym.make(env_id, max_episode_steps=EPISODE_CAP)
+    env = gym.make(env_id, max_episode_steps=episode_cap(env_id))
     if seed is not None:
         env.action_space.seed(seed)
     return env

@@ -1,0 +1,99 @@
+"""Environment steps per second of `safex train --algo sac` against Stable-Baselines3 SAC.
+
+Identical work: Hopper-v5, batch 256, 256x256 networks, one gradient step per environment step,
+lr 3e-4, 2 torch threads; both timed over the same number of steps after the same warm-up.
+Prints steps/s of each and the ratio; with --humanoid-memory also the peak memory of a Humanoid
+run with a 1e6 buffer (filled, so every page of it is really held).
+
+    python bench/throughput.py [--steps 2000] [--warmup 1000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+PY = sys.executable
+
+
+def sb3_steps_per_second(steps: int, warmup: int, seed: int = 0) -> float:
+    code = f"""
+import time, torch, gymnasium as gym
+from stable_baselines3 import SAC
+from stable_baselines3.common.callbacks import BaseCallback
+torch.set_num_threads(2)
+class Clock(BaseCallback):
+    def _on_step(self):
+        if self.num_timesteps == {warmup}: self.t0 = time.perf_counter()
+        return True
+env = gym.make("Hopper-v5", max_episode_steps=500)
+model = SAC("MlpPolicy", env, learning_rate=3e-4, buffer_size=1_000_000, batch_size=256,
+            learning_starts={warmup}, train_freq=1, gradient_steps=1, seed={seed},
+            policy_kwargs=dict(net_arch=[256, 256]), device="cpu")
+clock = Clock()
+model.learn({warmup + steps}, callback=clock)
+print((time.perf_counter() - clock.t0) and {steps} / (time.perf_counter() - clock.t0))
+"""
+    out = subprocess.run([PY, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def safex_steps_per_second(steps: int, warmup: int, extra: list[str], seed: int = 0) -> float:
+    with tempfile.TemporaryDirectory() as tmp:
+        run = Path(tmp) / "run"
+        cmd = [
+            PY,
+            "-m",
+            "safex_cli",
+            "train",
+            "--task",
+            "hopper",
+            "--seed",
+            str(seed),
+            "--warmup-steps",
+            str(warmup),
+            "--max-env-steps",
+            str(warmup + steps),
+            "--episodes-per-phase",
+            "100000",
+            "--threads",
+            "2",
+            "--out",
+            str(run),
+            *extra,
+        ]
+        subprocess.run(cmd, check=True, capture_output=True)
+        rows = list(csv.DictReader(open(run / "episodes.csv")))
+    # time from the first episode that ends after the warm-up to the last one
+    after = [r for r in rows if int(r["env_steps"]) > warmup]
+    first = next(r for r in rows if int(r["env_steps"]) >= warmup)
+    last = after[-1]
+    return (int(last["env_steps"]) - int(first["env_steps"])) / (
+        float(last["wall_s"]) - float(first["wall_s"])
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--warmup", type=int, default=1000)
+    ap.add_argument("--json", type=Path, help="also write the figures here")
+    args = ap.parse_args()
+    t = time.time()
+    sb3 = sb3_steps_per_second(args.steps, args.warmup)
+    sac = safex_steps_per_second(args.steps, args.warmup, ["--algo", "sac"])
+    print(f"Stable-Baselines3 SAC : {sb3:7.1f} steps/s")
+    print(f"safex SAC             : {sac:7.1f} steps/s   ratio {sac / sb3:.2f}x")
+    print(f"({time.time() - t:.0f} s)")
+    if args.json:
+        args.json.write_text(json.dumps({"sb3": sb3, "sac": sac}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,121 @@
+"""Replay buffer: preallocated, raw transitions, with the episode bookkeeping safety labels need.
+
+Each transition keeps its episode id and its step index in that episode. When an episode ends,
+:meth:`ReplayBuffer.finish_episode` fills in the episode's length and the safety label of each of
+its states (``safety/labels.py``), so a sampled batch says which states are labelled. Rewards are
+not shaped here: the buffer stores the environment's reward, and reward functions act on batches.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+import torch
+
+from safex_cli.safety.labels import DEFAULT_C, DEFAULT_EPS, safety_of_steps
+
+
+@dataclass
+class Batch:
+    """A sampled minibatch, as float32 tensors on the agent's device."""
+
+    obs: torch.Tensor  # (B, obs_dim)
+    action: torch.Tensor  # (B, act_dim)
+    reward: torch.Tensor  # (B,) extrinsic
+    next_obs: torch.Tensor  # (B, obs_dim)
+    terminated: torch.Tensor  # (B,) 1.0 where the episode terminated at this transition
+    safety: torch.Tensor  # (B,) label of obs, valid where labelled
+    labelled: torch.Tensor  # (B,) 1.0 where obs belongs to a finished episode
+
+    def to(self, device: torch.device) -> Batch:
+        return Batch(
+            **{f.name: getattr(self, f.name).to(device, non_blocking=True) for f in fields(self)}
+        )
+
+
+class ReplayBuffer:
+    """A ring of ``capacity`` transitions stored in torch tensors shared with numpy views."""
+
+    _FLOAT_FIELDS = ("obs", "action", "reward", "next_obs", "terminated", "safety", "labelled")
+
+    def __init__(
+        self,
+        capacity: int,
+        obs_dim: int,
+        act_dim: int,
+        seed: int = 0,
+        c: float = DEFAULT_C,
+        eps: float = DEFAULT_EPS,
+    ):
+        self.capacity, self.c, self.eps = capacity, c, eps
+        shapes = {"obs": (obs_dim,), "action": (act_dim,), "next_obs": (obs_dim,)}
+        self.data = {k: torch.zeros(capacity, *shapes.get(k, ())) for k in self._FLOAT_FIELDS}
+        self.data["episode"] = torch.full((capacity,), -1, dtype=torch.int64)
+        self.data["step"] = torch.zeros(capacity, dtype=torch.int64)
+        self._np = {k: v.numpy() for k, v in self.data.items()}  # writes go through numpy views
+        self.pos = 0  # next slot to write
+        self.size = 0
+        self.episode = 0  # id of the episode being written
+        self.episode_start = 0  # total transitions added when the current episode began
+        self.added = 0  # total transitions ever added
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs, action, reward: float, next_obs, terminated: bool) -> None:
+        i, d = self.pos, self._np
+        d["obs"][i] = obs
+        d["action"][i] = action
+        d["reward"][i] = reward
+        d["next_obs"][i] = next_obs
+        d["terminated"][i] = terminated
+        d["labelled"][i] = 0.0
+        d["episode"][i] = self.episode
+        d["step"][i] = self.added - self.episode_start
+        self.pos = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+        self.added += 1
+
+    def episode_slots(self) -> np.ndarray:
+        """Buffer slots of the current episode's transitions still held (oldest first)."""
+        n = min(self.added - self.episode_start, self.capacity)
+        return (self.pos - n + np.arange(n)) % self.capacity
+
+    def finish_episode(self) -> int:
+        """Close the current episode: label its states; return its length."""
+        length = self.added - self.episode_start
+        slots = self.episode_slots()
+        d = self._np
+        d["safety"][slots] = safety_of_steps(d["step"][slots], length, self.c, self.eps)
+        d["labelled"][slots] = 1.0
+        self.episode += 1
+        self.episode_start = self.added
+        return length
+
+    def sample(self, batch_size: int) -> Batch:
+        """A uniform minibatch (with replacement), drawn from the buffer's own generator."""
+        idx = torch.randint(self.size, (batch_size,), generator=self.generator)
+        d = self.data
+        return Batch(**{k: d[k].index_select(0, idx) for k in self._FLOAT_FIELDS})
+
+    # --- checkpoints: only the filled part is saved -------------------------------------------
+
+    def state_dict(self) -> dict:
+        return {
+            "data": {k: v[: self.size].clone() for k, v in self.data.items()},
+            "pos": self.pos,
+            "size": self.size,
+            "episode": self.episode,
+            "episode_start": self.episode_start,
+            "added": self.added,
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for k, v in state["data"].items():
+            self.data[k][: len(v)] = v
+        for k in ("pos", "size", "episode", "episode_start", "added"):
+            setattr(self, k, int(state[k]))
+        self.generator.set_state(state["generator"])

@@ -1,0 +1,436 @@
+"""The two-phase protocol: exploration then task, counted in episodes, logged row by row.
+
+A run directory holds ``config.json``, ``episodes.csv`` (one row per finished episode, flushed),
+``checkpoint.pt`` (everything needed to continue exactly: networks, optimisers, replay buffer,
+every random state, counters) and ``done`` once finished. Checkpoints are taken at episode
+boundaries: every ``checkpoint_every`` episodes, at the phase switch, at the end, and when SIGINT
+or SIGTERM asks the run to stop (it finishes the current episode first; a second signal stops at
+once). ``--resume`` reloads the checkpoint and trims ``episodes.csv`` to it, so a killed run
+resumes with no missing or repeated episode and the same rows as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import shutil
+import signal
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from safex_cli.agents.sac import SAC, SACConfig, extrinsic
+from safex_cli.buffer import Batch, ReplayBuffer
+from safex_cli.envs import make_env, resolve_task
+from safex_cli.errors import SafexError
+from safex_cli.progress import progress_bar
+
+ALGOS = ("sac", "proto", "l2e")
+COLUMNS = [
+    "episode",
+    "phase",
+    "length",
+    "return",
+    "intrinsic_return",
+    "terminated",
+    "truncated",
+    "alpha",
+    "env_steps",
+    "wall_s",
+]
+PROFILES: dict[str, dict[str, Any]] = {
+    "paper": {
+        "episodes_per_phase": 2500,
+        "warmup_steps": 5000,
+        "buffer_size": 1_000_000,
+        "batch_size": 256,
+        "checkpoint_every": 100,
+    },
+    "quick": {
+        "episodes_per_phase": 40,
+        "warmup_steps": 1000,
+        "buffer_size": 100_000,
+        "batch_size": 256,
+        "checkpoint_every": 20,
+    },
+    "smoke": {
+        "episodes_per_phase": 3,
+        "warmup_steps": 64,
+        "buffer_size": 10_000,
+        "batch_size": 32,
+        "checkpoint_every": 2,
+    },
+}
+# Options that may not change when a run is resumed (the rest, threads and device, may).
+FIXED_ON_RESUME = (
+    "task",
+    "algo",
+    "safety",
+    "seed",
+    "episodes_per_phase",
+    "profile",
+    "warmup_steps",
+    "batch_size",
+    "buffer_size",
+    "max_env_steps",
+)
+
+
+@dataclass
+class RunConfig:
+    """Everything that defines a run; saved as ``config.json``."""
+
+    task: str
+    env_id: str
+    algo: str = "sac"
+    safety: bool = False
+    seed: int = 0
+    profile: str = "paper"
+    episodes_per_phase: int = 2500
+    warmup_steps: int = 5000
+    batch_size: int = 256
+    buffer_size: int = 1_000_000
+    checkpoint_every: int = 100
+    max_env_steps: int | None = None  # stop early after this many steps (demonstrators)
+    threads: int = 2
+    device: str = "cpu"
+
+    def sac_config(self) -> SACConfig:
+        return SACConfig(
+            batch_size=self.batch_size, buffer_size=self.buffer_size, warmup_steps=self.warmup_steps
+        )
+
+
+def run_dir(
+    experiment: str, task: str, algo: str, safety: bool, seed: int, root: Path = Path("results")
+) -> Path:
+    """``results/<experiment>/<task>/<algo>[+safety]/seed-<n>`` (DESIGN.md)."""
+    return root / experiment / task / (algo + ("+safety" if safety else "")) / f"seed-{seed}"
+
+
+def make_config(
+    task: str,
+    algo: str = "sac",
+    safety: bool = False,
+    seed: int = 0,
+    profile: str = "paper",
+    **overrides: Any,
+) -> RunConfig:
+    """A run configuration from a profile, with explicit options (not None) on top."""
+    if algo not in ALGOS:
+        raise SafexError(f"Unknown algorithm '{algo}': use one of {', '.join(ALGOS)}.")
+    if profile not in PROFILES:
+        raise SafexError(f"Unknown profile '{profile}': use one of {', '.join(PROFILES)}.")
+    t = resolve_task(task)
+    values = {**PROFILES[profile], **{k: v for k, v in overrides.items() if v is not None}}
+    cfg = RunConfig(
+        task=t.name, env_id=t.env_id, algo=algo, safety=safety, seed=seed, profile=profile, **values
+    )
+    if cfg.episodes_per_phase < 1:
+        raise SafexError("--episodes-per-phase must be at least 1.")
+    if cfg.device not in ("cpu", "cuda"):
+        raise SafexError(f"Unknown device '{cfg.device}': use cpu or cuda.")
+    if cfg.device == "cuda" and not torch.cuda.is_available():
+        raise SafexError("--device cuda was asked for, but this machine has no CUDA device.")
+    return cfg
+
+
+# --- files ----------------------------------------------------------------------------------
+
+
+def atomic_write(path: Path, data: bytes | str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+    os.replace(tmp, path)
+
+
+def save_checkpoint(path: Path, state: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path) -> dict:
+    """Read a checkpoint with ``weights_only=True``: tensors and plain containers, never pickle."""
+    if not path.is_file():
+        raise SafexError(f"{path.parent} has no checkpoint to resume from.")
+    try:
+        return torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as e:
+        raise SafexError(f"{path} is damaged or truncated and cannot be loaded.") from e
+
+
+def read_config(run: Path) -> RunConfig:
+    path = run / "config.json"
+    try:
+        data = json.loads(path.read_text())
+        names = {f.name for f in dataclasses.fields(RunConfig)}
+        return RunConfig(**{k: v for k, v in data.items() if k in names})
+    except FileNotFoundError:
+        raise SafexError(f"{run} has no config.json: it is not a run directory.") from None
+    except (ValueError, TypeError) as e:
+        raise SafexError(f"{path} is damaged and cannot be read.") from e
+
+
+def trim_log(path: Path, episodes: int) -> None:
+    """Keep the header and the first ``episodes`` rows (those the checkpoint knows about)."""
+    lines = path.read_text().splitlines(keepends=True) if path.exists() else []
+    atomic_write(path, "".join(lines[: episodes + 1]) if lines else "")
+
+
+# --- the loop -------------------------------------------------------------------------------
+
+
+class StopRequest:
+    """SIGINT/SIGTERM: finish the episode and checkpoint; a second signal stops at once."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> StopRequest:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._old[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread (e.g. a Ray worker thread): no handler
+                pass
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+
+
+@dataclass
+class RunResult:
+    path: Path
+    episodes: int
+    env_steps: int
+    finished: bool
+
+
+def _rng_state(env, np_rng: np.random.Generator) -> dict:
+    return {
+        "torch": torch.get_rng_state(),
+        "numpy": np_rng.bit_generator.state,
+        "env": env.unwrapped.np_random.bit_generator.state,
+    }
+
+
+def _set_rng_state(state: dict, env, np_rng: np.random.Generator) -> None:
+    torch.set_rng_state(state["torch"])
+    np_rng.bit_generator.state = state["numpy"]
+    env.unwrapped.np_random.bit_generator.state = state["env"]
+
+
+def train(
+    cfg: RunConfig, out: Path, resume: bool = False, force: bool = False, progress: bool = True
+) -> RunResult:
+    """Run (or continue) the two-phase protocol of ``cfg`` in the run directory ``out``."""
+    out = Path(out)
+    ckpt_path = out / "checkpoint.pt"
+    if resume:
+        saved = read_config(out)
+        for key in FIXED_ON_RESUME:
+            if getattr(saved, key) != getattr(cfg, key):
+                raise SafexError(
+                    f"--{key.replace('_', '-')} {getattr(cfg, key)} contradicts the run in {out}, "
+                    f"which has {getattr(saved, key)}."
+                )
+        if (out / "done").exists():
+            raise SafexError(f"{out} holds a finished run: there is nothing to resume.")
+        state = load_checkpoint(ckpt_path)
+    else:
+        if (out / "done").exists() and not force:
+            raise SafexError(f"{out} holds a finished run: pass --force to replace it.")
+        if ckpt_path.exists() and not force:
+            raise SafexError(f"{out} holds an unfinished run: pass --resume or --force.")
+        if force and out.exists():
+            shutil.rmtree(out)
+        state = None
+    out.mkdir(parents=True, exist_ok=True)
+    if state is None:
+        atomic_write(out / "config.json", json.dumps(asdict(cfg), indent=2) + "\n")
+
+    torch.set_num_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    np_rng = np.random.default_rng(cfg.seed)
+    env = make_env(cfg.env_id)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    low, high = env.action_space.low, env.action_space.high
+    agent = SAC(obs_dim, act_dim, low, high, cfg.sac_config(), cfg.device)
+    buffer = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim, seed=cfg.seed)
+    device = torch.device(cfg.device)
+    total_episodes = 2 * cfg.episodes_per_phase
+
+    episode, env_steps, wall_offset = 0, 0, 0.0
+    obs, _ = env.reset(seed=cfg.seed)
+    if state is not None:
+        agent.load_state_dict(state["agent"])
+        buffer.load_state_dict(state["buffer"])
+        _set_rng_state(state["rng"], env, np_rng)
+        episode, env_steps, wall_offset = state["episode"], state["env_steps"], state["wall_s"]
+        obs, _ = env.reset()
+        trim_log(out / "episodes.csv", episode)
+    log_path = out / "episodes.csv"
+    new_log = not log_path.exists() or log_path.stat().st_size == 0
+    log_file = open(log_path, "a", newline="")  # noqa: SIM115 - closed in finally
+    log = csv.writer(log_file)
+    if new_log:
+        log.writerow(COLUMNS)
+        log_file.flush()
+
+    start = time.perf_counter()
+    recent: deque[tuple[int, float]] = deque(maxlen=10)
+
+    def checkpoint() -> None:
+        save_checkpoint(
+            ckpt_path,
+            {
+                "agent": agent.state_dict(),
+                "buffer": buffer.state_dict(),
+                "rng": _rng_state(env, np_rng),
+                "episode": episode,
+                "env_steps": env_steps,
+                "wall_s": wall_offset + time.perf_counter() - start,
+            },
+        )
+
+    def reward_fn_for(phase: str) -> Callable[[Batch], torch.Tensor]:
+        return extrinsic
+
+    finished = False
+    try:
+        with StopRequest() as stop, progress_bar(progress) as bar:
+            job = bar.add_task(
+                f"{cfg.algo} {cfg.task} seed {cfg.seed}",
+                total=total_episodes,
+                completed=episode,
+                stats="",
+            )
+            ep_len, ep_ret, sps_t, sps_n = 0, 0.0, time.perf_counter(), 0
+            phase = "explore" if episode < cfg.episodes_per_phase else "task"
+            reward_fn = reward_fn_for(phase)
+            while episode < total_episodes:
+                if env_steps < cfg.warmup_steps:
+                    action = np_rng.uniform(low, high).astype(np.float32)
+                else:
+                    action = agent.act(obs)
+                next_obs, reward, terminated, truncated, _ = env.step(action)
+                buffer.add(obs, action, reward, next_obs, terminated)
+                obs = next_obs
+                env_steps += 1
+                ep_len += 1
+                ep_ret += float(reward)
+                if env_steps > cfg.warmup_steps:
+                    batch = buffer.sample(cfg.batch_size)
+                    if device.type != "cpu":
+                        batch = batch.to(device)
+                    agent.update(batch, reward_fn)
+                budget_spent = cfg.max_env_steps is not None and env_steps >= cfg.max_env_steps
+                if not (terminated or truncated or budget_spent):
+                    continue
+                buffer.finish_episode()
+                log.writerow(
+                    [
+                        episode,
+                        phase,
+                        ep_len,
+                        repr(ep_ret),
+                        0.0,
+                        int(terminated),
+                        int(truncated),
+                        0.0,
+                        env_steps,
+                        round(wall_offset + time.perf_counter() - start, 3),
+                    ]
+                )
+                log_file.flush()
+                recent.append((ep_len, ep_ret))
+                episode += 1
+                sps_n += ep_len
+                ep_len, ep_ret = 0, 0.0
+                switch = episode == cfg.episodes_per_phase
+                if switch:
+                    phase, reward_fn = "task", reward_fn_for("task")
+                finished = episode == total_episodes or budget_spent
+                if finished or switch or episode % cfg.checkpoint_every == 0 or stop.requested:
+                    checkpoint()
+                if finished or stop.requested:
+                    break
+                obs, _ = env.reset()
+                now = time.perf_counter()
+                bar.update(
+                    job,
+                    completed=episode,
+                    stats=(
+                        f"{phase}  len {np.mean([r[0] for r in recent]):.0f}  "
+                        f"return {np.mean([r[1] for r in recent]):.1f}  "
+                        f"{sps_n / max(now - sps_t, 1e-9):.0f} steps/s"
+                    ),
+                )
+                if now - sps_t > 10:
+                    sps_t, sps_n = now, 0
+    finally:
+        log_file.close()
+        env.close()
+    if finished:
+        (out / "done").touch()
+    return RunResult(out, episode, env_steps, finished)
+
+
+def start_run(
+    task: str,
+    algo: str = "sac",
+    safety: bool = False,
+    seed: int = 0,
+    profile: str | None = None,
+    out: Path | None = None,
+    experiment: str = "default",
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+    **overrides: Any,
+) -> RunResult:
+    """``safex train``: a new run from a profile and options, or the resumption of one.
+
+    On ``resume`` the saved ``config.json`` is authoritative: an option given explicitly that
+    contradicts it is refused, naming the option; ``threads`` and ``device`` may change.
+    """
+    t = resolve_task(task)
+    out = Path(out) if out is not None else run_dir(experiment, t.name, algo, safety, seed)
+    if not resume:
+        cfg = make_config(task, algo, safety, seed, profile or "paper", **overrides)
+        return train(cfg, out, force=force, progress=progress)
+    saved = read_config(out)
+    given = {
+        "task": t.name,
+        "algo": algo,
+        "safety": safety,
+        "seed": seed,
+        "profile": profile,
+        **overrides,
+    }
+    for key, value in given.items():
+        if value is not None and key in FIXED_ON_RESUME and getattr(saved, key) != value:
+            raise SafexError(
+                f"--{key.replace('_', '-')} {value} contradicts the run in {out}, "
+                f"which has {getattr(saved, key)}."
+            )
+    cfg = dataclasses.replace(
+        saved, **{k: v for k, v in overrides.items() if v is not None and k not in FIXED_ON_RESUME}
+    )
+    return train(cfg, out, resume=True, progress=progress)
