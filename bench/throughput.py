@@ -44,7 +44,11 @@ print((time.perf_counter() - clock.t0) and {steps} / (time.perf_counter() - cloc
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def safex_steps_per_second(steps: int, warmup: int, extra: list[str], seed: int = 0) -> float:
+def safex_steps_per_second(
+    steps: int, warmup: int, extra: list[str], seed: int = 0, settle: int = 300
+) -> float:
+    """Timed from the first episode end ``settle`` steps after the warm-up (so that a one-off
+    compilation of the update is not counted) over ``steps`` more steps."""
     with tempfile.TemporaryDirectory() as tmp:
         run = Path(tmp) / "run"
         cmd = [
@@ -70,10 +74,8 @@ def safex_steps_per_second(steps: int, warmup: int, extra: list[str], seed: int 
         ]
         subprocess.run(cmd, check=True, capture_output=True)
         rows = list(csv.DictReader(open(run / "episodes.csv")))
-    # time from the first episode that ends after the warm-up to the last one
-    after = [r for r in rows if int(r["env_steps"]) > warmup]
-    first = next(r for r in rows if int(r["env_steps"]) >= warmup)
-    last = after[-1]
+    first = next(r for r in rows if int(r["env_steps"]) >= warmup + settle)
+    last = rows[-1]
     return (int(last["env_steps"]) - int(first["env_steps"])) / (
         float(last["wall_s"]) - float(first["wall_s"])
     )

@@ -173,6 +173,11 @@ def train_cmd(
     force: bool = typer.Option(False, help="Replace a finished or unfinished run."),
     threads: int = typer.Option(None, help="Torch threads [2]."),
     device: str = typer.Option(None, help="cpu (default) or cuda."),
+    compile_update: bool = typer.Option(
+        None,
+        "--compile/--no-compile",
+        help="torch.compile the SAC update (~40 s once, faster after) [on for the paper profile].",
+    ),
 ) -> None:
     """Train an agent with the two-phase protocol (exploration, then task)."""
     from safex_cli.train import start_run

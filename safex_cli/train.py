@@ -102,6 +102,7 @@ class RunConfig:
     max_env_steps: int | None = None  # stop early after this many steps (demonstrators)
     threads: int = 2
     device: str = "cpu"
+    compile: bool = False  # torch.compile the update: ~40 s once, then ~1.5x faster steps
 
     def sac_config(self) -> SACConfig:
         return SACConfig(
@@ -266,6 +267,7 @@ def train(
         atomic_write(out / "config.json", json.dumps(asdict(cfg), indent=2) + "\n")
 
     torch.set_num_threads(cfg.threads)
+    torch.set_flush_denormal(True)  # Adam's tiny second moments would otherwise stall the CPU
     torch.manual_seed(cfg.seed)
     np_rng = np.random.default_rng(cfg.seed)
     env = make_env(cfg.env_id)
@@ -274,6 +276,7 @@ def train(
     agent = SAC(obs_dim, act_dim, low, high, cfg.sac_config(), cfg.device)
     buffer = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim, seed=cfg.seed)
     device = torch.device(cfg.device)
+    update = torch.compile(agent.update) if cfg.compile else agent.update
     total_episodes = 2 * cfg.episodes_per_phase
 
     episode, env_steps, wall_offset = 0, 0, 0.0
@@ -339,7 +342,7 @@ def train(
                     batch = buffer.sample(cfg.batch_size)
                     if device.type != "cpu":
                         batch = batch.to(device)
-                    agent.update(batch, reward_fn)
+                    update(batch, reward_fn)
                 budget_spent = cfg.max_env_steps is not None and env_steps >= cfg.max_env_steps
                 if not (terminated or truncated or budget_spent):
                     continue
@@ -434,3 +437,73 @@ def start_run(
         saved, **{k: v for k, v in overrides.items() if v is not None and k not in FIXED_ON_RESUME}
     )
     return train(cfg, out, resume=True, progress=progress)
+
+
+# --- trained policies: loading, demonstrators, evaluation -----------------------------------
+
+
+def load_agent(path: Path) -> tuple[SAC, RunConfig]:
+    """The agent of a run directory (or of its ``checkpoint.pt``), with the run's config."""
+    path = Path(path)
+    run = path.parent if path.is_file() else path
+    cfg = read_config(run)
+    state = load_checkpoint(run / "checkpoint.pt" if path.is_dir() else path)
+    env = make_env(cfg.env_id)
+    agent = SAC(
+        env.observation_space.shape[0],
+        env.action_space.shape[0],
+        env.action_space.low,
+        env.action_space.high,
+        cfg.sac_config(),
+    )
+    env.close()
+    try:
+        agent.load_state_dict(state["agent"])
+    except (KeyError, RuntimeError) as e:
+        raise SafexError(f"{path} does not hold a SAC agent that matches its config.json.") from e
+    return agent, cfg
+
+
+def load_policy(path: Path, env_id: str | None = None, deterministic: bool = False):
+    """A policy (observation -> action) from a run directory or checkpoint."""
+    agent, cfg = load_agent(path)
+    if env_id is not None and cfg.env_id != env_id:
+        raise SafexError(f"{path} holds a policy for {cfg.env_id}, not {env_id}.")
+    return lambda obs: agent.act(obs, deterministic=deterministic)
+
+
+def train_demonstrator(
+    task: str, steps: int, seed: int, root: Path = Path("data/demonstrators"), progress: bool = True
+):
+    """Train SAC for ``steps`` environment steps (reused if already trained) and return its
+    stochastic policy: the paper's non-optimal demonstrator."""
+    t = resolve_task(task)
+    out = root / f"{t.name}-sac-{steps}-seed-{seed}"
+    if not (out / "done").exists():
+        cfg = make_config(
+            t.name,
+            "sac",
+            seed=seed,
+            profile="paper",
+            max_env_steps=steps,
+            warmup_steps=min(5000, steps // 5),
+            compile=False,
+        )
+        train(cfg, out, resume=(out / "checkpoint.pt").exists(), force=False, progress=progress)
+    return load_policy(out, t.env_id)
+
+
+def evaluate(policy, env_id: str, episodes: int = 5, seed: int = 10_000) -> float:
+    """Mean return of ``policy`` over ``episodes`` episodes (seeded, capped like training)."""
+    env = make_env(env_id)
+    returns = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed + k)
+        total, done = 0.0, False
+        while not done:
+            obs, r, term, trunc, _ = env.step(policy(obs))
+            total += float(r)
+            done = term or trunc
+        returns.append(total)
+    env.close()
+    return float(np.mean(returns))

@@ -1,10 +1,13 @@
 """Soft Actor-Critic (Haarnoja et al., 2018), built for the CPU hot path.
 
-One screen of algorithm: the update takes a batch and a *reward function*, so intrinsic rewards
-(Proto, L2E) and the safety transform plug in without touching it. Speed comes from doing the same
-work with fewer kernels: the twin critics are one batched network, the actor's backward pass skips the critic's weight gradients,
-the actor and entropy coefficient share one fused Adam, and the target update is one foreach lerp.
-Nothing in :meth:`SAC.update` synchronises with the host.
+The update takes a batch and a *reward function*, so intrinsic rewards (Proto, L2E) and the
+safety transform plug in without touching it. It is the textbook update, in the textbook order
+(critic step, then actor and entropy-coefficient step with the updated critic, then Polyak
+averaging); it is fast because each step is done with few kernels: the twin critics are one
+batched network, the backward passes are written by hand (``nets.py``) into preallocated
+gradients, the actor's pass through the critic skips the critic's weight gradients (which the
+textbook computes and throws away), one fused Adam serves the actor and alpha, and the target
+update is one foreach lerp. Nothing in :meth:`SAC.update` synchronises with the host.
 """
 
 from __future__ import annotations
@@ -15,9 +18,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
-from torch import nn
 
+from safex_cli.agents.nets import BatchedMLP, FusedAdam
 from safex_cli.buffer import Batch
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -46,62 +48,56 @@ def extrinsic(batch: Batch) -> torch.Tensor:
     return batch.reward
 
 
-class TwinCritic(nn.Module):
-    """Two Q-networks as one: weights stacked on a leading axis of 2, evaluated with bmm."""
-
-    def __init__(self, in_dim: int, hidden: int):
-        super().__init__()
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for fan_in, fan_out in ((in_dim, hidden), (hidden, hidden), (hidden, 1)):
-            bound = 1 / math.sqrt(fan_in)  # nn.Linear's default initialisation, per critic
-            self.weights.append(
-                nn.Parameter(torch.empty(2, fan_in, fan_out).uniform_(-bound, bound))
-            )
-            self.biases.append(nn.Parameter(torch.empty(2, 1, fan_out).uniform_(-bound, bound)))
-
-    def forward(self, x: torch.Tensor, detach_weights: bool = False) -> torch.Tensor:
-        """Q-values of both critics, shape (2, B). ``detach_weights``: gradients reach x only."""
-        h = x.unsqueeze(0).expand(2, -1, -1)
-        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            if detach_weights:
-                w, b = w.detach(), b.detach()
-            h = torch.baddbmm(b, h, w)
-            if i < 2:
-                h = F.relu(h)
-        return h.squeeze(-1)
-
-
-class Actor(nn.Module):
-    """Tanh-squashed Gaussian policy, rescaled to the action bounds."""
+class Actor(torch.nn.Module):
+    """Tanh-squashed Gaussian policy rescaled to the action bounds, with its own backward."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: int, low: np.ndarray, high: np.ndarray):
         super().__init__()
-        self.net = nn.Sequential(
-            nn.Linear(obs_dim, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU()
-        )
-        self.head = nn.Linear(hidden, 2 * act_dim)
+        self.act_dim = act_dim
+        self.mlp = BatchedMLP(1, [obs_dim, hidden, hidden, 2 * act_dim])
         self.register_buffer("scale", torch.as_tensor((high - low) / 2, dtype=torch.float32))
         self.register_buffer("center", torch.as_tensor((high + low) / 2, dtype=torch.float32))
 
-    def forward(self, obs: torch.Tensor, noise: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """A reparameterised action for each row and its log-probability (noise ~ N(0, I))."""
-        mean, log_std = self.head(self.net(obs)).chunk(2, dim=-1)
-        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(log_std) + 1)
-        u = torch.addcmul(mean, log_std.exp(), noise)
-        squashed = torch.tanh(u)
-        # log N(u) - log|d tanh/du| - log scale, summed over action dimensions
-        log_prob = (
-            -0.5 * noise.square()
-            - log_std
-            - 0.5 * math.log(2 * math.pi)
-            - torch.log(self.scale * (1 - squashed.square()) + 1e-6)
-        ).sum(-1)
-        return squashed * self.scale + self.center, log_prob
+    def forward(
+        self, obs: torch.Tensor, noise: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, dict]:
+        """Reparameterised actions, their log-probabilities, and what :meth:`backward` needs."""
+        out, inputs = self.mlp(obs)
+        mean, raw = out[0].split(self.act_dim, dim=-1)
+        t = torch.tanh(raw)
+        log_std = (t + 1).mul_(0.5 * (LOG_STD_MAX - LOG_STD_MIN)).add_(LOG_STD_MIN)
+        std = log_std.exp()
+        s = torch.addcmul(mean, std, noise).tanh_()
+        one_minus_s2 = 1 - s * s
+        jac = self.scale * one_minus_s2 + 1e-6  # |d action / du| (+ eps, as in the log below)
+        log_prob = (noise * noise).mul_(-0.5).sub_(log_std).sub_(jac.log()).sum(
+            -1
+        ) - 0.5 * math.log(2 * math.pi) * self.act_dim
+        action = torch.addcmul(self.center, s, self.scale)
+        cache = {
+            "inputs": inputs,
+            "t": t,
+            "std": std,
+            "s": s,
+            "one_minus_s2": one_minus_s2,
+            "jac": jac,
+            "noise": noise,
+        }
+        return action, log_prob, cache
+
+    def backward(self, d_action: torch.Tensor, d_logp: torch.Tensor, cache: dict) -> None:
+        """Write the parameter gradients of ``sum(d_action * action) + sum(d_logp * log_prob)``."""
+        s, std, t, noise = cache["s"], cache["std"], cache["t"], cache["noise"]
+        d_logp = d_logp.unsqueeze(-1)
+        # du = (1 - s^2) * (scale * d_action + d_logp * 2 s scale / jac)
+        du = (d_action + d_logp * 2 * s / cache["jac"]).mul_(self.scale).mul_(cache["one_minus_s2"])
+        d_log_std = (du * std * noise).sub_(d_logp)
+        d_raw = d_log_std.mul_(1 - t * t).mul_(0.5 * (LOG_STD_MAX - LOG_STD_MIN))
+        self.mlp.backward(torch.cat([du, d_raw], -1).unsqueeze(0), cache["inputs"])
 
     def mode(self, obs: torch.Tensor) -> torch.Tensor:
-        mean, _ = self.head(self.net(obs)).chunk(2, dim=-1)
-        return torch.tanh(mean) * self.scale + self.center
+        out, _ = self.mlp(obs)
+        return torch.tanh(out[0, :, : self.act_dim]) * self.scale + self.center
 
 
 class SAC:
@@ -118,59 +114,68 @@ class SAC:
     ):
         self.cfg = cfg = cfg or SACConfig()
         self.device = torch.device(device)
-        self.act_dim = act_dim
+        self.obs_dim, self.act_dim = obs_dim, act_dim
         self.actor = Actor(obs_dim, act_dim, cfg.hidden, low, high).to(self.device)
-        self.critic = TwinCritic(obs_dim + act_dim, cfg.hidden).to(self.device)
-        self.critic_target = TwinCritic(obs_dim + act_dim, cfg.hidden).to(self.device)
+        sizes = [obs_dim + act_dim, cfg.hidden, cfg.hidden, 1]
+        self.critic = BatchedMLP(2, sizes).to(self.device)
+        self.critic_target = BatchedMLP(2, sizes).to(self.device)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
+        for module in (self.actor, self.critic):
+            for p in module.parameters():
+                p.grad = torch.zeros_like(p)
         self.log_alpha = torch.full(
             (), math.log(cfg.init_alpha), device=self.device, requires_grad=True
         )
+        self.log_alpha.grad = torch.zeros_like(self.log_alpha)
         self.target_entropy = -float(act_dim)
-        fused = {"fused": True}
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.lr, **fused)
+        self.critic_opt = FusedAdam(list(self.critic.parameters()), lr=cfg.lr)
         # Adam is elementwise, so one optimiser for the actor and alpha equals two with one lr.
-        self.actor_opt = torch.optim.Adam(
-            [*self.actor.parameters(), self.log_alpha], lr=cfg.lr, **fused
-        )
+        self.actor_opt = FusedAdam([*self.actor.parameters(), self.log_alpha], lr=cfg.lr)
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
         self._noise = torch.empty(2 * cfg.batch_size, act_dim, device=self.device)
 
-    @torch.inference_mode()
+    @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """An action for one observation (stochastic unless ``deterministic``)."""
         o = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
         if deterministic:
             a = self.actor.mode(o)
         else:
-            a, _ = self.actor(o, torch.randn(1, self.act_dim, device=self.device))
+            a, _, _ = self.actor(o, torch.randn(1, self.act_dim, device=self.device))
         return a.squeeze(0).cpu().numpy()
 
+    @torch.no_grad()
     def update(self, batch: Batch, reward_fn: RewardFn = extrinsic) -> None:
         """One gradient step of critic, actor and alpha on ``batch`` with rewards ``reward_fn``."""
         cfg, n = self.cfg, batch.obs.shape[0]
-        with torch.no_grad():
-            reward = reward_fn(batch)
+        reward = reward_fn(batch)
         noise = self._noise[: 2 * n].normal_()
-        alpha = self.log_alpha.detach().exp()
-        with torch.no_grad():
-            next_a, next_logp = self.actor(batch.next_obs, noise[:n])
-            q_next = self.critic_target(torch.cat([batch.next_obs, next_a], -1)).min(0).values
-            target = reward + cfg.gamma * (1.0 - batch.terminated) * (q_next - alpha * next_logp)
-        q = self.critic(torch.cat([batch.obs, batch.action], -1))
-        critic_loss = (q - target).square().mean(1).sum()  # the sum of both critics' MSE
-        self.critic_opt.zero_grad(set_to_none=False)
-        critic_loss.backward()
+        alpha = self.log_alpha.exp()
+
+        # Critic: regress both Q-networks on the soft Bellman target.
+        next_a, next_logp, _ = self.actor(batch.next_obs, noise[:n])
+        q_next, _ = self.critic_target(torch.cat([batch.next_obs, next_a], -1))
+        soft_v = q_next.squeeze(-1).amin(0).sub_(alpha * next_logp)
+        target = torch.addcmul(reward, 1.0 - batch.terminated, soft_v, value=cfg.gamma)
+        q, inputs = self.critic(torch.cat([batch.obs, batch.action], -1))
+        # d/dq of sum_k mean_b (q_kb - target_b)^2
+        d_q = (q.squeeze(-1) - target).mul_(2.0 / n).unsqueeze(-1)
+        self.critic.backward(d_q, inputs)
         self.critic_opt.step()
 
-        pi, logp = self.actor(batch.obs, noise[n:])
-        q_pi = self.critic(torch.cat([batch.obs, pi], -1), detach_weights=True).min(0).values
-        actor_loss = (alpha * logp - q_pi).mean()
-        alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
-        self.actor_opt.zero_grad(set_to_none=False)
-        (actor_loss + alpha_loss).backward()
+        # Actor and alpha: minimise mean(alpha * logp - min_k Q_k(s, pi(s))) with the new critic.
+        pi, logp, cache = self.actor(batch.obs, noise[n:])
+        x = torch.cat([batch.obs, pi], -1)
+        q_pi, inputs = self.critic(x)
+        q_pi = q_pi.squeeze(-1)
+        d_qpi = torch.stack([q_pi[0] <= q_pi[1], q_pi[0] > q_pi[1]]).to(x.dtype).mul_(-1.0 / n)
+        d_x = self.critic.backward(
+            d_qpi.unsqueeze(-1), inputs, weight_grads=False, input_grad=True
+        ).sum(0)
+        self.actor.backward(d_x[:, self.obs_dim :], (alpha / n).expand(n), cache)
+        self.log_alpha.grad.copy_((logp + self.target_entropy).mean().neg_())
         self.actor_opt.step()
 
         torch._foreach_lerp_(self._target_params, self._critic_params, cfg.tau)

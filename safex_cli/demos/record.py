@@ -26,14 +26,14 @@ def make_policy(name: str, task: Task, seed: int, demonstrator_steps: int = 20_0
         space.seed(seed)
         return lambda obs: space.sample()
     if name == "sac":
-        from safex_cli.agents.sac import train_demonstrator
+        from safex_cli.train import train_demonstrator
 
-        return train_demonstrator(task, demonstrator_steps, seed)
+        return train_demonstrator(task.name, demonstrator_steps, seed)
     path = Path(name)
     if path.exists():
-        from safex_cli.agents.sac import load_policy
+        from safex_cli.train import load_policy
 
-        return load_policy(path, task)
+        return load_policy(path, task.env_id)
     raise SafexError(
         f"Unknown policy '{name}': use random, sac, or the path of a run directory or checkpoint."
     )
