@@ -73,7 +73,8 @@ def safex_steps_per_second(
             *extra,
         ]
         subprocess.run(cmd, check=True, capture_output=True)
-        rows = list(csv.DictReader(open(run / "episodes.csv")))
+        with open(run / "episodes.csv") as f:
+            rows = list(csv.DictReader(f))
     first = next(r for r in rows if int(r["env_steps"]) >= warmup + settle)
     last = rows[-1]
     return (int(last["env_steps"]) - int(first["env_steps"])) / (

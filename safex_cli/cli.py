@@ -204,7 +204,8 @@ def train_cmd(
     if r.finished:
         out.print(f"finished {r.path}: {r.episodes} episodes, {r.env_steps} environment steps")
     else:
-        out.print(f"stopped {r.path} after {r.episodes} episodes: continue with --resume")
+        err = Console(stderr=True)
+        err.print(f"stopped {r.path} after {r.episodes} episodes: continue with --resume")
         sys.exit(130)
 
 

@@ -11,6 +11,7 @@ resumes with no missing or repeated episode and the same rows as an uninterrupte
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -199,10 +200,9 @@ class StopRequest:
 
     def __enter__(self) -> StopRequest:
         for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
+            # not the main thread (e.g. a Ray worker thread): no handler
+            with contextlib.suppress(ValueError):
                 self._old[sig] = signal.signal(sig, self._handle)
-            except ValueError:  # not the main thread (e.g. a Ray worker thread): no handler
-                pass
         return self
 
     def _handle(self, signum, frame) -> None:

@@ -21,7 +21,7 @@ def test_batched_mlp_backward_matches_autograd():
     x = torch.randn(5, 7, dtype=torch.float64, requires_grad=True)
     g = torch.randn(3, 5, 2, dtype=torch.float64)
     with torch.no_grad():
-        out, inputs = net(x)
+        _, inputs = net(x)
         dx = net.backward(g, inputs, input_grad=True).sum(0)
     manual = [p.grad.clone() for p in net.parameters()]
     params = list(net.parameters())

@@ -10,6 +10,7 @@ every gradient against autograd.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import torch
@@ -24,7 +25,7 @@ class BatchedMLP(nn.Module):
         self.n = n
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+        for fan_in, fan_out in itertools.pairwise(sizes):
             bound = 1 / math.sqrt(fan_in)  # nn.Linear's default initialisation
             w = torch.empty(n, fan_in, fan_out).uniform_(-bound, bound, generator=generator)
             b = torch.empty(n, 1, fan_out).uniform_(-bound, bound, generator=generator)

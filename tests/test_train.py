@@ -1,0 +1,138 @@
+"""The training run: episode logs, determinism, checkpoints, kill-and-resume, bad input."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from safex_cli.train import COLUMNS, evaluate, load_policy, make_config, train
+from tests.conftest import one_sentence_error
+
+SMOKE = ["--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "12",
+         "--checkpoint-every", "3"]
+
+
+def rows(run: Path) -> list[dict]:
+    """episodes.csv without its one timing column."""
+    with open(run / "episodes.csv") as f:
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
+
+
+def test_run_writes_config_log_and_done(safex):
+    r = safex("train", *SMOKE, "--out", "run")
+    assert r.code == 0, r.err
+    run = Path("run")
+    cfg = json.loads((run / "config.json").read_text())
+    for key in ("task", "env_id", "algo", "safety", "seed", "episodes_per_phase"):
+        assert key in cfg
+    assert cfg["env_id"] == "Hopper-v5" and cfg["episodes_per_phase"] == 12
+    with open(run / "episodes.csv") as f:
+        assert next(csv.reader(f)) == COLUMNS
+    log = rows(run)
+    assert [int(r["episode"]) for r in log] == list(range(24))
+    assert [r["phase"] for r in log] == ["explore"] * 12 + ["task"] * 12
+    steps = [int(r["env_steps"]) for r in log]
+    assert steps == [sum(int(r["length"]) for r in log[: i + 1]) for i in range(24)]
+    assert (run / "done").exists() and (run / "checkpoint.pt").exists()
+
+
+def test_default_run_directory(safex):
+    assert safex("train", *SMOKE, "--seed", "4", "--experiment", "exp").code == 0
+    assert (Path("results/exp/hopper/sac/seed-4/done")).exists()
+
+
+def test_same_seed_same_log_other_seed_differs(tmp_path):
+    cfg = make_config("hopper", profile="smoke", episodes_per_phase=6)
+    a = train(cfg, tmp_path / "a", progress=False)
+    b = train(cfg, tmp_path / "b", progress=False)
+    assert a.finished and b.finished
+    assert rows(tmp_path / "a") == rows(tmp_path / "b")
+    c = train(make_config("hopper", profile="smoke", episodes_per_phase=6, seed=1),
+              tmp_path / "c", progress=False)
+    assert c.finished and rows(tmp_path / "c") != rows(tmp_path / "a")
+
+
+def _spawn(out: Path) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "safex_cli", "train", *SMOKE, "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_rows(out: Path, n: int, proc: subprocess.Popen) -> None:
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        log = out / "episodes.csv"
+        if log.exists() and len(log.read_text().splitlines()) > n:
+            return
+        time.sleep(0.05)
+    raise AssertionError("the run did not get far enough")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_interrupted_run_resumes_to_the_same_log(safex, tmp_path, sig):
+    reference = tmp_path / "reference"
+    assert safex("train", *SMOKE, "--out", reference).code == 0
+    run = tmp_path / "interrupted"
+    proc = _spawn(run)
+    _wait_rows(run, 8, proc)
+    os.kill(proc.pid, sig)
+    proc.wait(timeout=60)
+    assert not (run / "done").exists()
+    if sig == signal.SIGTERM:  # finishes its episode, checkpoints, says how to go on
+        assert proc.returncode == 130 and "--resume" in proc.stderr.read() + ""
+    assert safex("train", *SMOKE, "--out", run).code == 2  # not without --resume
+    r = safex("train", *SMOKE, "--out", run, "--resume")
+    assert r.code == 0, r.err
+    assert rows(run) == rows(reference)
+
+
+def test_trained_policy_loads_and_evaluates(safex):
+    assert safex("train", *SMOKE, "--out", "run").code == 0
+    policy = load_policy(Path("run"), "Hopper-v5", deterministic=True)
+    assert evaluate(policy, "Hopper-v5", episodes=2) == evaluate(policy, "Hopper-v5", episodes=2)
+    r = safex("record-demos", "hopper", "-n", "2", "--policy", "run", "--out", "d.h5")
+    assert r.code == 0, r.err
+    one_sentence_error(safex("record-demos", "walker2d", "-n", "2", "--policy", "run",
+                             "--out", "w.h5"), "Hopper-v5", "Walker2d-v5")
+    assert not Path("w.h5").exists()
+
+
+def test_bad_input(safex, tmp_path):
+    one_sentence_error(safex("train", "--algo", "ppo", "--task", "hopper"), "Unknown algorithm")
+    one_sentence_error(safex("train", "--task", "nosuch"), "Unknown task")
+    one_sentence_error(safex("train", *SMOKE, "--profile", "huge"), "Unknown profile")
+    one_sentence_error(safex("train", *SMOKE, "--out", "none", "--resume"), "no config.json")
+    assert safex("train", *SMOKE, "--out", "run").code == 0
+    before = (Path("run") / "episodes.csv").read_text()
+    one_sentence_error(safex("train", *SMOKE, "--out", "run"), "finished run", "--force")
+    one_sentence_error(safex("train", *SMOKE, "--out", "run", "--resume"), "finished run")
+    # an unfinished run: contradicting options and a damaged checkpoint
+    (Path("run") / "done").unlink()
+    one_sentence_error(safex("train", *SMOKE, "--seed", "5", "--out", "run", "--resume"),
+                       "--seed 5", "contradicts")
+    one_sentence_error(safex("train", "--task", "hopper", "--episodes-per-phase", "9",
+                             "--out", "run", "--resume"), "--episodes-per-phase 9")
+    ckpt = Path("run") / "checkpoint.pt"
+    ckpt.write_bytes(ckpt.read_bytes()[:1000])
+    one_sentence_error(safex("train", *SMOKE, "--out", "run", "--resume"), "checkpoint.pt",
+                       "damaged or truncated")
+    assert (Path("run") / "episodes.csv").read_text() == before  # nothing of the run lost
+    one_sentence_error(safex("train", *SMOKE, "--device", "tpu"), "Unknown device")
+
+
+@pytest.mark.slow
+def test_sac_learns_inverted_pendulum(tmp_path):
+    """SB3 SAC with these settings reached 1000 at 16k steps on this kind of machine."""
+    cfg = make_config("InvertedPendulum-v5", profile="paper", warmup_steps=1000,
+                      max_env_steps=25_000, episodes_per_phase=100_000, compile=False)
+    result = train(cfg, tmp_path / "ip", progress=False)
+    assert result.env_steps == 25_000
+    policy = load_policy(tmp_path / "ip", deterministic=True)
+    assert evaluate(policy, "InvertedPendulum-v5", episodes=5) >= 900
