@@ -82,20 +82,52 @@ def safex_steps_per_second(
     )
 
 
+def humanoid_peak_memory_gb() -> float:
+    """Peak resident memory of a Humanoid run's process with a full 1e6-transition buffer."""
+    code = """
+import resource, numpy as np, torch
+from safex_cli.agents.sac import SAC, SACConfig
+from safex_cli.buffer import ReplayBuffer
+from safex_cli.envs import make_env
+torch.set_num_threads(2)
+env = make_env("humanoid")
+o, a = env.observation_space.shape[0], env.action_space.shape[0]
+agent = SAC(o, a, env.action_space.low, env.action_space.high, SACConfig())
+buf = ReplayBuffer(1_000_000, o, a)
+for v in buf._np.values():   # touch every page, as a million real transitions would
+    v.fill(1)
+buf.size = buf.capacity
+obs, _ = env.reset(seed=0)
+for _ in range(200):
+    act = agent.act(obs)
+    nxt, r, te, tr, _ = env.step(act)
+    buf.add(obs, act, r, nxt, te)
+    obs = env.reset()[0] if te or tr else nxt
+    agent.update(buf.sample(256))
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2)
+"""
+    out = subprocess.run([PY, "-c", code], capture_output=True, text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--warmup", type=int, default=1000)
     ap.add_argument("--json", type=Path, help="also write the figures here")
+    ap.add_argument("--no-memory", action="store_true", help="skip the Humanoid memory check")
     args = ap.parse_args()
     t = time.time()
     sb3 = sb3_steps_per_second(args.steps, args.warmup)
     sac = safex_steps_per_second(args.steps, args.warmup, ["--algo", "sac"])
     print(f"Stable-Baselines3 SAC : {sb3:7.1f} steps/s")
     print(f"safex SAC             : {sac:7.1f} steps/s   ratio {sac / sb3:.2f}x")
+    mem = None if args.no_memory else humanoid_peak_memory_gb()
+    if mem is not None:
+        print(f"Humanoid, 1e6 buffer  : {mem:7.2f} GB peak resident memory (target 3.5 GB)")
     print(f"({time.time() - t:.0f} s)")
     if args.json:
-        args.json.write_text(json.dumps({"sb3": sb3, "sac": sac}, indent=2))
+        args.json.write_text(json.dumps({"sb3": sb3, "sac": sac, "humanoid_gb": mem}, indent=2))
 
 
 if __name__ == "__main__":

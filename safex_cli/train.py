@@ -154,7 +154,17 @@ def atomic_write(path: Path, data: bytes | str) -> None:
     os.replace(tmp, path)
 
 
-def save_checkpoint(path: Path, state: dict) -> None:
+def save_checkpoint(path: Path, state: dict, buffer: ReplayBuffer | None = None) -> None:
+    """Write ``checkpoint.pt`` (and the buffer's ``buffer.npz``) under temporary names, then
+    rename; a shared token tells a matching pair from one torn by a kill between the renames."""
+    token = os.urandom(8).hex()
+    if buffer is not None:
+        data = path.with_name("buffer.npz")
+        tmp = data.with_name(data.name + ".tmp")
+        buffer.save_data(tmp)
+        os.replace(tmp, data)
+        state = {**state, "buffer_token": token}
+        atomic_write(path.with_name("buffer.token"), token)
     tmp = path.with_name(path.name + ".tmp")
     torch.save(state, tmp)
     os.replace(tmp, path)
@@ -165,9 +175,22 @@ def load_checkpoint(path: Path) -> dict:
     if not path.is_file():
         raise SafexError(f"{path.parent} has no checkpoint to resume from.")
     try:
-        return torch.load(path, weights_only=True, map_location="cpu")
+        state = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as e:
         raise SafexError(f"{path} is damaged or truncated and cannot be loaded.") from e
+    token = path.with_name("buffer.token")
+    if "buffer_token" in state and (
+        not token.is_file() or token.read_text() != state["buffer_token"]
+    ):
+        raise SafexError(f"{path} does not match the replay buffer saved beside it.")
+    return state
+
+
+def load_buffer(run: Path, buffer: ReplayBuffer) -> None:
+    try:
+        buffer.load_data(run / "buffer.npz")
+    except (OSError, ValueError, KeyError) as e:
+        raise SafexError(f"{run / 'buffer.npz'} is damaged or truncated.") from e
 
 
 def read_config(run: Path) -> RunConfig:
@@ -238,9 +261,18 @@ def _set_rng_state(state: dict, env, np_rng: np.random.Generator) -> None:
 
 
 def train(
-    cfg: RunConfig, out: Path, resume: bool = False, force: bool = False, progress: bool = True
+    cfg: RunConfig,
+    out: Path,
+    resume: bool = False,
+    force: bool = False,
+    progress: bool = True,
+    on_episode: Callable[[SAC, int], bool] | None = None,
 ) -> RunResult:
-    """Run (or continue) the two-phase protocol of ``cfg`` in the run directory ``out``."""
+    """Run (or continue) the two-phase protocol of ``cfg`` in the run directory ``out``.
+
+    ``on_episode(agent, env_steps)``, if given, is called after each episode; returning True
+    ends the run there (it is then finished, as with ``max_env_steps``).
+    """
     out = Path(out)
     ckpt_path = out / "checkpoint.pt"
     if resume:
@@ -284,6 +316,7 @@ def train(
     if state is not None:
         agent.load_state_dict(state["agent"])
         buffer.load_state_dict(state["buffer"])
+        load_buffer(out, buffer)
         _set_rng_state(state["rng"], env, np_rng)
         episode, env_steps, wall_offset = state["episode"], state["env_steps"], state["wall_s"]
         obs, _ = env.reset()
@@ -346,6 +379,8 @@ def train(
                 budget_spent = cfg.max_env_steps is not None and env_steps >= cfg.max_env_steps
                 if not (terminated or truncated or budget_spent):
                     continue
+                if on_episode is not None and on_episode(agent, env_steps):
+                    budget_spent = True
                 buffer.finish_episode()
                 log.writerow(
                     [

@@ -44,10 +44,14 @@ def test_sampling_is_seeded_and_in_range():
     assert set(x.obs[:, 0].tolist()) <= {100 * k + i for k in range(2) for i in range(10)}
 
 
-def test_state_dict_round_trip():
+def test_state_dict_round_trip(tmp_path):
     a = ReplayBuffer(50, 2, 1, seed=1)
     _fill(a, [7, 3], finish_last=False)
+    a.save_data(tmp_path / "b.npz")
     b = ReplayBuffer(50, 2, 1, seed=99)
     b.load_state_dict(a.state_dict())
+    b.load_data(tmp_path / "b.npz")
+    for k in a.data:
+        assert torch.equal(a.data[k], b.data[k])
     assert torch.equal(a.sample(16).obs, b.sample(16).obs)
     assert b.finish_episode() == a.finish_episode() == 3

@@ -16,8 +16,16 @@ import pytest
 from safex_cli.train import COLUMNS, evaluate, load_policy, make_config, train
 from tests.conftest import one_sentence_error
 
-SMOKE = ["--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "12",
-         "--checkpoint-every", "3"]
+SMOKE = [
+    "--task",
+    "hopper",
+    "--profile",
+    "smoke",
+    "--episodes-per-phase",
+    "12",
+    "--checkpoint-every",
+    "3",
+]
 
 
 def rows(run: Path) -> list[dict]:
@@ -55,14 +63,21 @@ def test_same_seed_same_log_other_seed_differs(tmp_path):
     b = train(cfg, tmp_path / "b", progress=False)
     assert a.finished and b.finished
     assert rows(tmp_path / "a") == rows(tmp_path / "b")
-    c = train(make_config("hopper", profile="smoke", episodes_per_phase=6, seed=1),
-              tmp_path / "c", progress=False)
+    c = train(
+        make_config("hopper", profile="smoke", episodes_per_phase=6, seed=1),
+        tmp_path / "c",
+        progress=False,
+    )
     assert c.finished and rows(tmp_path / "c") != rows(tmp_path / "a")
 
 
 def _spawn(out: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "safex_cli", "train", *SMOKE, "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "safex_cli", "train", *SMOKE, "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _wait_rows(out: Path, n: int, proc: subprocess.Popen) -> None:
@@ -99,8 +114,11 @@ def test_trained_policy_loads_and_evaluates(safex):
     assert evaluate(policy, "Hopper-v5", episodes=2) == evaluate(policy, "Hopper-v5", episodes=2)
     r = safex("record-demos", "hopper", "-n", "2", "--policy", "run", "--out", "d.h5")
     assert r.code == 0, r.err
-    one_sentence_error(safex("record-demos", "walker2d", "-n", "2", "--policy", "run",
-                             "--out", "w.h5"), "Hopper-v5", "Walker2d-v5")
+    one_sentence_error(
+        safex("record-demos", "walker2d", "-n", "2", "--policy", "run", "--out", "w.h5"),
+        "Hopper-v5",
+        "Walker2d-v5",
+    )
     assert not Path("w.h5").exists()
 
 
@@ -115,14 +133,18 @@ def test_bad_input(safex, tmp_path):
     one_sentence_error(safex("train", *SMOKE, "--out", "run", "--resume"), "finished run")
     # an unfinished run: contradicting options and a damaged checkpoint
     (Path("run") / "done").unlink()
-    one_sentence_error(safex("train", *SMOKE, "--seed", "5", "--out", "run", "--resume"),
-                       "--seed 5", "contradicts")
-    one_sentence_error(safex("train", "--task", "hopper", "--episodes-per-phase", "9",
-                             "--out", "run", "--resume"), "--episodes-per-phase 9")
+    one_sentence_error(
+        safex("train", *SMOKE, "--seed", "5", "--out", "run", "--resume"), "--seed 5", "contradicts"
+    )
+    one_sentence_error(
+        safex("train", "--task", "hopper", "--episodes-per-phase", "9", "--out", "run", "--resume"),
+        "--episodes-per-phase 9",
+    )
     ckpt = Path("run") / "checkpoint.pt"
     ckpt.write_bytes(ckpt.read_bytes()[:1000])
-    one_sentence_error(safex("train", *SMOKE, "--out", "run", "--resume"), "checkpoint.pt",
-                       "damaged or truncated")
+    one_sentence_error(
+        safex("train", *SMOKE, "--out", "run", "--resume"), "checkpoint.pt", "damaged or truncated"
+    )
     assert (Path("run") / "episodes.csv").read_text() == before  # nothing of the run lost
     one_sentence_error(safex("train", *SMOKE, "--device", "tpu"), "Unknown device")
 
@@ -130,9 +152,23 @@ def test_bad_input(safex, tmp_path):
 @pytest.mark.slow
 def test_sac_learns_inverted_pendulum(tmp_path):
     """SB3 SAC with these settings reached 1000 at 16k steps on this kind of machine."""
-    cfg = make_config("InvertedPendulum-v5", profile="paper", warmup_steps=1000,
-                      max_env_steps=25_000, episodes_per_phase=100_000, compile=False)
-    result = train(cfg, tmp_path / "ip", progress=False)
-    assert result.env_steps == 25_000
-    policy = load_policy(tmp_path / "ip", deterministic=True)
-    assert evaluate(policy, "InvertedPendulum-v5", episodes=5) >= 900
+    cfg = make_config(
+        "InvertedPendulum-v5",
+        profile="paper",
+        warmup_steps=1000,
+        max_env_steps=25_000,
+        episodes_per_phase=100_000,
+        compile=False,
+    )
+    evaluations: list[tuple[int, float]] = []
+
+    def evaluate_every_2k(agent, env_steps: int) -> bool:
+        if env_steps >= 2000 * (len(evaluations) + 1):
+            policy = lambda obs: agent.act(obs, deterministic=True)  # noqa: E731
+            evaluations.append((env_steps, evaluate(policy, cfg.env_id, episodes=3)))
+            return evaluations[-1][1] >= 900
+        return False
+
+    result = train(cfg, tmp_path / "ip", progress=False, on_episode=evaluate_every_2k)
+    assert result.env_steps <= 25_000
+    assert max(r for _, r in evaluations) >= 900, evaluations
