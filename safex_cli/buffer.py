@@ -100,11 +100,12 @@ class ReplayBuffer:
         d = self.data
         return Batch(**{k: d[k].index_select(0, idx) for k in self._FLOAT_FIELDS})
 
-    # --- checkpoints: only the filled part is saved -------------------------------------------
+    # --- checkpoints ---------------------------------------------------------------------------
+    # The counters go into the run's checkpoint; the transitions into their own .npz file, written
+    # straight from the storage (no copy: a full Humanoid buffer is 2.8 GB) and read without pickle.
 
     def state_dict(self) -> dict:
         return {
-            "data": {k: v[: self.size].clone() for k, v in self.data.items()},
             "pos": self.pos,
             "size": self.size,
             "episode": self.episode,
@@ -114,8 +115,15 @@ class ReplayBuffer:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        for k, v in state["data"].items():
-            self.data[k][: len(v)] = v
         for k in ("pos", "size", "episode", "episode_start", "added"):
             setattr(self, k, int(state[k]))
         self.generator.set_state(state["generator"])
+
+    def save_data(self, path) -> None:
+        with open(path, "wb") as f:
+            np.savez(f, **{k: v[: self.size] for k, v in self._np.items()})
+
+    def load_data(self, path) -> None:
+        with np.load(path, allow_pickle=False) as z:
+            for k, v in self._np.items():
+                v[: self.size] = z[k]

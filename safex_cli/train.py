@@ -155,19 +155,24 @@ def atomic_write(path: Path, data: bytes | str) -> None:
 
 
 def save_checkpoint(path: Path, state: dict, buffer: ReplayBuffer | None = None) -> None:
-    """Write ``checkpoint.pt`` (and the buffer's ``buffer.npz``) under temporary names, then
-    rename; a shared token tells a matching pair from one torn by a kill between the renames."""
-    token = os.urandom(8).hex()
+    """Write ``checkpoint.pt`` and the buffer's transitions, each under a temporary name first.
+
+    The transitions go to ``buffer-<token>.npz``, named in the checkpoint; older buffer files
+    are removed only once the new checkpoint is in place, so a kill at any moment leaves a
+    checkpoint whose buffer file exists.
+    """
     if buffer is not None:
-        data = path.with_name("buffer.npz")
-        tmp = data.with_name(data.name + ".tmp")
+        name = f"buffer-{os.urandom(6).hex()}.npz"
+        tmp = path.with_name(name + ".tmp")
         buffer.save_data(tmp)
-        os.replace(tmp, data)
-        state = {**state, "buffer_token": token}
-        atomic_write(path.with_name("buffer.token"), token)
+        os.replace(tmp, path.with_name(name))
+        state = {**state, "buffer_file": name}
     tmp = path.with_name(path.name + ".tmp")
     torch.save(state, tmp)
     os.replace(tmp, path)
+    for old in path.parent.glob("buffer-*.npz"):
+        if old.name != state.get("buffer_file"):
+            old.unlink()
 
 
 def load_checkpoint(path: Path) -> dict:
@@ -175,22 +180,17 @@ def load_checkpoint(path: Path) -> dict:
     if not path.is_file():
         raise SafexError(f"{path.parent} has no checkpoint to resume from.")
     try:
-        state = torch.load(path, weights_only=True, map_location="cpu")
+        return torch.load(path, weights_only=True, map_location="cpu")
     except Exception as e:
         raise SafexError(f"{path} is damaged or truncated and cannot be loaded.") from e
-    token = path.with_name("buffer.token")
-    if "buffer_token" in state and (
-        not token.is_file() or token.read_text() != state["buffer_token"]
-    ):
-        raise SafexError(f"{path} does not match the replay buffer saved beside it.")
-    return state
 
 
-def load_buffer(run: Path, buffer: ReplayBuffer) -> None:
+def load_buffer(run: Path, state: dict, buffer: ReplayBuffer) -> None:
+    path = run / state.get("buffer_file", "buffer.npz")
     try:
-        buffer.load_data(run / "buffer.npz")
+        buffer.load_data(path)
     except (OSError, ValueError, KeyError) as e:
-        raise SafexError(f"{run / 'buffer.npz'} is damaged or truncated.") from e
+        raise SafexError(f"{path} is missing, damaged or truncated.") from e
 
 
 def read_config(run: Path) -> RunConfig:
@@ -316,7 +316,7 @@ def train(
     if state is not None:
         agent.load_state_dict(state["agent"])
         buffer.load_state_dict(state["buffer"])
-        load_buffer(out, buffer)
+        load_buffer(out, state, buffer)
         _set_rng_state(state["rng"], env, np_rng)
         episode, env_steps, wall_offset = state["episode"], state["env_steps"], state["wall_s"]
         obs, _ = env.reset()
@@ -343,6 +343,7 @@ def train(
                 "env_steps": env_steps,
                 "wall_s": wall_offset + time.perf_counter() - start,
             },
+            buffer,
         )
 
     def reward_fn_for(phase: str) -> Callable[[Batch], torch.Tensor]:
