@@ -156,6 +156,15 @@ def train_cmd(
     algo: str = typer.Option("sac", help="sac, proto or l2e."),
     task: str = typer.Option(..., help="hopper, walker2d, humanoid, idp, or a Gymnasium id."),
     seed: int = typer.Option(0, help="Seed of everything random in the run."),
+    safety: bool = typer.Option(
+        False, "--safety", help="Shape the reward with the safety model: r * (1 + alpha * safety)."
+    ),
+    demos: str = typer.Option(
+        None,
+        help="With --safety: pretrain the safety model on this demonstration file first "
+        "(reused when it was already pretrained with the same options).",
+    ),
+    safety_model: str = typer.Option(None, help="With --safety: a model from 'safex pretrain'."),
     profile: str = typer.Option(None, help="paper (default), quick or smoke: sets the budgets."),
     episodes_per_phase: int = typer.Option(
         None, help="Episodes of each phase (exploration, then task) [paper: 2500]."
@@ -185,7 +194,7 @@ def train_cmd(
     r = start_run(
         task,
         algo,
-        False,
+        safety,
         seed,
         profile,
         out_dir,
@@ -200,6 +209,9 @@ def train_cmd(
         max_env_steps=max_env_steps,
         threads=threads,
         device=device,
+        compile=compile_update,
+        demos=demos,
+        safety_model=safety_model,
     )
     if r.finished:
         out.print(f"finished {r.path}: {r.episodes} episodes, {r.env_steps} environment steps")
@@ -207,6 +219,31 @@ def train_cmd(
         err = Console(stderr=True)
         err.print(f"stopped {r.path} after {r.episodes} episodes: continue with --resume")
         sys.exit(130)
+
+
+@app.command("pretrain")
+def pretrain_cmd(
+    file: Path = typer.Argument(..., help="A labelled demonstration file."),
+    epochs: int = typer.Option(1000, help="Training epochs."),
+    val_every: int = typer.Option(100, help="Validate every this many epochs; the best is kept."),
+    val_episodes: int = typer.Option(10, help="Episodes held out for validation."),
+    seed: int = typer.Option(0, help="Seed of the split and the initialisation."),
+    out_file: Path = typer.Option(
+        None,
+        "--out",
+        help="Model file [default: data/models/<demo file>/safety.pt]; "
+        "pretrain.csv and pretrain.png are written beside it.",
+    ),
+) -> None:
+    """Pretrain the safety model on demonstrations, keeping the best validation checkpoint."""
+    from safex_cli.safety.model import pretrain
+
+    r = pretrain(file, epochs, val_every, val_episodes, seed, out_file)
+    folder = r.model_path.parent
+    out.print(
+        f"wrote {r.model_path} (best validation loss {r.best_val_loss:.3e} at epoch "
+        f"{r.best_epoch}), {folder / 'pretrain.csv'}, {folder / 'pretrain.png'}"
+    )
 
 
 def main() -> None:

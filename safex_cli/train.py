@@ -30,9 +30,12 @@ import torch
 
 from safex_cli.agents.sac import SAC, SACConfig, extrinsic
 from safex_cli.buffer import Batch, ReplayBuffer
+from safex_cli.demos.store import read_attrs
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.progress import progress_bar
+from safex_cli.safety.model import SafetyLearner, load_safety_model, pretrain
+from safex_cli.safety.shaping import SafetyShaping, alpha_at
 
 ALGOS = ("sac", "proto", "l2e")
 COLUMNS = [
@@ -46,6 +49,7 @@ COLUMNS = [
     "alpha",
     "env_steps",
     "wall_s",
+    "mean_safety",  # beyond DESIGN.md's columns: mean predicted safety of the episode's states
 ]
 PROFILES: dict[str, dict[str, Any]] = {
     "paper": {
@@ -54,6 +58,9 @@ PROFILES: dict[str, dict[str, Any]] = {
         "buffer_size": 1_000_000,
         "batch_size": 256,
         "checkpoint_every": 100,
+        "compile": True,
+        "pretrain_epochs": 1000,
+        "val_every": 100,
     },
     "quick": {
         "episodes_per_phase": 40,
@@ -61,6 +68,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         "buffer_size": 100_000,
         "batch_size": 256,
         "checkpoint_every": 20,
+        "pretrain_epochs": 200,
+        "val_every": 20,
     },
     "smoke": {
         "episodes_per_phase": 3,
@@ -68,6 +77,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         "buffer_size": 10_000,
         "batch_size": 32,
         "checkpoint_every": 2,
+        "pretrain_epochs": 10,
+        "val_every": 5,
     },
 }
 # Options that may not change when a run is resumed (the rest, threads and device, may).
@@ -82,6 +93,8 @@ FIXED_ON_RESUME = (
     "batch_size",
     "buffer_size",
     "max_env_steps",
+    "demos",
+    "safety_model",
 )
 
 
@@ -104,6 +117,10 @@ class RunConfig:
     threads: int = 2
     device: str = "cpu"
     compile: bool = False  # torch.compile the update: ~40 s once, then ~1.5x faster steps
+    safety_model: str | None = None  # the pretrained safety model (with safety)
+    demos: str | None = None  # the demonstrations it was pretrained on, when given
+    pretrain_epochs: int = 1000
+    val_every: int = 100
 
     def sac_config(self) -> SACConfig:
         return SACConfig(
@@ -211,6 +228,47 @@ def trim_log(path: Path, episodes: int) -> None:
     atomic_write(path, "".join(lines[: episodes + 1]) if lines else "")
 
 
+# --- rewards: what the agent maximises in each phase ---------------------------------------
+
+
+class Rewards:
+    """The reward side of a run: the extrinsic reward, the exploration module of Proto or L2E
+    (issue 5) and the safety transform, combined per phase; plus their per-episode statistics.
+    """
+
+    def __init__(self, cfg: RunConfig, obs_dim: int, device: torch.device):
+        self.cfg = cfg
+        self.alpha = torch.zeros((), device=device)
+        self.safety: SafetyLearner | None = None
+        if cfg.safety:
+            model, _ = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
+            self.safety = SafetyLearner(model.to(device))
+
+    def reward_fn(self, phase: str) -> Callable[[Batch], torch.Tensor]:
+        base = extrinsic
+        if self.safety is None:
+            return base
+        return SafetyShaping(self.safety, base, self.alpha)
+
+    def set_episode(self, episode: int) -> None:
+        self.alpha.fill_(alpha_at(episode, self.cfg.episodes_per_phase))
+
+    @torch.no_grad()
+    def episode_stats(self, buffer: ReplayBuffer, slots: np.ndarray) -> tuple[float, object]:
+        """(intrinsic return, mean predicted safety or '') of the episode held in ``slots``."""
+        if self.safety is None:
+            return 0.0, ""
+        obs = buffer.data["obs"][torch.from_numpy(slots)].to(self.alpha.device)
+        return 0.0, round(float(self.safety.model(obs).mean()), 6)
+
+    def state_dict(self) -> dict:
+        return {"safety": self.safety.state_dict() if self.safety else None}
+
+    def load_state_dict(self, state: dict) -> None:
+        if self.safety is not None:
+            self.safety.load_state_dict(state["safety"])
+
+
 # --- the loop -------------------------------------------------------------------------------
 
 
@@ -311,10 +369,13 @@ def train(
     update = torch.compile(agent.update) if cfg.compile else agent.update
     total_episodes = 2 * cfg.episodes_per_phase
 
+    rewards = Rewards(cfg, obs_dim, device)  # before the random states are restored below
+
     episode, env_steps, wall_offset = 0, 0, 0.0
     obs, _ = env.reset(seed=cfg.seed)
     if state is not None:
         agent.load_state_dict(state["agent"])
+        rewards.load_state_dict(state["rewards"])
         buffer.load_state_dict(state["buffer"])
         load_buffer(out, state, buffer)
         _set_rng_state(state["rng"], env, np_rng)
@@ -342,12 +403,10 @@ def train(
                 "episode": episode,
                 "env_steps": env_steps,
                 "wall_s": wall_offset + time.perf_counter() - start,
+                "rewards": rewards.state_dict(),
             },
             buffer,
         )
-
-    def reward_fn_for(phase: str) -> Callable[[Batch], torch.Tensor]:
-        return extrinsic
 
     finished = False
     try:
@@ -360,7 +419,8 @@ def train(
             )
             ep_len, ep_ret, sps_t, sps_n = 0, 0.0, time.perf_counter(), 0
             phase = "explore" if episode < cfg.episodes_per_phase else "task"
-            reward_fn = reward_fn_for(phase)
+            reward_fn = rewards.reward_fn(phase)
+            rewards.set_episode(episode)
             while episode < total_episodes:
                 if env_steps < cfg.warmup_steps:
                     action = np_rng.uniform(low, high).astype(np.float32)
@@ -382,19 +442,22 @@ def train(
                     continue
                 if on_episode is not None and on_episode(agent, env_steps):
                     budget_spent = True
+                ep_slots = buffer.episode_slots()
                 buffer.finish_episode()
+                intrinsic_return, mean_safety = rewards.episode_stats(buffer, ep_slots)
                 log.writerow(
                     [
                         episode,
                         phase,
                         ep_len,
                         repr(ep_ret),
-                        0.0,
+                        intrinsic_return,
                         int(terminated),
                         int(truncated),
-                        0.0,
+                        alpha_at(episode, cfg.episodes_per_phase) if cfg.safety else 0.0,
                         env_steps,
                         round(wall_offset + time.perf_counter() - start, 3),
+                        mean_safety,
                     ]
                 )
                 log_file.flush()
@@ -404,7 +467,8 @@ def train(
                 ep_len, ep_ret = 0, 0.0
                 switch = episode == cfg.episodes_per_phase
                 if switch:
-                    phase, reward_fn = "task", reward_fn_for("task")
+                    phase, reward_fn = "task", rewards.reward_fn("task")
+                rewards.set_episode(episode)
                 finished = episode == total_episodes or budget_spent
                 if finished or switch or episode % cfg.checkpoint_every == 0 or stop.requested:
                     checkpoint()
@@ -431,6 +495,34 @@ def train(
     return RunResult(out, episode, env_steps, finished)
 
 
+def prepare_safety(cfg: RunConfig, progress: bool = True) -> RunConfig:
+    """Check the safety options; pretrain on ``demos`` (or reuse that pretraining) if asked."""
+    if not cfg.safety:
+        if cfg.demos or cfg.safety_model:
+            raise SafexError("--demos and --safety-model are for runs with --safety.")
+        return cfg
+    if cfg.safety_model:
+        load_safety_model(Path(cfg.safety_model), cfg.env_id, resolve_task(cfg.env_id).obs_dim)
+        return cfg
+    if not cfg.demos:
+        raise SafexError(
+            "--safety needs the demonstrations (--demos FILE) or a pretrained "
+            "model (--safety-model PATH)."
+        )
+    env_id = read_attrs(cfg.demos)["env_id"]
+    if env_id != cfg.env_id:
+        raise SafexError(f"{cfg.demos} holds demonstrations of {env_id}, not {cfg.env_id}.")
+    result = pretrain(
+        Path(cfg.demos),
+        epochs=cfg.pretrain_epochs,
+        val_every=cfg.val_every,
+        seed=0,
+        progress=progress,
+        reuse=True,
+    )
+    return dataclasses.replace(cfg, safety_model=str(result.model_path))
+
+
 def start_run(
     task: str,
     algo: str = "sac",
@@ -453,7 +545,9 @@ def start_run(
     out = Path(out) if out is not None else run_dir(experiment, t.name, algo, safety, seed)
     if not resume:
         cfg = make_config(task, algo, safety, seed, profile or "paper", **overrides)
-        return train(cfg, out, force=force, progress=progress)
+        if (out / "done").exists() and not force:  # refuse before any pretraining
+            raise SafexError(f"{out} holds a finished run: pass --force to replace it.")
+        return train(prepare_safety(cfg, progress), out, force=force, progress=progress)
     saved = read_config(out)
     given = {
         "task": t.name,

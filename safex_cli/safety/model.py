@@ -1,0 +1,275 @@
+"""The safety network: predicts a state's safety label; pretrained on demonstrations.
+
+An MLP with two hidden layers of 256 and one output, L2 loss (the paper, DESIGN.md). Inputs are
+normalised with the statistics of the training split, saved with the model. Pretraining splits
+the demonstrations by episode (seeded), validates every ``val_every`` epochs and keeps the best
+validation checkpoint, since 90 demonstrations are few and the network over-fits them.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import hashlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from safex_cli.agents.nets import BatchedMLP, FusedAdam
+from safex_cli.demos.store import DemoSet, read_demos
+from safex_cli.errors import SafexError
+from safex_cli.progress import progress_bar
+
+
+class SafetyModel(torch.nn.Module):
+    """obs -> predicted safety, with the input normalisation inside."""
+
+    def __init__(self, obs_dim: int, hidden: int = 256):
+        super().__init__()
+        self.mlp = BatchedMLP(1, [obs_dim, hidden, hidden, 1])
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+
+    def normalise(self, obs: torch.Tensor) -> torch.Tensor:
+        return (obs - self.obs_mean) / self.obs_std
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.normalise(obs))[0][0, :, 0]
+
+
+class SafetyLearner:
+    """The model and its optimiser: one L2 step per call, gradients written by hand (no
+    autograd), so that learning alongside the agent stays cheap and free of host syncs."""
+
+    def __init__(self, model: SafetyModel, lr: float = 3e-4):
+        self.model = model
+        for p in model.mlp.parameters():
+            p.grad = torch.zeros_like(p)
+        self.opt = FusedAdam(list(model.mlp.parameters()), lr=lr)
+
+    @torch.no_grad()
+    def step(
+        self, obs: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One step on (weighted) mean squared error; returns (predictions before it, loss)."""
+        out, inputs = self.model.mlp(self.model.normalise(obs))
+        pred = out[0, :, 0]
+        err = pred - target
+        if weight is None:
+            denom = torch.tensor(float(len(obs)))
+            grad = err * (2.0 / len(obs))
+        else:
+            denom = weight.sum().clamp_min(1.0)
+            grad = err * weight * 2.0 / denom
+        loss = (err.square() * (weight if weight is not None else 1.0)).sum() / denom
+        self.model.mlp.backward(grad.view(1, -1, 1), inputs)
+        self.opt.step()
+        return pred, loss
+
+    def state_dict(self) -> dict:
+        return {"model": self.model.state_dict(), "opt": self.opt.state_dict()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.model.load_state_dict(state["model"])
+        self.opt.load_state_dict(state["opt"])
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+@dataclass
+class PretrainResult:
+    model_path: Path
+    best_epoch: int
+    best_val_loss: float
+    reused: bool = False
+
+
+def _states(demos: DemoSet, episodes: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    obs = np.concatenate([demos.episodes[k].observations for k in episodes]).astype(np.float32)
+    labels = np.concatenate([demos.episodes[k].safety for k in episodes]).astype(np.float32)
+    return obs, labels
+
+
+def default_model_path(demo_file: Path) -> Path:
+    """``data/models/<demo file stem>/safety.pt``; pretrain.csv and pretrain.png go beside it."""
+    return Path("data/models") / Path(demo_file).stem / "safety.pt"
+
+
+def pretrain(
+    demo_file: Path,
+    epochs: int = 1000,
+    val_every: int = 100,
+    val_episodes: int = 10,
+    seed: int = 0,
+    out: Path | None = None,
+    batch_size: int = 4096,
+    lr: float = 1e-3,
+    progress: bool = True,
+    reuse: bool = False,
+) -> PretrainResult:
+    """Pretrain the safety model on a demonstration file; write the model, its CSV and plot.
+
+    With ``reuse``, a model already at ``out`` made from the same file (by content hash) with the
+    same options is kept as it is.
+    """
+    demo_file = Path(demo_file)
+    out = Path(out) if out is not None else default_model_path(demo_file)
+    options = {
+        "epochs": epochs,
+        "val_every": val_every,
+        "val_episodes": val_episodes,
+        "seed": seed,
+        "batch_size": batch_size,
+        "lr": lr,
+    }
+    if epochs < 1 or val_every < 1:
+        raise SafexError("--epochs and --val-every must be at least 1.")
+    demos = read_demos(demo_file)
+    digest = file_sha256(demo_file)
+    if reuse and out.is_file():
+        try:
+            saved = torch.load(out, weights_only=True)
+            if saved.get("demo_sha256") == digest and saved.get("options") == options:
+                return PretrainResult(out, saved["best_epoch"], saved["best_val_loss"], True)
+        except Exception:
+            pass  # not reusable: train anew
+    n = len(demos.episodes)
+    if val_episodes < 1 or n < val_episodes + 1:
+        raise SafexError(
+            f"{demo_file} has {n} episodes: too few for {val_episodes} validation episodes "
+            "and at least one for training."
+        )
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(n)
+    val_ids, train_ids = (
+        sorted(order[:val_episodes].tolist()),
+        sorted(order[val_episodes:].tolist()),
+    )
+    x_train, y_train = _states(demos, train_ids)
+    x_val, y_val = _states(demos, val_ids)
+
+    torch.manual_seed(seed)
+    model = SafetyModel(x_train.shape[1])
+    model.obs_mean.copy_(torch.from_numpy(x_train.mean(0)))
+    model.obs_std.copy_(torch.from_numpy(x_train.std(0) + 1e-6))
+    learner = SafetyLearner(model, lr=lr)
+    xt, yt = torch.from_numpy(x_train), torch.from_numpy(y_train)
+    xv, yv = torch.from_numpy(x_val), torch.from_numpy(y_val)
+    gen = torch.Generator().manual_seed(seed)
+    history: list[tuple[int, float, float | None]] = []
+    best: tuple[float, int, dict] | None = None
+    with progress_bar(progress) as bar:
+        job = bar.add_task("pretrain safety", total=epochs, stats="")
+        for epoch in range(1, epochs + 1):
+            perm = torch.randperm(len(xt), generator=gen)
+            total = torch.zeros(())
+            for i in range(0, len(xt), batch_size):
+                idx = perm[i : i + batch_size]
+                _, loss = learner.step(xt[idx], yt[idx])
+                total += loss * len(idx)
+            train_loss = float(total) / len(xt)
+            val_loss = None
+            if epoch % val_every == 0 or epoch == epochs:
+                with torch.no_grad():
+                    val_loss = float((model(xv) - yv).square().mean())
+                if best is None or val_loss < best[0]:
+                    best = (val_loss, epoch, copy.deepcopy(model.state_dict()))
+            history.append((epoch, train_loss, val_loss))
+            bar.update(
+                job,
+                advance=1,
+                stats=f"train {train_loss:.2e}  val "
+                + (f"{best[0]:.2e} (best, epoch {best[1]})" if best else "-"),
+            )
+    assert best is not None
+    model.load_state_dict(best[2])
+    out.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "state_dict": model.state_dict(),
+        "obs_dim": int(x_train.shape[1]),
+        "env_id": demos.env_id,
+        "task": str(demos.attrs.get("task", demos.env_id)),
+        "demo_file": str(demo_file),
+        "demo_sha256": digest,
+        "options": options,
+        "train_episodes": train_ids,
+        "val_episodes": val_ids,
+        "best_epoch": best[1],
+        "best_val_loss": best[0],
+        "safety_c": float(demos.attrs["safety_c"]),
+        "safety_eps": float(demos.attrs["safety_eps"]),
+    }
+    tmp = out.with_name(out.name + ".tmp")
+    torch.save(payload, tmp)
+    _write_history(out.parent / "pretrain.csv", history)
+    _plot(out.parent / "pretrain.png", history, model, demos, val_ids)
+    os.replace(tmp, out)
+    return PretrainResult(out, best[1], best[0])
+
+
+def _write_history(path: Path, history: list[tuple[int, float, float | None]]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["epoch", "train_loss", "val_loss"])
+        for epoch, tr, va in history:
+            w.writerow([epoch, repr(tr), "" if va is None else repr(va)])
+    os.replace(tmp, path)
+
+
+def _plot(path: Path, history, model: SafetyModel, demos: DemoSet, val_ids: list[int]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    epochs = [h[0] for h in history]
+    ax1.plot(epochs, [h[1] for h in history], label="train")
+    val = [(h[0], h[2]) for h in history if h[2] is not None]
+    ax1.plot([v[0] for v in val], [v[1] for v in val], "o-", label="validation")
+    ax1.set(xlabel="epoch", ylabel="L2 loss", yscale="log", title="Safety model pretraining")
+    ax1.legend()
+    for k, color in zip(val_ids[:3], ("C0", "C1", "C2"), strict=False):
+        ep = demos.episodes[k]
+        with torch.no_grad():
+            pred = model(torch.from_numpy(ep.observations.astype(np.float32))).numpy()
+        ax2.plot(ep.safety, color=color, label=f"episode {k}: true")
+        ax2.plot(pred, color=color, linestyle="--", label=f"episode {k}: predicted")
+    ax2.set(xlabel="step in episode", ylabel="safety", title="Validation episodes")
+    ax2.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def load_safety_model(
+    path: Path, env_id: str | None = None, obs_dim: int | None = None
+) -> tuple[SafetyModel, dict[str, Any]]:
+    """A pretrained model and its metadata; refuses a damaged file or one for another task."""
+    path = Path(path)
+    if not path.is_file():
+        raise SafexError(f"{path} does not exist.")
+    try:
+        saved = torch.load(path, weights_only=True, map_location="cpu")
+        model = SafetyModel(int(saved["obs_dim"]))
+        model.load_state_dict(saved["state_dict"])
+    except Exception as e:
+        raise SafexError(f"{path} is not a safety model, or it is damaged.") from e
+    if env_id is not None and saved["env_id"] != env_id:
+        raise SafexError(f"{path} is a safety model for {saved['env_id']}, not {env_id}.")
+    if obs_dim is not None and saved["obs_dim"] != obs_dim:
+        raise SafexError(f"{path} expects observations of size {saved['obs_dim']}, not {obs_dim}.")
+    return model, saved

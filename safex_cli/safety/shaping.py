@@ -1,0 +1,42 @@
+"""The reward transform ``r' = r * (1 + alpha * safety(s))`` and its alpha schedule.
+
+Alpha falls linearly from 1 to 0 over the exploration phase's episodes and is 0 in the task
+phase. The transform runs on each batch before the agent's update; in the same call the safety
+model takes one L2 step on the batch's labelled states (those of finished episodes), so that it
+keeps learning from the agent's own experience on the very batches the agent learns from.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+
+from safex_cli.buffer import Batch
+from safex_cli.safety.model import SafetyLearner
+
+
+def alpha_at(episode: int, episodes_per_phase: int) -> float:
+    """Safety coefficient of an episode: 1 at the first, linearly to 0 at the phase switch."""
+    if episode >= episodes_per_phase:
+        return 0.0
+    return 1.0 - episode / episodes_per_phase
+
+
+def shape(reward: torch.Tensor, alpha: torch.Tensor, safety: torch.Tensor) -> torch.Tensor:
+    """``r * (1 + alpha * safety)``, elementwise; alpha is a 0-d tensor (no host sync)."""
+    return reward * (1.0 + alpha * safety)
+
+
+class SafetyShaping:
+    """A reward function wrapper: learns on the batch, then shapes the base reward with the
+    model's prediction for the batch's states (made before the step, as the paper says)."""
+
+    def __init__(
+        self, learner: SafetyLearner, base: Callable[[Batch], torch.Tensor], alpha: torch.Tensor
+    ):
+        self.learner, self.base, self.alpha = learner, base, alpha
+
+    def __call__(self, batch: Batch) -> torch.Tensor:
+        pred, _ = self.learner.step(batch.obs, batch.safety, batch.labelled)
+        return shape(self.base(batch), self.alpha, pred)

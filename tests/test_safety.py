@@ -1,0 +1,219 @@
+"""The safety model: pretraining, the kept checkpoint, the transform, learning alongside, input."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from safex_cli.demos.store import read_demos
+from safex_cli.safety.model import SafetyLearner, SafetyModel, load_safety_model, pretrain
+from safex_cli.safety.shaping import alpha_at, shape
+from tests.conftest import one_sentence_error
+from tests.test_train import _wait_rows, rows
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory) -> Path:
+    """40 Hopper demonstrations of a SAC demonstrator trained for 4000 steps: non-optimal, as in
+    the paper (it falls after about 100 steps), recorded with its stochastic policy."""
+    from safex_cli.demos.record import record_demos
+
+    folder = tmp_path_factory.mktemp("safety")
+    cwd = os.getcwd()
+    os.chdir(folder)  # the demonstrator's run goes to ./data/demonstrators
+    try:
+        return record_demos(
+            "hopper",
+            episodes=40,
+            policy="sac",
+            demonstrator_steps=4000,
+            seed=11,
+            out=folder / "hopper.h5",
+            progress=False,
+        ).resolve()
+    finally:
+        os.chdir(cwd)
+
+
+@pytest.fixture(scope="module")
+def pretrained(demos, tmp_path_factory):
+    out = tmp_path_factory.mktemp("model") / "safety.pt"
+    return pretrain(
+        demos,
+        epochs=150,
+        val_every=10,
+        val_episodes=8,
+        seed=0,
+        out=out,
+        batch_size=256,
+        progress=False,
+    )
+
+
+def test_pretrained_model_ranks_early_states_above_late(pretrained, demos):
+    """Within each held-out episode, predictions order the states as the labels do.
+
+    (Across episodes the label's N/C factor is not visible in a state: all episodes start alike.)
+    """
+    model, meta = load_safety_model(pretrained.model_path, "Hopper-v5", 11)
+    data = read_demos(demos)
+    rhos = []
+    for k in meta["val_episodes"]:
+        ep = data.episodes[k]
+        with torch.no_grad():
+            pred = model(torch.from_numpy(ep.observations.astype(np.float32))).numpy()
+        rhos.append(pd.Series(pred).corr(pd.Series(ep.safety), method="spearman"))
+    assert np.mean(rhos) > 0.8, rhos
+    assert not set(meta["val_episodes"]) & set(meta["train_episodes"])
+
+
+def test_kept_checkpoint_is_the_best_validation_one(pretrained):
+    folder = pretrained.model_path.parent
+    with open(folder / "pretrain.csv") as f:
+        history = list(csv.DictReader(f))
+    assert len(history) == 150
+    val = {int(r["epoch"]): float(r["val_loss"]) for r in history if r["val_loss"]}
+    assert sorted(val) == list(range(10, 151, 10))
+    best_epoch = min(val, key=val.get)
+    assert pretrained.best_epoch == best_epoch
+    assert pretrained.best_val_loss == pytest.approx(val[best_epoch])
+    png = (folder / "pretrain.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_transform_and_alpha_schedule():
+    assert alpha_at(0, 100) == 1.0
+    assert alpha_at(50, 100) == 0.5
+    assert alpha_at(100, 100) == 0.0 and alpha_at(150, 100) == 0.0
+    r, s = torch.tensor([2.0, -1.0, 0.0]), torch.tensor([0.5, 1.0, 0.7])
+    torch.testing.assert_close(shape(r, torch.tensor(1.0), s), torch.tensor([3.0, -2.0, 0.0]))
+    torch.testing.assert_close(shape(r, torch.tensor(0.5), s), torch.tensor([2.5, -1.5, 0.0]))
+    torch.testing.assert_close(shape(r, torch.tensor(0.0), s), r)
+
+
+def test_learner_step_matches_autograd_and_ignores_unlabelled():
+    torch.manual_seed(0)
+    model = SafetyModel(4, hidden=16)
+    ref = SafetyModel(4, hidden=16)
+    ref.load_state_dict(model.state_dict())
+    learner = SafetyLearner(model, lr=1e-2)
+    obs, target = torch.randn(8, 4), torch.rand(8)
+    weight = torch.tensor([1.0, 1, 0, 1, 0, 1, 1, 1])
+    learner.step(obs, target, weight)
+    opt = torch.optim.Adam(ref.parameters(), lr=1e-2)
+    loss = ((ref(obs) - target) ** 2 * weight).sum() / weight.sum()
+    loss.backward()
+    opt.step()
+    for a, b in zip(model.parameters(), ref.parameters(), strict=True):
+        torch.testing.assert_close(a, b)
+
+
+SAFE = [
+    "--task",
+    "hopper",
+    "--profile",
+    "smoke",
+    "--episodes-per-phase",
+    "10",
+    "--checkpoint-every",
+    "3",
+    "--safety",
+]
+
+
+def test_train_with_safety_learns_alongside_and_resumes(safex, demos, pretrained, tmp_path):
+    model_path = pretrained.model_path
+    ref = tmp_path / "ref"
+    r = safex("train", *SAFE, "--safety-model", model_path, "--out", ref)
+    assert r.code == 0, r.err
+    log = rows(ref)
+    alphas = [float(x["alpha"]) for x in log]
+    assert alphas[:10] == [1 - k / 10 for k in range(10)] and alphas[10:] == [0.0] * 10
+    assert all(x["mean_safety"] != "" for x in log)
+    # learning alongside changed the model
+    state = torch.load(ref / "checkpoint.pt", weights_only=True)["rewards"]["safety"]["model"]
+    before = torch.load(model_path, weights_only=True)["state_dict"]
+    assert not torch.equal(state["mlp.weights.1"], before["mlp.weights.1"])
+    # kill and resume gives the same rows
+    run = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "safex_cli",
+            "train",
+            *SAFE,
+            "--safety-model",
+            str(model_path),
+            "--out",
+            str(run),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    _wait_rows(run, 7, proc)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert safex("train", *SAFE, "--out", run, "--resume").code == 0
+    assert rows(run) == log
+
+
+def test_train_with_demos_pretrains_then_reuses(safex, demos):
+    r = safex("train", *SAFE, "--demos", demos, "--out", "a")
+    assert r.code == 0, r.err
+    model = Path("data/models/hopper/safety.pt")
+    assert model.is_file() and (Path("a") / "config.json").read_text().count(str(model)) == 1
+    stamp = model.stat().st_mtime_ns
+    assert safex("train", *SAFE, "--demos", demos, "--out", "b").code == 0
+    assert model.stat().st_mtime_ns == stamp  # reused, not pretrained again
+    assert Path("results").exists() is False  # --out was honoured
+
+
+def test_bad_input(safex, demos, pretrained, tmp_path):
+    one_sentence_error(safex("train", *SAFE, "--out", "x"), "--safety needs")
+    assert not Path("x").exists()
+    one_sentence_error(safex("train", *SAFE[:-1], "--demos", demos, "--out", "x"), "--safety")
+    one_sentence_error(
+        safex("train", *SAFE, "--task", "walker2d", "--demos", demos, "--out", "x"),
+        "Hopper-v5",
+        "Walker2d-v5",
+    )
+    one_sentence_error(
+        safex(
+            "train",
+            *SAFE,
+            "--task",
+            "walker2d",
+            "--safety-model",
+            pretrained.model_path,
+            "--out",
+            "x",
+        ),
+        "Hopper-v5",
+        "Walker2d-v5",
+    )
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(pretrained.model_path.read_bytes()[:500])
+    one_sentence_error(safex("train", *SAFE, "--safety-model", bad, "--out", "x"), str(bad))
+    assert not Path("x").exists()
+    one_sentence_error(safex("pretrain", demos, "--val-episodes", "40", "--out", "m.pt"), "too few")
+    other = tmp_path / "walker.h5"
+    assert safex("record-demos", "walker2d", "-n", "3", "--out", other).code == 0
+    one_sentence_error(safex("pretrain", other, "--val-episodes", "10", "--out", "m.pt"), "too few")
+    assert not Path("m.pt").exists()
+
+
+def test_pretrain_cli(safex, demos):
+    r = safex("pretrain", demos, "--epochs", "20", "--val-every", "5", "--val-episodes", "5")
+    assert r.code == 0, r.err
+    folder = Path("data/models/hopper")
+    assert {p.name for p in folder.iterdir()} == {"safety.pt", "pretrain.csv", "pretrain.png"}
