@@ -22,6 +22,26 @@ from pathlib import Path
 PY = sys.executable
 
 
+VARIANTS = {
+    "sac": ["--algo", "sac"],
+    "sac+safety": ["--algo", "sac", "--safety", "--safety-model", "MODEL"],
+}
+
+
+def safety_model(folder: Path) -> str:
+    """A safety model pretrained briefly on random Hopper demonstrations (its speed is all that
+    matters here: the network has the paper's size whatever it learned)."""
+    from safex_cli.demos.record import record_demos
+    from safex_cli.safety.model import pretrain
+
+    demos = record_demos("hopper", episodes=30, out=folder / "demos.h5", progress=False)
+    return str(
+        pretrain(
+            demos, epochs=5, val_every=5, out=folder / "m" / "safety.pt", progress=False
+        ).model_path
+    )
+
+
 def sb3_steps_per_second(steps: int, warmup: int, seed: int = 0) -> float:
     code = f"""
 import time, torch, gymnasium as gym
@@ -119,15 +139,24 @@ def main() -> None:
     args = ap.parse_args()
     t = time.time()
     sb3 = sb3_steps_per_second(args.steps, args.warmup)
-    sac = safex_steps_per_second(args.steps, args.warmup, ["--algo", "sac"])
     print(f"Stable-Baselines3 SAC : {sb3:7.1f} steps/s")
-    print(f"safex SAC             : {sac:7.1f} steps/s   ratio {sac / sb3:.2f}x")
+    figures = {"sb3": sb3}
+    with tempfile.TemporaryDirectory() as tmp:
+        model = safety_model(Path(tmp))
+        for name, extra in VARIANTS.items():
+            extra = [model if x == "MODEL" else x for x in extra]
+            sps = safex_steps_per_second(args.steps, args.warmup, extra)
+            figures[name] = sps
+            line = f"safex {name:16s}: {sps:7.1f} steps/s   ratio {sps / sb3:.2f}x"
+            if name != "sac":
+                line += f"   cost per step vs sac {figures['sac'] / sps - 1:+.0%}"
+            print(line)
     mem = None if args.no_memory else humanoid_peak_memory_gb()
     if mem is not None:
         print(f"Humanoid, 1e6 buffer  : {mem:7.2f} GB peak resident memory (target 3.5 GB)")
     print(f"({time.time() - t:.0f} s)")
     if args.json:
-        args.json.write_text(json.dumps({"sb3": sb3, "sac": sac, "humanoid_gb": mem}, indent=2))
+        args.json.write_text(json.dumps({**figures, "humanoid_gb": mem}, indent=2))
 
 
 if __name__ == "__main__":

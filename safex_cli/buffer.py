@@ -96,9 +96,11 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int) -> Batch:
         """A uniform minibatch (with replacement), drawn from the buffer's own generator."""
-        idx = torch.randint(self.size, (batch_size,), generator=self.generator)
-        d = self.data
-        return Batch(**{k: d[k].index_select(0, idx) for k in self._FLOAT_FIELDS})
+        return self.batch_at(torch.randint(self.size, (batch_size,), generator=self.generator))
+
+    def batch_at(self, idx: torch.Tensor) -> Batch:
+        """The transitions at buffer slots ``idx``."""
+        return Batch(**{k: self.data[k].index_select(0, idx) for k in self._FLOAT_FIELDS})
 
     # --- checkpoints ---------------------------------------------------------------------------
     # The counters go into the run's checkpoint; the transitions into their own .npz file, written

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from safex_cli.agents.base import make_module
 from safex_cli.agents.sac import SAC, SACConfig, extrinsic
 from safex_cli.buffer import Batch, ReplayBuffer
 from safex_cli.demos.store import read_attrs
@@ -236,16 +237,24 @@ class Rewards:
     (issue 5) and the safety transform, combined per phase; plus their per-episode statistics.
     """
 
-    def __init__(self, cfg: RunConfig, obs_dim: int, device: torch.device):
+    def __init__(self, cfg: RunConfig, obs_dim: int, act_dim: int, device: torch.device):
         self.cfg = cfg
         self.alpha = torch.zeros((), device=device)
+        self.explorer = make_module(cfg.algo, obs_dim, act_dim, device)
+        # Proto's queue pointer is Python state: keep the modules out of a compiled update.
+        self._explore = (
+            None
+            if self.explorer is None
+            else torch.compiler.disable(lambda batch: self.explorer.reward(batch, learn=True))
+        )
         self.safety: SafetyLearner | None = None
         if cfg.safety:
             model, _ = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
             self.safety = SafetyLearner(model.to(device))
 
     def reward_fn(self, phase: str) -> Callable[[Batch], torch.Tensor]:
-        base = extrinsic
+        """Intrinsic (learning) in exploration for Proto and L2E, else extrinsic; then shaped."""
+        base = self._explore if phase == "explore" and self._explore is not None else extrinsic
         if self.safety is None:
             return base
         return SafetyShaping(self.safety, base, self.alpha)
@@ -256,17 +265,27 @@ class Rewards:
     @torch.no_grad()
     def episode_stats(self, buffer: ReplayBuffer, slots: np.ndarray) -> tuple[float, object]:
         """(intrinsic return, mean predicted safety or '') of the episode held in ``slots``."""
-        if self.safety is None:
+        if self.explorer is None and self.safety is None:
             return 0.0, ""
-        obs = buffer.data["obs"][torch.from_numpy(slots)].to(self.alpha.device)
-        return 0.0, round(float(self.safety.model(obs).mean()), 6)
+        batch = buffer.batch_at(torch.from_numpy(slots)).to(self.alpha.device)
+        intrinsic = 0.0
+        if self.explorer is not None:
+            intrinsic = float(self.explorer.reward(batch, learn=False).sum(dtype=torch.float64))
+        if self.safety is None:
+            return intrinsic, ""
+        return intrinsic, round(float(self.safety.model(batch.obs).mean()), 6)
 
     def state_dict(self) -> dict:
-        return {"safety": self.safety.state_dict() if self.safety else None}
+        return {
+            "safety": self.safety.state_dict() if self.safety else None,
+            "explorer": self.explorer.state_dict() if self.explorer is not None else None,
+        }
 
     def load_state_dict(self, state: dict) -> None:
         if self.safety is not None:
             self.safety.load_state_dict(state["safety"])
+        if self.explorer is not None:
+            self.explorer.load_state_dict(state["explorer"])
 
 
 # --- the loop -------------------------------------------------------------------------------
@@ -369,7 +388,7 @@ def train(
     update = torch.compile(agent.update) if cfg.compile else agent.update
     total_episodes = 2 * cfg.episodes_per_phase
 
-    rewards = Rewards(cfg, obs_dim, device)  # before the random states are restored below
+    rewards = Rewards(cfg, obs_dim, act_dim, device)  # before the random states are restored below
 
     episode, env_steps, wall_offset = 0, 0, 0.0
     obs, _ = env.reset(seed=cfg.seed)

@@ -1,4 +1,9 @@
-"""The reward-module interface (URLB-style): an exploration method is a reward plugged into SAC."""
+"""The reward-module interface (URLB-style): an exploration method is a reward plugged into SAC.
+
+A module scores a batch with an intrinsic reward; during the exploration phase the same call also
+takes the module's own training step on that batch (sharing its forward pass). In the task phase
+the module is frozen and the agent maximises the extrinsic reward.
+"""
 
 from __future__ import annotations
 
@@ -10,14 +15,24 @@ from safex_cli.buffer import Batch
 
 
 class RewardModule(Protocol):
-    """Learns from the agent's batches and scores them with an intrinsic reward."""
+    """What Proto and L2E provide to the SAC update."""
 
-    def update(self, batch: Batch) -> None:
-        """One training step on the batch the agent is about to learn from."""
-
-    def reward(self, batch: Batch) -> torch.Tensor:
-        """Intrinsic reward of each transition of the batch, shape (B,)."""
+    def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
+        """Intrinsic reward of each transition, shape (B,); with ``learn`` also train on it."""
 
     def state_dict(self) -> dict: ...
 
     def load_state_dict(self, state: dict) -> None: ...
+
+
+def make_module(algo: str, obs_dim: int, act_dim: int, device: torch.device) -> RewardModule | None:
+    """The exploration module of an algorithm (None for plain SAC)."""
+    if algo == "proto":
+        from safex_cli.agents.proto import Proto
+
+        return Proto(obs_dim).to(device)
+    if algo == "l2e":
+        from safex_cli.agents.l2e import Disagreement
+
+        return Disagreement(obs_dim, act_dim).to(device)
+    return None

@@ -1,0 +1,124 @@
+"""Proto (Yarats, Fergus, Lazaric and Pinto, 2021, "Reinforcement Learning with Prototypical
+Representations"), on states, as URLB runs it.
+
+States are embedded by a linear predictor (128), projected (128-512-128) and scored against 512
+L2-normalised prototypes. The online network learns to predict, for each state, the Sinkhorn-Knopp
+codes that the EMA target network assigns to the next state (a swapped-prediction loss with
+temperature 0.1). Each batch also sends one candidate per prototype into a FIFO queue of 2048
+target embeddings; the intrinsic reward of a state is the distance from its target embedding to
+the 3rd nearest entry of the queue: a k-NN estimate of state-visitation entropy.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from safex_cli.buffer import Batch
+
+
+def sinkhorn_knopp(scores: torch.Tensor, iterations: int = 3) -> torch.Tensor:
+    """Soft assignment codes (B, K) from scores (B, K): rows sum to 1, columns equalised."""
+    q = torch.exp(scores - scores.max()).T  # (K, B)
+    q /= q.sum()
+    k, b = q.shape
+    for _ in range(iterations):
+        q *= (1.0 / k) / q.sum(dim=1, keepdim=True)
+        q *= (1.0 / b) / q.sum(dim=0, keepdim=True)
+    return (q / q.sum(dim=0, keepdim=True)).T
+
+
+class Proto(nn.Module):
+    def __init__(
+        self,
+        obs_dim: int,
+        pred_dim: int = 128,
+        proj_hidden: int = 512,
+        num_protos: int = 512,
+        queue_size: int = 2048,
+        topk: int = 3,
+        temperature: float = 0.1,
+        target_tau: float = 0.05,
+        lr: float = 1e-4,
+    ):
+        super().__init__()
+        self.predictor = nn.Linear(obs_dim, pred_dim)
+        self.projector = nn.Sequential(
+            nn.Linear(pred_dim, proj_hidden), nn.ReLU(), nn.Linear(proj_hidden, pred_dim)
+        )
+        self.predictor_target = copy.deepcopy(self.predictor).requires_grad_(False)
+        self.projector_target = copy.deepcopy(self.projector).requires_grad_(False)
+        self.protos = nn.Linear(pred_dim, num_protos, bias=False)
+        self.register_buffer("queue", torch.zeros(queue_size, pred_dim))
+        self.queue_ptr = 0
+        self.topk, self.temperature, self.target_tau, self.lr = topk, temperature, target_tau, lr
+        self._opt: torch.optim.Adam | None = None
+
+    def _optimiser(self) -> torch.optim.Adam:
+        if self._opt is None:
+            params = [
+                *self.predictor.parameters(),
+                *self.projector.parameters(),
+                *self.protos.parameters(),
+            ]
+            self._opt = torch.optim.Adam(params, lr=self.lr)
+        return self._opt
+
+    @torch.no_grad()
+    def _normalise_protos(self) -> None:
+        self.protos.weight.copy_(F.normalize(self.protos.weight, dim=1))
+
+    def _learn(self, batch: Batch) -> None:
+        self._normalise_protos()
+        with torch.enable_grad():
+            s = F.normalize(self.projector(self.predictor(batch.obs)), dim=1)
+            log_p = F.log_softmax(self.protos(s) / self.temperature, dim=1)
+            with torch.no_grad():
+                t = F.normalize(self.projector_target(self.predictor_target(batch.next_obs)), dim=1)
+                codes = sinkhorn_knopp(self.protos(t) / self.temperature)
+            loss = -(codes * log_p).sum(1).mean()
+            opt = self._optimiser()
+            opt.zero_grad(set_to_none=False)
+            loss.backward()
+        opt.step()
+        with torch.no_grad():
+            for target, online in (
+                (self.predictor_target, self.predictor),
+                (self.projector_target, self.projector),
+            ):
+                torch._foreach_lerp_(
+                    list(target.parameters()), list(online.parameters()), self.target_tau
+                )
+
+    @torch.no_grad()
+    def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
+        """Distance of each next state's target embedding to its k-th nearest queue entry; with
+        ``learn``, first a training step, then one candidate per prototype joins the queue."""
+        if learn:
+            self._learn(batch)
+        self._normalise_protos()
+        z = F.normalize(self.predictor_target(batch.next_obs), dim=1)
+        if learn:
+            prob = F.softmax(self.protos(z).T, dim=1)  # (K, B): each prototype picks a state
+            candidates = torch.multinomial(prob, 1).squeeze(1)
+            k = len(candidates)
+            ptr = self.queue_ptr
+            self.queue[ptr : ptr + k] = z[candidates]
+            self.queue_ptr = (ptr + k) % len(self.queue)
+        dist = torch.cdist(z, self.queue)
+        return dist.topk(self.topk, dim=1, largest=False).values[:, -1]
+
+    def state_dict(self, *args, **kwargs) -> dict:
+        state = {"nets": super().state_dict(), "queue_ptr": self.queue_ptr}
+        if self._opt is not None:
+            state["opt"] = self._opt.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict, strict: bool = True) -> None:
+        super().load_state_dict(state["nets"])
+        self.queue_ptr = int(state["queue_ptr"])
+        if "opt" in state:
+            self._optimiser().load_state_dict(state["opt"])

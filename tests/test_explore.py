@@ -1,0 +1,107 @@
+"""Proto and L2E: their pieces, their exploration signal, and runs that use them."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from safex_cli.agents.l2e import Disagreement
+from safex_cli.agents.proto import Proto, sinkhorn_knopp
+from safex_cli.buffer import Batch
+from tests.test_train import _wait_rows, rows
+
+
+def _batch(obs: torch.Tensor, act_dim: int = 2) -> Batch:
+    n = len(obs)
+    return Batch(
+        obs=obs,
+        action=torch.zeros(n, act_dim),
+        reward=torch.zeros(n),
+        next_obs=obs,
+        terminated=torch.zeros(n),
+        safety=torch.zeros(n),
+        labelled=torch.zeros(n),
+    )
+
+
+def test_sinkhorn_codes_row_and_column_sums():
+    torch.manual_seed(0)
+    b, k = 256, 64
+    scores = (torch.rand(b, k) * 2 - 1) / 0.1  # cosine similarities over the temperature
+    codes = sinkhorn_knopp(scores)  # URLB's 3 iterations
+    torch.testing.assert_close(codes.sum(1), torch.ones(b))  # each state: a distribution
+    cols = codes.sum(0)  # each prototype gets about b / k states ...
+    raw = torch.softmax(scores, dim=1).sum(0)
+    assert cols.std() < raw.std() / 2  # ... much more evenly than under a plain softmax
+    converged = sinkhorn_knopp(scores, iterations=200).sum(0)
+    torch.testing.assert_close(converged, torch.full((k,), b / k), rtol=0.05, atol=0.0)
+
+
+def test_proto_rewards_novel_states_more():
+    torch.manual_seed(0)
+    proto = Proto(obs_dim=6, num_protos=32, queue_size=128)
+    seen = torch.randn(256, 6) * 0.1
+    for _ in range(20):
+        proto.reward(_batch(seen), learn=True)
+    familiar = proto.reward(_batch(seen[:64]))
+    novel = proto.reward(_batch(torch.randn(64, 6) * 0.1 + 5.0))
+    assert novel.mean() > 2 * familiar.mean(), (novel.mean(), familiar.mean())
+
+
+def test_disagreement_is_larger_outside_the_trained_region():
+    torch.manual_seed(0)
+    model = Disagreement(obs_dim=4, act_dim=2, hidden=64, lr=1e-3)
+    inside = torch.rand(256, 4)
+    for _ in range(300):
+        model.reward(_batch(inside), learn=True)
+    seen = model.reward(_batch(torch.rand(128, 4)))
+    unseen = model.reward(_batch(torch.rand(128, 4) + 4.0))
+    assert unseen.mean() > 5 * seen.mean(), (unseen.mean(), seen.mean())
+
+
+def test_disagreement_models_learn_the_dynamics():
+    torch.manual_seed(1)
+    model = Disagreement(obs_dim=3, act_dim=2, hidden=64, lr=1e-3)
+    obs = torch.randn(256, 3)
+    batch = _batch(obs)
+    batch.next_obs = obs * 0.5 + 1.0
+    before = (model.models(torch.cat([obs, batch.action], -1))[0] - batch.next_obs).square().mean()
+    for _ in range(200):
+        model.reward(batch, learn=True)
+    after = (model.models(torch.cat([obs, batch.action], -1))[0] - batch.next_obs).square().mean()
+    assert after < before / 10
+
+
+@pytest.mark.parametrize("algo", ["proto", "l2e"])
+def test_smoke_run_has_intrinsic_returns_and_resumes(safex, tmp_path, algo):
+    args = [
+        "--algo",
+        algo,
+        "--task",
+        "hopper",
+        "--profile",
+        "smoke",
+        "--episodes-per-phase",
+        "8",
+        "--checkpoint-every",
+        "3",
+    ]
+    assert safex("train", *args, "--out", "ref").code == 0
+    log = rows(tmp_path / "ref")
+    assert all(float(r["intrinsic_return"]) > 0 for r in log)
+    run = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "safex_cli", "train", *args, "--out", str(run)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    _wait_rows(run, 7, proc)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert safex("train", *args, "--out", run, "--resume").code == 0
+    assert rows(run) == log
