@@ -25,6 +25,8 @@ PY = sys.executable
 VARIANTS = {
     "sac": ["--algo", "sac"],
     "sac+safety": ["--algo", "sac", "--safety", "--safety-model", "MODEL"],
+    "proto": ["--algo", "proto"],
+    "l2e": ["--algo", "l2e"],
 }
 
 

@@ -246,6 +246,92 @@ def pretrain_cmd(
     )
 
 
+def _print_grid(results: list[dict]) -> None:
+    table = Table("run", "status", "episodes", "reason")
+    for r in results:
+        table.add_row(r["out"], r["status"], str(r.get("episodes", "")), r.get("reason", ""))
+    out.print(table)
+    counts = {s: sum(r["status"] == s for r in results) for s in ("done", "skipped", "failed")}
+    out.print(", ".join(f"{v} {k}" for k, v in counts.items()))
+
+
+def _csv(value: str | None, cast=str) -> list | None:
+    return None if value is None else [cast(v.strip()) for v in value.split(",") if v.strip()]
+
+
+@app.command("grid")
+def grid_cmd(
+    tasks: str = typer.Option(None, help="Comma-separated tasks, e.g. hopper,walker2d."),
+    algos: str = typer.Option(None, help="Comma-separated algorithms [sac,proto,l2e]."),
+    seeds: str = typer.Option(None, help="Comma-separated seeds [0]."),
+    profile: str = typer.Option(None, help="paper, quick (default) or smoke."),
+    experiment: str = typer.Option(None, help="Results go to results/<experiment>/ [default]."),
+    episodes_per_phase: int = typer.Option(None, help="Override the profile's episodes."),
+    config: Path = typer.Option(None, help="A TOML file with these keys (flags win)."),
+    executor: str = typer.Option("local", help="local (a process pool) or ray."),
+    workers: int = typer.Option(None, help="Runs side by side [cores]."),
+    address: str = typer.Option(None, help="With --executor ray: an existing cluster's address."),
+) -> None:
+    """Run tasks x algorithms x {plain, +safety} x seeds; finished runs are skipped."""
+    from safex_cli.grid import load_spec, run_grid
+
+    spec = load_spec(
+        config,
+        tasks=_csv(tasks),
+        algos=_csv(algos),
+        seeds=_csv(seeds, int),
+        profile=profile,
+        experiment=experiment,
+        episodes_per_phase=episodes_per_phase,
+    )
+    results = run_grid(spec, executor, workers, address)
+    _print_grid(results)
+    if any(r["status"] == "failed" for r in results):
+        sys.exit(1)
+
+
+@app.command("report")
+def report_cmd(
+    results: Path = typer.Argument(..., help="A results folder, e.g. results/quick."),
+    out_dir: Path = typer.Option(None, "--out", help="Where to write [default: <results>/report]."),
+    compare_paper: bool = typer.Option(False, help="Put the paper's Table 1 beside ours."),
+    window: int = typer.Option(10, help="Smoothing window of the figures, in episodes."),
+) -> None:
+    """Table 1 (md, tex, csv), the exploration-length change, Figures 2-3, and report.md."""
+    from safex_cli.report.render import make_report
+
+    files = make_report(results, out_dir, compare_paper, window)
+    for note in files.pop("notes"):
+        Console(stderr=True).print(f"note: {note}", highlight=False)
+    for name, path in files.items():
+        out.print(f"{name:10s} {path}")
+
+
+@app.command("reproduce")
+def reproduce_cmd(
+    profile: str = typer.Option("quick", help="quick (one task, minutes) or paper (days)."),
+    executor: str = typer.Option("local", help="local or ray."),
+    workers: int = typer.Option(None, help="Runs side by side [cores]."),
+) -> None:
+    """The whole pipeline: demonstrations, pretraining, the grid, the report."""
+    from safex_cli.grid import GridSpec, run_grid
+    from safex_cli.report.render import make_report
+
+    tasks = {"paper": ["hopper", "walker2d", "humanoid", "idp"]}.get(profile, ["hopper"])
+    seeds = {"paper": [0, 1, 2, 3, 4], "quick": [0, 1]}.get(profile, [0])
+    if profile not in ("paper", "quick", "smoke"):
+        raise SafexError(f"Unknown profile '{profile}': use paper, quick or smoke.")
+    spec = GridSpec(tasks=tasks, seeds=seeds, profile=profile, experiment=profile)
+    results = run_grid(spec, executor, workers)
+    _print_grid(results)
+    files = make_report(Path(spec.results) / spec.experiment, compare_paper=True)
+    files.pop("notes")
+    out.print(
+        f"Table 1:  {files['table_md']}\nFigure 2: {files['figure2']}\n"
+        f"Figure 3: {files['figure3']}\nreport:   {files['report']}"
+    )
+
+
 def main() -> None:
     """Entry point: user errors become one sentence on stderr and exit status 2."""
     try:

@@ -1,0 +1,159 @@
+"""Metrics from episode logs (DESIGN.md): reads only ``config.json`` and ``episodes.csv``.
+
+Acc Reward = highest episode return in the task phase; Exp. Length = mean episode length in the
+exploration phase; Task Length = mean episode length in the task phase. Each is computed per run,
+then averaged over seeds with the standard deviation; intervals are 95% bootstrap over seeds.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+ROWS = [
+    ("sac", False, "SAC"),
+    ("sac", True, "SAC+Ours"),
+    ("proto", False, "Proto"),
+    ("proto", True, "Proto+Ours"),
+    ("l2e", False, "L2E"),
+    ("l2e", True, "L2E+Ours"),
+]
+LABELS = {(a, s): label for a, s, label in ROWS}
+METRICS = ("acc_reward", "exp_length", "task_length")
+
+
+@dataclass
+class Run:
+    path: Path
+    task: str
+    algo: str
+    safety: bool
+    seed: int
+    episodes_per_phase: int
+    log: pd.DataFrame
+    finished: bool
+
+
+def find_runs(root: Path) -> tuple[list[Run], list[str]]:
+    """Every run directory under ``root``; and a note for each one that cannot be used."""
+    runs, notes = [], []
+    for cfg_path in sorted(Path(root).rglob("config.json")):
+        run = cfg_path.parent
+        try:
+            cfg = json.loads(cfg_path.read_text())
+            log = pd.read_csv(run / "episodes.csv")
+        except (OSError, ValueError) as e:
+            notes.append(f"{run}: unreadable ({type(e).__name__})")
+            continue
+        finished = (run / "done").exists()
+        if not finished:
+            notes.append(
+                f"{run}: unfinished ({len(log)} of {2 * cfg['episodes_per_phase']} "
+                "episodes), left out"
+            )
+            continue
+        runs.append(
+            Run(
+                run,
+                cfg["task"],
+                cfg["algo"],
+                bool(cfg["safety"]),
+                int(cfg["seed"]),
+                int(cfg["episodes_per_phase"]),
+                log,
+                finished,
+            )
+        )
+    return runs, notes
+
+
+def run_metrics(log: pd.DataFrame) -> dict[str, float]:
+    explore, task = log[log.phase == "explore"], log[log.phase == "task"]
+    return {
+        "acc_reward": float(task["return"].max()) if len(task) else float("nan"),
+        "exp_length": float(explore["length"].mean()) if len(explore) else float("nan"),
+        "task_length": float(task["length"].mean()) if len(task) else float("nan"),
+    }
+
+
+def per_run_table(runs: list[Run]) -> pd.DataFrame:
+    return pd.DataFrame(
+        [
+            {
+                "task": r.task,
+                "algo": r.algo,
+                "safety": r.safety,
+                "seed": r.seed,
+                **run_metrics(r.log),
+            }
+            for r in runs
+        ]
+    )
+
+
+def summary_table(per_run: pd.DataFrame) -> pd.DataFrame:
+    """Mean, standard deviation (ddof=1; 0 for one seed) and seed count per task and row."""
+    rows = []
+    for (task, algo, safety), g in per_run.groupby(["task", "algo", "safety"]):
+        row = {
+            "task": task,
+            "row": LABELS.get((algo, safety), f"{algo}{'+safety' * safety}"),
+            "algo": algo,
+            "safety": safety,
+            "seeds": len(g),
+        }
+        for m in METRICS:
+            row[f"{m}_mean"] = float(g[m].mean())
+            row[f"{m}_std"] = float(g[m].std(ddof=1)) if len(g) > 1 else 0.0
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def bootstrap_mean_ci(
+    samples: np.ndarray, n_boot: int = 2000, seed: int = 0, axis: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """95% percentile bootstrap interval of the mean over ``axis`` (the seeds)."""
+    samples = np.asarray(samples, dtype=float)
+    n = samples.shape[axis]
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, n, size=(n_boot, n))
+    means = np.take(samples, idx, axis=axis).mean(axis=axis + 1)
+    return np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
+
+
+def exploration_gain(per_run: pd.DataFrame, n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """Per algorithm: % change of mean exploration length with the enhancement, averaged over
+    the tasks that have both variants, with a 95% bootstrap interval over seeds."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for algo in per_run.algo.unique():
+        pairs = []
+        for task in sorted(per_run.task.unique()):
+            g = per_run[(per_run.algo == algo) & (per_run.task == task)]
+            plain = g[~g.safety].exp_length.to_numpy()
+            safe = g[g.safety].exp_length.to_numpy()
+            if len(plain) and len(safe):
+                pairs.append((plain, safe))
+        if not pairs:
+            continue
+        point = np.mean([100 * (s.mean() / p.mean() - 1) for p, s in pairs])
+        boots = np.zeros(n_boot)
+        for p, s in pairs:
+            pb = p[rng.integers(0, len(p), (n_boot, len(p)))].mean(1)
+            sb = s[rng.integers(0, len(s), (n_boot, len(s)))].mean(1)
+            boots += 100 * (sb / pb - 1)
+        boots /= len(pairs)
+        out.append(
+            {
+                "algo": algo,
+                "gain_pct": float(point),
+                "ci_low": float(np.percentile(boots, 2.5)),
+                "ci_high": float(np.percentile(boots, 97.5)),
+                "tasks": len(pairs),
+            }
+        )
+    return pd.DataFrame(out)

@@ -1,0 +1,242 @@
+"""Table 1 (Markdown, LaTeX, CSV), Figures 2-3 (PNG, PDF) and report.md from a results folder."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from safex_cli.errors import SafexError
+from safex_cli.report.metrics import (
+    LABELS,
+    ROWS,
+    Run,
+    bootstrap_mean_ci,
+    exploration_gain,
+    find_runs,
+    per_run_table,
+    summary_table,
+)
+from safex_cli.report.paper import PAPER_EXP_LENGTH_GAIN, PAPER_TABLE1
+
+COLUMNS = [
+    ("acc_reward", "Acc Reward"),
+    ("exp_length", "Exp. Length"),
+    ("task_length", "Task Length"),
+]
+TASK_ORDER = ["hopper", "humanoid", "idp", "walker2d"]
+
+
+def _write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _cell(row: pd.Series, metric: str) -> str:
+    return f"{row[f'{metric}_mean']:.0f} ± {row[f'{metric}_std']:.0f}"
+
+
+def _tasks(summary: pd.DataFrame) -> list[str]:
+    present = list(summary.task.unique())
+    return [t for t in TASK_ORDER if t in present] + sorted(set(present) - set(TASK_ORDER))
+
+
+def table_markdown(summary: pd.DataFrame, compare_paper: bool = False) -> str:
+    lines = []
+    for task in _tasks(summary):
+        t = summary[summary.task == task]
+        head = ["", *[name for _, name in COLUMNS], "seeds"]
+        if compare_paper and task in PAPER_TABLE1:
+            head += [f"paper {name}" for _, name in COLUMNS]
+        lines += [f"**{task}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for algo, safety, label in ROWS:
+            r = t[(t.algo == algo) & (t.safety == safety)]
+            if r.empty:
+                cells = ["—"] * len(COLUMNS) + ["0"]
+            else:
+                r = r.iloc[0]
+                cells = [_cell(r, m) for m, _ in COLUMNS] + [str(int(r.seeds))]
+            if compare_paper and task in PAPER_TABLE1:
+                cells += [f"{v:.0f}" for v in PAPER_TABLE1[task][label]]
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def table_latex(summary: pd.DataFrame) -> str:
+    tasks = _tasks(summary)
+    cols = "l" + "rrr" * len(tasks)
+    out = [r"\begin{tabular}{" + cols + "}", r"\toprule"]
+    out.append(" & " + " & ".join(rf"\multicolumn{{3}}{{c}}{{{t}}}" for t in tasks) + r" \\")
+    out.append(" & " + " & ".join(n for _ in tasks for _, n in COLUMNS) + r" \\")
+    out.append(r"\midrule")
+    for algo, safety, label in ROWS:
+        cells = []
+        for task in tasks:
+            r = summary[
+                (summary.task == task) & (summary.algo == algo) & (summary.safety == safety)
+            ]
+            for m, _ in COLUMNS:
+                cells.append(
+                    "--"
+                    if r.empty
+                    else f"${r.iloc[0][f'{m}_mean']:.0f} \\pm {r.iloc[0][f'{m}_std']:.0f}$"
+                )
+        out.append(label + " & " + " & ".join(cells) + r" \\")
+    out += [r"\bottomrule", r"\end{tabular}", ""]
+    return "\n".join(out)
+
+
+def curves(runs: list[Run], column: str, window: int) -> dict:
+    """{task: {(algo, safety): (episodes, mean, lo, hi, n_seeds, switch)}} smoothed per seed."""
+    out: dict = {}
+    groups: dict = {}
+    for r in runs:
+        groups.setdefault((r.task, r.algo, r.safety), []).append(r)
+    for (task, algo, safety), rs in groups.items():
+        n = min(len(r.log) for r in rs)
+        if n == 0:
+            continue
+        data = np.stack([r.log[column].to_numpy(dtype=float)[:n] for r in rs])
+        smooth = pd.DataFrame(data.T).rolling(window, min_periods=1).mean().to_numpy().T
+        lo, hi = bootstrap_mean_ci(smooth)
+        out.setdefault(task, {})[(algo, safety)] = (
+            np.arange(n),
+            smooth.mean(0),
+            lo,
+            hi,
+            len(rs),
+            rs[0].episodes_per_phase,
+        )
+    return out
+
+
+def figure(
+    runs: list[Run], column: str, ylabel: str, title: str, path: Path, window: int
+) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = curves(runs, column, window)
+    tasks = [t for t in TASK_ORDER if t in data] + sorted(set(data) - set(TASK_ORDER))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.8), squeeze=False)
+    colors = {"sac": "C0", "proto": "C1", "l2e": "C2"}
+    for ax, task in zip(axes[0], tasks, strict=True):
+        switch = None
+        for (algo, safety), (x, mean, lo, hi, n, phase_len) in sorted(data[task].items()):
+            switch = phase_len
+            style = "-" if safety else "--"
+            label = f"{LABELS.get((algo, safety), algo)} (n={n})"
+            ax.plot(x, mean, style, color=colors.get(algo, "C3"), label=label, lw=1.4)
+            ax.fill_between(x, lo, hi, color=colors.get(algo, "C3"), alpha=0.15, lw=0)
+        if switch is not None:
+            ax.axvline(switch, color="k", lw=0.8, ls=":")
+            ax.text(switch, ax.get_ylim()[1], " task phase", va="top", fontsize=8)
+        ax.set(title=task, xlabel="episode", ylabel=ylabel)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{title} (mean over seeds, smoothed over {window} episodes, 95% bootstrap)")
+    fig.tight_layout()
+    written = []
+    for ext in ("png", "pdf"):
+        target = path.with_suffix(f".{ext}")
+        tmp = target.with_name(target.stem + f".tmp.{ext}")
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, target)
+        written.append(target)
+    plt.close(fig)
+    return written
+
+
+def make_report(
+    results: Path, out: Path | None = None, compare_paper: bool = False, window: int = 10
+) -> dict[str, Path]:
+    """Render everything for the runs under ``results``; returns the files written."""
+    results = Path(results)
+    if not results.is_dir():
+        raise SafexError(f"{results} is not a folder of runs.")
+    runs, notes = find_runs(results)
+    if not runs:
+        raise SafexError(f"{results} holds no finished run (config.json, episodes.csv, done).")
+    out = Path(out) if out is not None else results / "report"
+    out.mkdir(parents=True, exist_ok=True)
+    per_run = per_run_table(runs)
+    summary = summary_table(per_run)
+    gain = exploration_gain(per_run)
+    for task in _tasks(summary):
+        for algo, safety, label in ROWS:
+            if summary[
+                (summary.task == task) & (summary.algo == algo) & (summary.safety == safety)
+            ].empty:
+                notes.append(f"{task}: no finished run of {label}")
+    files = {
+        "table_md": out / "table1.md",
+        "table_tex": out / "table1.tex",
+        "table_csv": out / "table1.csv",
+        "runs_csv": out / "runs.csv",
+        "gain_csv": out / "exploration_gain.csv",
+        "report": out / "report.md",
+    }
+    md = table_markdown(summary, compare_paper)
+    _write(files["table_md"], md)
+    _write(files["table_tex"], table_latex(summary))
+    _write(files["table_csv"], summary.to_csv(index=False))
+    _write(files["runs_csv"], per_run.to_csv(index=False))
+    _write(files["gain_csv"], gain.to_csv(index=False))
+    fig2 = figure(
+        runs,
+        "return",
+        "accumulated reward",
+        "Figure 2: accumulated reward per episode",
+        out / "figure2",
+        window,
+    )
+    fig3 = figure(
+        runs,
+        "length",
+        "episode length",
+        "Figure 3: episode length per episode",
+        out / "figure3",
+        window,
+    )
+    files.update(figure2=fig2[0], figure3=fig3[0])
+    gain_lines = [
+        "| algorithm | change in Exp. Length | 95% CI | tasks | paper |",
+        "|---|---|---|---|---|",
+    ]
+    for _, g in gain.iterrows():
+        paper = PAPER_EXP_LENGTH_GAIN.get(g.algo)
+        gain_lines.append(
+            f"| {g.algo} | {g.gain_pct:+.1f}% | [{g.ci_low:+.1f}%, {g.ci_high:+.1f}%]"
+            f" | {int(g.tasks)} | {'' if paper is None else f'+{paper:.0f}%'} |"
+        )
+    report = [
+        f"# safex report: {results}",
+        "",
+        "Metrics (DESIGN.md): Acc Reward = highest task-phase episode return; Exp. Length ="
+        " mean exploration-phase episode length; Task Length = mean task-phase episode "
+        "length; mean ± standard deviation over seeds.",
+        "",
+        "## Table 1",
+        "",
+        md,
+        "## What the safety enhancement does to exploration length",
+        "",
+        *gain_lines,
+        "",
+        "## Figures",
+        "",
+        "![Figure 2](figure2.png)",
+        "",
+        "![Figure 3](figure3.png)",
+        "",
+    ]
+    if notes:
+        report += ["## Runs left out", "", *[f"- {n}" for n in notes], ""]
+    _write(files["report"], "\n".join(report))
+    files["notes"] = notes  # type: ignore[assignment]
+    return files
