@@ -19,8 +19,7 @@ install: .venv/.installed
 	touch $@
 
 demo: install
-	$(SAFEX) record-demos hopper --episodes 100 --force
-	$(SAFEX) demos show data/demos/hopper.h5
+	$(SAFEX) reproduce --profile quick
 
 lint: install
 	.venv/bin/ruff check .

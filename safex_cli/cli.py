@@ -247,12 +247,11 @@ def pretrain_cmd(
 
 
 def _print_grid(results: list[dict]) -> None:
-    table = Table("run", "status", "episodes", "reason")
     for r in results:
-        table.add_row(r["out"], r["status"], str(r.get("episodes", "")), r.get("reason", ""))
-    out.print(table)
+        reason = f": {r['reason']}" if r.get("reason") else ""
+        print(f"{r['status']:9s} {r['out']} ({r.get('episodes', 0)} episodes){reason}")
     counts = {s: sum(r["status"] == s for r in results) for s in ("done", "skipped", "failed")}
-    out.print(", ".join(f"{v} {k}" for k, v in counts.items()))
+    print(", ".join(f"{v} {k}" for k, v in counts.items()))
 
 
 def _csv(value: str | None, cast=str) -> list | None:

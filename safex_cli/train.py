@@ -64,8 +64,8 @@ PROFILES: dict[str, dict[str, Any]] = {
         "val_every": 100,
     },
     "quick": {
-        "episodes_per_phase": 40,
-        "warmup_steps": 1000,
+        "episodes_per_phase": 50,
+        "warmup_steps": 300,
         "buffer_size": 100_000,
         "batch_size": 256,
         "checkpoint_every": 20,
@@ -427,7 +427,7 @@ def train(
             buffer,
         )
 
-    finished = False
+    finished = episode >= total_episodes  # killed after its last checkpoint, before `done`
     try:
         with StopRequest() as stop, progress_bar(progress) as bar:
             job = bar.add_task(

@@ -124,7 +124,7 @@ def figure(
 
     data = curves(runs, column, window)
     tasks = [t for t in TASK_ORDER if t in data] + sorted(set(data) - set(TASK_ORDER))
-    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.8), squeeze=False)
+    fig, axes = plt.subplots(1, len(tasks), figsize=(max(6.5, 5 * len(tasks)), 4.2), squeeze=False)
     colors = {"sac": "C0", "proto": "C1", "l2e": "C2"}
     for ax, task in zip(axes[0], tasks, strict=True):
         switch = None
@@ -139,7 +139,11 @@ def figure(
             ax.text(switch, ax.get_ylim()[1], " task phase", va="top", fontsize=8)
         ax.set(title=task, xlabel="episode", ylabel=ylabel)
         ax.legend(fontsize=7)
-    fig.suptitle(f"{title} (mean over seeds, smoothed over {window} episodes, 95% bootstrap)")
+    fig.suptitle(
+        f"{title}\nmean over seeds, smoothed over {window} episodes, "
+        "shaded: 95% bootstrap interval",
+        fontsize=10,
+    )
     fig.tight_layout()
     written = []
     for ext in ("png", "pdf"):

@@ -1,0 +1,184 @@
+"""Report on hand-made logs with known numbers; grids through the local pool and a real Ray."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from safex_cli.grid import GridSpec, run_grid
+from safex_cli.report.metrics import exploration_gain, find_runs, per_run_table
+from safex_cli.report.render import make_report
+from tests.conftest import one_sentence_error
+
+
+def _fake_run(
+    root: Path,
+    algo: str,
+    safety: bool,
+    seed: int,
+    explore: list[int],
+    task_lengths: list[int],
+    task_returns: list[float],
+    done: bool = True,
+) -> None:
+    run = root / "hopper" / (algo + ("+safety" if safety else "")) / f"seed-{seed}"
+    run.mkdir(parents=True)
+    e = len(explore)
+    (run / "config.json").write_text(
+        json.dumps(
+            {
+                "task": "hopper",
+                "env_id": "Hopper-v5",
+                "algo": algo,
+                "safety": safety,
+                "seed": seed,
+                "episodes_per_phase": e,
+            }
+        )
+    )
+    rows = []
+    for k, length in enumerate(explore + task_lengths):
+        phase = "explore" if k < e else "task"
+        ret = task_returns[k - e] if phase == "task" else 1.0
+        rows.append([k, phase, length, ret, 0.0, 1, 0, 0.0, 0, 0.0])
+    pd.DataFrame(
+        rows,
+        columns=[
+            "episode",
+            "phase",
+            "length",
+            "return",
+            "intrinsic_return",
+            "terminated",
+            "truncated",
+            "alpha",
+            "env_steps",
+            "wall_s",
+        ],
+    ).to_csv(run / "episodes.csv", index=False)
+    if done:
+        (run / "done").touch()
+
+
+@pytest.fixture
+def fake_results(tmp_path) -> Path:
+    root = tmp_path / "exp"
+    _fake_run(root, "sac", False, 0, [10, 20], [30, 50], [100.0, 300.0])
+    _fake_run(root, "sac", False, 1, [30, 40], [70, 90], [200.0, 150.0])
+    _fake_run(root, "sac", True, 0, [20, 40], [60, 60], [400.0, 50.0])
+    _fake_run(root, "sac", True, 1, [40, 60], [80, 80], [10.0, 20.0])
+    _fake_run(root, "proto", False, 0, [5, 5], [5, 5], [1.0, 2.0], done=False)
+    return root
+
+
+def test_table_numbers_from_known_logs(fake_results):
+    files = make_report(fake_results)
+    table = pd.read_csv(files["table_csv"])
+    sac = table[(table.algo == "sac") & (~table.safety)].iloc[0]
+    # Acc Reward: max task return per seed = 300, 200 -> mean 250, std 70.71
+    assert sac.acc_reward_mean == 250.0 and sac.acc_reward_std == pytest.approx(70.7107, 1e-4)
+    # Exp. Length: 15 and 35 -> 25; Task Length: 40 and 80 -> 60
+    assert sac.exp_length_mean == 25.0 and sac.task_length_mean == 60.0
+    assert sac.seeds == 2
+    safe = table[(table.algo == "sac") & (table.safety)].iloc[0]
+    assert safe.exp_length_mean == 40.0 and safe.acc_reward_mean == 210.0  # (400 + 20) / 2
+    md = files["table_md"].read_text()
+    assert "| SAC | 250 ± 71 | 25 ± 14 | 60 ± 28 | 2 |" in md
+    assert r"$250 \pm 71$" in files["table_tex"].read_text()
+    # the unfinished Proto run is named, not counted
+    assert any("proto/seed-0: unfinished" in n for n in files["notes"])
+    assert "unfinished" in files["report"].read_text()
+
+
+def test_exploration_gain_and_interval(fake_results):
+    runs, _ = find_runs(fake_results)
+    gain = exploration_gain(per_run_table(runs)).set_index("algo")
+    assert gain.loc["sac", "gain_pct"] == pytest.approx(60.0)  # 40 / 25 - 1
+    assert gain.loc["sac", "ci_low"] <= 60.0 <= gain.loc["sac", "ci_high"]
+    assert gain.loc["sac", "ci_low"] < gain.loc["sac", "ci_high"]
+
+
+def test_figures_are_real_images_and_compare_paper(fake_results, tmp_path):
+    files = make_report(fake_results, tmp_path / "out", compare_paper=True)
+    for name in ("figure2", "figure3"):
+        png = files[name].read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+        assert files[name].with_suffix(".pdf").read_bytes()[:5] == b"%PDF-"
+    assert (
+        "| SAC | 250 ± 71 | 25 ± 14 | 60 ± 28 | 2 | 3659 | 241 | 486 |"
+        in files["table_md"].read_text()
+    )
+
+
+def test_report_bad_input(safex, tmp_path):
+    one_sentence_error(safex("report", tmp_path / "none"), "not a folder")
+    (tmp_path / "empty").mkdir()
+    one_sentence_error(safex("report", tmp_path / "empty"), "no finished run")
+
+
+SPEC = {"tasks": ["hopper"], "algos": ["sac"], "seeds": [0], "profile": "smoke"}
+
+
+def _metrics(root: Path) -> pd.DataFrame:
+    runs, _ = find_runs(root)
+    return per_run_table(runs).sort_values(["algo", "safety", "seed"]).reset_index(drop=True)
+
+
+def test_grid_local_then_ray_give_identical_metrics(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    local = run_grid(GridSpec(**SPEC, experiment="local"), workers=2, progress=False)
+    assert [r["status"] for r in local] == ["done", "done"]
+    ray_results = run_grid(
+        GridSpec(**SPEC, experiment="ray"), executor="ray", workers=2, progress=False
+    )
+    assert [r["status"] for r in ray_results] == ["done", "done"]
+    pd.testing.assert_frame_equal(_metrics(Path("results/local")), _metrics(Path("results/ray")))
+
+
+def test_grid_resumes_skips_and_reports_failures(safex, tmp_path, monkeypatch):
+    r = safex(
+        "grid",
+        "--tasks",
+        "hopper",
+        "--algos",
+        "sac,l2e",
+        "--profile",
+        "smoke",
+        "--experiment",
+        "g",
+        "--workers",
+        "1",
+    )
+    assert r.code == 0, r.err
+    runs = Path("results/g/hopper")
+    finished_log = (runs / "sac/seed-0/episodes.csv").read_text()
+    # an interrupted run (no done) resumes; a damaged unfinished run fails; the rest are skipped
+    (runs / "sac+safety/seed-0/done").unlink()
+    (runs / "l2e/seed-0/done").unlink()
+    (runs / "l2e/seed-0/checkpoint.pt").write_bytes(b"broken")
+    r = safex(
+        "grid",
+        "--tasks",
+        "hopper",
+        "--algos",
+        "sac,l2e",
+        "--profile",
+        "smoke",
+        "--experiment",
+        "g",
+        "--workers",
+        "1",
+    )
+    assert r.code == 1
+    status = {
+        line.split()[1]: line.split()[0] for line in r.out.splitlines() if "results/g" in line
+    }
+    assert status["results/g/hopper/sac+safety/seed-0"] == "done"
+    assert status["results/g/hopper/sac/seed-0"] == "skipped"
+    assert status["results/g/hopper/l2e/seed-0"] == "failed"
+    assert "damaged" in r.out and "1 failed" in r.out
+    assert (runs / "sac/seed-0/episodes.csv").read_text() == finished_log
+    assert (runs / "l2e+safety/seed-0/done").exists()
