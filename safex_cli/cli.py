@@ -38,7 +38,7 @@ def record_demos_cmd(
     ),
     seed: int = typer.Option(0, help="Seed of the environment and the policy."),
     out_file: Path = typer.Option(
-        None, "--out", help="Output file [default: data/demos/<task>.h5]."
+        None, "--out", help="Output file (default: data/demos/<task>.h5)."
     ),
     force: bool = FORCE,
 ) -> None:
@@ -55,10 +55,10 @@ def import_demos_cmd(
         ..., help="A Minari dataset id or folder, or a D4RL-layout HDF5 file."
     ),
     task: str = typer.Option(
-        None, help="Task the demonstrations are for [default: the dataset's]."
+        None, help="Task the demonstrations are for (default: the dataset's)."
     ),
     out_file: Path = typer.Option(
-        None, "--out", help="Output file [default: data/demos/<task>.h5]."
+        None, "--out", help="Output file (default: data/demos/<task>.h5)."
     ),
     force: bool = FORCE,
 ) -> None:
@@ -167,25 +167,25 @@ def train_cmd(
     safety_model: str = typer.Option(None, help="With --safety: a model from 'safex pretrain'."),
     profile: str = typer.Option(None, help="paper (default), quick or smoke: sets the budgets."),
     episodes_per_phase: int = typer.Option(
-        None, help="Episodes of each phase (exploration, then task) [paper: 2500]."
+        None, help="Episodes of each phase (exploration, then task) (paper: 2500)."
     ),
-    warmup_steps: int = typer.Option(None, help="Uniform-random steps before learning [5000]."),
-    batch_size: int = typer.Option(None, help="Minibatch size [256]."),
-    buffer_size: int = typer.Option(None, help="Replay buffer capacity [1e6]."),
-    checkpoint_every: int = typer.Option(None, help="Checkpoint every K episodes [100]."),
+    warmup_steps: int = typer.Option(None, help="Uniform-random steps before learning (5000)."),
+    batch_size: int = typer.Option(None, help="Minibatch size (256)."),
+    buffer_size: int = typer.Option(None, help="Replay buffer capacity (1e6)."),
+    checkpoint_every: int = typer.Option(None, help="Checkpoint every K episodes (100)."),
     max_env_steps: int = typer.Option(None, help="Stop after this many environment steps."),
     out_dir: Path = typer.Option(
-        None, "--out", help="Run directory [default: results/<experiment>/<task>/<algo>/seed-<n>]."
+        None, "--out", help="Run directory (default: results/<experiment>/<task>/<algo>/seed-<n>)."
     ),
     experiment: str = typer.Option("default", help="Experiment name of the default run directory."),
     resume: bool = typer.Option(False, help="Continue the interrupted run in the run directory."),
     force: bool = typer.Option(False, help="Replace a finished or unfinished run."),
-    threads: int = typer.Option(None, help="Torch threads [2]."),
+    threads: int = typer.Option(None, help="Torch threads (2)."),
     device: str = typer.Option(None, help="cpu (default) or cuda."),
     compile_update: bool = typer.Option(
         None,
         "--compile/--no-compile",
-        help="torch.compile the SAC update (~40 s once, faster after) [on for the paper profile].",
+        help="torch.compile the SAC update (~40 s once, faster after) (on for the paper profile).",
     ),
 ) -> None:
     """Train an agent with the two-phase protocol (exploration, then task)."""
@@ -231,7 +231,7 @@ def pretrain_cmd(
     out_file: Path = typer.Option(
         None,
         "--out",
-        help="Model file [default: data/models/<demo file>/safety.pt]; "
+        help="Model file (default: data/models/<demo file>/safety.pt); "
         "pretrain.csv and pretrain.png are written beside it.",
     ),
 ) -> None:
@@ -261,14 +261,14 @@ def _csv(value: str | None, cast=str) -> list | None:
 @app.command("grid")
 def grid_cmd(
     tasks: str = typer.Option(None, help="Comma-separated tasks, e.g. hopper,walker2d."),
-    algos: str = typer.Option(None, help="Comma-separated algorithms [sac,proto,l2e]."),
-    seeds: str = typer.Option(None, help="Comma-separated seeds [0]."),
+    algos: str = typer.Option(None, help="Comma-separated algorithms (sac,proto,l2e)."),
+    seeds: str = typer.Option(None, help="Comma-separated seeds (0)."),
     profile: str = typer.Option(None, help="paper, quick (default) or smoke."),
-    experiment: str = typer.Option(None, help="Results go to results/<experiment>/ [default]."),
+    experiment: str = typer.Option(None, help="Results go to results/<experiment>/ (default: quick)."),
     episodes_per_phase: int = typer.Option(None, help="Override the profile's episodes."),
     config: Path = typer.Option(None, help="A TOML file with these keys (flags win)."),
     executor: str = typer.Option("local", help="local (a process pool) or ray."),
-    workers: int = typer.Option(None, help="Runs side by side [cores]."),
+    workers: int = typer.Option(None, help="Runs side by side (cores)."),
     address: str = typer.Option(None, help="With --executor ray: an existing cluster's address."),
 ) -> None:
     """Run tasks x algorithms x {plain, +safety} x seeds; finished runs are skipped."""
@@ -292,7 +292,7 @@ def grid_cmd(
 @app.command("report")
 def report_cmd(
     results: Path = typer.Argument(..., help="A results folder, e.g. results/quick."),
-    out_dir: Path = typer.Option(None, "--out", help="Where to write [default: <results>/report]."),
+    out_dir: Path = typer.Option(None, "--out", help="Where to write (default: <results>/report)."),
     compare_paper: bool = typer.Option(False, help="Put the paper's Table 1 beside ours."),
     window: int = typer.Option(10, help="Smoothing window of the figures, in episodes."),
 ) -> None:
@@ -310,7 +310,7 @@ def report_cmd(
 def reproduce_cmd(
     profile: str = typer.Option("quick", help="quick (one task, minutes) or paper (days)."),
     executor: str = typer.Option("local", help="local or ray."),
-    workers: int = typer.Option(None, help="Runs side by side [cores]."),
+    workers: int = typer.Option(None, help="Runs side by side (cores)."),
 ) -> None:
     """The whole pipeline: demonstrations, pretraining, the grid, the report."""
     from safex_cli.grid import GridSpec, run_grid

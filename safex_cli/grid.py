@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -229,7 +229,3 @@ def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bo
         if started_here:
             ray.shutdown()
     return sorted(results, key=lambda r: r["out"])
-
-
-def spec_dict(spec: GridSpec) -> dict[str, Any]:
-    return asdict(spec)

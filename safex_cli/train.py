@@ -64,7 +64,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "val_every": 100,
     },
     "quick": {
-        "episodes_per_phase": 50,
+        "episodes_per_phase": 40,
         "warmup_steps": 300,
         "buffer_size": 100_000,
         "batch_size": 256,

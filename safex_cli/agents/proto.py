@@ -102,14 +102,18 @@ class Proto(nn.Module):
         self._normalise_protos()
         z = F.normalize(self.predictor_target(batch.next_obs), dim=1)
         if learn:
-            prob = F.softmax(self.protos(z).T, dim=1)  # (K, B): each prototype picks a state
-            candidates = torch.multinomial(prob, 1).squeeze(1)
+            # each prototype picks a state with probability softmax over the batch: sampled by
+            # inverting the CDF (one uniform per prototype, not one random number per entry)
+            cdf = F.softmax(self.protos(z).T, dim=1).cumsum_(1)  # (K, B)
+            u = torch.rand(len(cdf), 1, device=cdf.device) * cdf[:, -1:]
+            candidates = torch.searchsorted(cdf, u).squeeze(1).clamp_(max=len(z) - 1)
             k = len(candidates)
             ptr = self.queue_ptr
             self.queue[ptr : ptr + k] = z[candidates]
             self.queue_ptr = (ptr + k) % len(self.queue)
         dist = torch.cdist(z, self.queue)
-        return dist.topk(self.topk, dim=1, largest=False).values[:, -1]
+        nearest = dist.topk(self.topk, dim=1, largest=False, sorted=False).values
+        return nearest.amax(1)  # the k-th nearest
 
     def state_dict(self, *args, **kwargs) -> dict:
         state = {"nets": super().state_dict(), "queue_ptr": self.queue_ptr}
