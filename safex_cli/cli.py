@@ -264,7 +264,9 @@ def grid_cmd(
     algos: str = typer.Option(None, help="Comma-separated algorithms (sac,proto,l2e)."),
     seeds: str = typer.Option(None, help="Comma-separated seeds (0)."),
     profile: str = typer.Option(None, help="paper, quick (default) or smoke."),
-    experiment: str = typer.Option(None, help="Results go to results/<experiment>/ (default: quick)."),
+    experiment: str = typer.Option(
+        None, help="Results go to results/<experiment>/ (default: default)."
+    ),
     episodes_per_phase: int = typer.Option(None, help="Override the profile's episodes."),
     config: Path = typer.Option(None, help="A TOML file with these keys (flags win)."),
     executor: str = typer.Option("local", help="local (a process pool) or ray."),
