@@ -138,6 +138,7 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=1000)
     ap.add_argument("--json", type=Path, help="also write the figures here")
     ap.add_argument("--no-memory", action="store_true", help="skip the Humanoid memory check")
+    ap.add_argument("--only", help="comma-separated variants, e.g. sac,sac+safety")
     args = ap.parse_args()
     t = time.time()
     sb3 = sb3_steps_per_second(args.steps, args.warmup)
@@ -146,6 +147,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         model = safety_model(Path(tmp))
         for name, extra in VARIANTS.items():
+            if args.only and name not in args.only.split(","):
+                continue
             extra = [model if x == "MODEL" else x for x in extra]
             sps = safex_steps_per_second(args.steps, args.warmup, extra)
             figures[name] = sps

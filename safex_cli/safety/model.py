@@ -53,19 +53,24 @@ class SafetyLearner:
 
     @torch.no_grad()
     def step(
-        self, obs: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """One step on (weighted) mean squared error; returns (predictions before it, loss)."""
+        self,
+        obs: torch.Tensor,
+        target: torch.Tensor,
+        weight: torch.Tensor | None = None,
+        with_loss: bool = False,
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """One step on the (weighted) mean squared error; returns the predictions made before
+        it and, if asked, the loss (learning alongside the agent does not need it)."""
         out, inputs = self.model.mlp(self.model.normalise(obs))
         pred = out[0, :, 0]
         err = pred - target
         if weight is None:
-            denom = torch.tensor(float(len(obs)))
             grad = err * (2.0 / len(obs))
+            loss = err.square().mean() if with_loss else None
         else:
             denom = weight.sum().clamp_min(1.0)
-            grad = err * weight * 2.0 / denom
-        loss = (err.square() * (weight if weight is not None else 1.0)).sum() / denom
+            grad = (err * weight).mul_(2.0).div_(denom)
+            loss = (err.square() * weight).sum() / denom if with_loss else None
         self.model.mlp.backward(grad.view(1, -1, 1), inputs)
         self.opt.step()
         return pred, loss
@@ -175,7 +180,7 @@ def pretrain(
             total = torch.zeros(())
             for i in range(0, len(xt), batch_size):
                 idx = perm[i : i + batch_size]
-                _, loss = learner.step(xt[idx], yt[idx])
+                _, loss = learner.step(xt[idx], yt[idx], with_loss=True)
                 total += loss * len(idx)
             train_loss = float(total) / len(xt)
             val_loss = None
