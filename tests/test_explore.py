@@ -2,18 +2,13 @@
 
 from __future__ import annotations
 
-import os
-import signal
-import subprocess
-import sys
-
 import pytest
 import torch
 
 from safex_cli.agents.l2e import Disagreement
 from safex_cli.agents.proto import Proto, sinkhorn_knopp
 from safex_cli.buffer import Batch
-from tests.test_train import _wait_rows, rows
+from tests.test_train import kill_and_resume, rows
 
 
 def _batch(obs: torch.Tensor, act_dim: int = 2) -> Batch:
@@ -94,14 +89,4 @@ def test_smoke_run_has_intrinsic_returns_and_resumes(safex, tmp_path, algo):
     assert safex("train", *args, "--out", "ref").code == 0
     log = rows(tmp_path / "ref")
     assert all(float(r["intrinsic_return"]) > 0 for r in log)
-    run = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "safex_cli", "train", *args, "--out", str(run)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    _wait_rows(run, 7, proc)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert safex("train", *args, "--out", run, "--resume").code == 0
-    assert rows(run) == log
+    assert kill_and_resume(safex, args, tmp_path / "killed") == log

@@ -138,20 +138,23 @@ def test_grid_local_then_ray_give_identical_metrics(tmp_path, monkeypatch):
     pd.testing.assert_frame_equal(_metrics(Path("results/local")), _metrics(Path("results/ray")))
 
 
+GRID = [
+    "grid",
+    "--tasks",
+    "hopper",
+    "--algos",
+    "sac,l2e",
+    "--profile",
+    "smoke",
+    "--experiment",
+    "g",
+    "--workers",
+    "1",
+]
+
+
 def test_grid_resumes_skips_and_reports_failures(safex, tmp_path, monkeypatch):
-    r = safex(
-        "grid",
-        "--tasks",
-        "hopper",
-        "--algos",
-        "sac,l2e",
-        "--profile",
-        "smoke",
-        "--experiment",
-        "g",
-        "--workers",
-        "1",
-    )
+    r = safex(*GRID)
     assert r.code == 0, r.err
     runs = Path("results/g/hopper")
     finished_log = (runs / "sac/seed-0/episodes.csv").read_text()
@@ -159,19 +162,7 @@ def test_grid_resumes_skips_and_reports_failures(safex, tmp_path, monkeypatch):
     (runs / "sac+safety/seed-0/done").unlink()
     (runs / "l2e/seed-0/done").unlink()
     (runs / "l2e/seed-0/checkpoint.pt").write_bytes(b"broken")
-    r = safex(
-        "grid",
-        "--tasks",
-        "hopper",
-        "--algos",
-        "sac,l2e",
-        "--profile",
-        "smoke",
-        "--experiment",
-        "g",
-        "--workers",
-        "1",
-    )
+    r = safex(*GRID)
     assert r.code == 1
     status = {
         line.split()[1]: line.split()[0] for line in r.out.splitlines() if "results/g" in line

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import csv
 import os
-import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +15,7 @@ from safex_cli.demos.store import read_demos
 from safex_cli.safety.model import SafetyLearner, SafetyModel, load_safety_model, pretrain
 from safex_cli.safety.shaping import alpha_at, shape
 from tests.conftest import one_sentence_error
-from tests.test_train import _wait_rows, rows
+from tests.test_train import kill_and_resume, rows
 
 
 @pytest.fixture(scope="module")
@@ -144,27 +141,8 @@ def test_train_with_safety_learns_alongside_and_resumes(safex, demos, pretrained
     before = torch.load(model_path, weights_only=True)["state_dict"]
     assert not torch.equal(state["mlp.weights.1"], before["mlp.weights.1"])
     # kill and resume gives the same rows
-    run = tmp_path / "killed"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "safex_cli",
-            "train",
-            *SAFE,
-            "--safety-model",
-            str(model_path),
-            "--out",
-            str(run),
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    _wait_rows(run, 7, proc)
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait()
-    assert safex("train", *SAFE, "--out", run, "--resume").code == 0
-    assert rows(run) == log
+    resumed = kill_and_resume(safex, [*SAFE, "--safety-model", model_path], tmp_path / "killed")
+    assert resumed == log
 
 
 def test_train_with_demos_pretrains_then_reuses(safex, demos):
