@@ -173,3 +173,32 @@ def test_grid_resumes_skips_and_reports_failures(safex, tmp_path, monkeypatch):
     assert "damaged" in r.out and "1 failed" in r.out
     assert (runs / "sac/seed-0/episodes.csv").read_text() == finished_log
     assert (runs / "l2e+safety/seed-0/done").exists()
+
+
+def test_grid_spec_from_toml_with_flags_on_top(tmp_path):
+    from safex_cli.grid import load_spec, plan
+
+    cfg = tmp_path / "grid.toml"
+    cfg.write_text(
+        'tasks = ["hopper", "idp"]\nalgos = ["sac", "proto"]\nseeds = [0, 1, 2]\n'
+        'profile = "smoke"\nexperiment = "t"\n'
+    )
+    spec = load_spec(cfg, seeds=[5])
+    assert spec.tasks == ["hopper", "idp"] and spec.seeds == [5] and spec.profile == "smoke"
+    jobs = plan(spec, {"hopper": "m.pt", "idp": "n.pt"})
+    assert len(jobs) == 2 * 2 * 2 * 1  # tasks x algos x {plain, +safety} x seeds
+    assert {j["out"] for j in jobs} >= {"results/t/idp/proto+safety/seed-5"}
+    assert all((j["safety_model"] is not None) == j["safety"] for j in jobs)
+
+
+def test_grid_bad_input(safex, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("tasks = [hopper")
+    one_sentence_error(safex("grid", "--config", bad), str(bad), "not valid TOML")
+    bad.write_text('tasks = ["hopper"]\nworkerz = 3\n')
+    one_sentence_error(safex("grid", "--config", bad), "unknown keys: workerz")
+    one_sentence_error(safex("grid", "--tasks", "hopper", "--algos", "ppo"), "Unknown algorithm")
+    one_sentence_error(
+        safex("grid", "--tasks", "hopper", "--executor", "slurm"), "Unknown executor"
+    )
+    one_sentence_error(safex("grid"), "needs tasks")
