@@ -37,7 +37,8 @@ class Disagreement(nn.Module):
         """Variance of the 5 predictions (mean over dimensions); with ``learn``, one MSE step of
         every model on the batch (the reward uses the predictions made before it)."""
         pred, inputs = self.models(torch.cat([batch.obs, batch.action], -1))
-        intrinsic = pred.var(0, unbiased=False).mean(-1)
+        # variance over the models, by hand: torch.var over a leading axis of 5 is slow on CPU
+        intrinsic = (pred - pred.mean(0)).square_().mean(0).mean(-1)
         if learn:
             opt = self._optimiser()
             _, b, d = pred.shape
