@@ -64,7 +64,7 @@ class Proto(nn.Module):
                 *self.projector.parameters(),
                 *self.protos.parameters(),
             ]
-            self._opt = torch.optim.Adam(params, lr=self.lr)
+            self._opt = torch.optim.Adam(params, lr=self.lr, fused=True)
         return self._opt
 
     @torch.no_grad()
