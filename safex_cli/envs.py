@@ -51,11 +51,6 @@ def resolve_task(name: str) -> Task:
     return Task(short, env_id, int(np.prod(obs_space.shape)), int(np.prod(act_space.shape)))
 
 
-def task_for_env_id(env_id: str) -> str:
-    """The short task name of a Gymnasium id, or the id itself."""
-    return next((k for k, v in TASKS.items() if v == env_id), env_id)
-
-
 def episode_cap(env_id: str) -> int:
     """500 steps for the paper's four tasks; another id keeps its registered limit (or 500)."""
     if env_id in TASKS.values():

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -38,9 +38,6 @@ class SACConfig:
     hidden: int = 256
     warmup_steps: int = 5000
     init_alpha: float = 1.0
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 def extrinsic(batch: Batch) -> torch.Tensor:

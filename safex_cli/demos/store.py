@@ -91,17 +91,6 @@ def check_episode(ep: Episode, where: str) -> None:
         raise SafexError(f"{where} has safety labels of the wrong length or not finite.")
 
 
-def check_sizes(demos: DemoSet, env_id: str, obs_dim: int, act_dim: int) -> None:
-    """Refuse a demonstration file made for another environment or with other space sizes."""
-    if demos.env_id != env_id:
-        raise SafexError(f"{demos.path} holds demonstrations of {demos.env_id}, not {env_id}.")
-    if demos.obs_dim != obs_dim or demos.act_dim != act_dim:
-        raise SafexError(
-            f"{demos.path} has observations of size {demos.obs_dim} and actions of size "
-            f"{demos.act_dim}, but {env_id} has {obs_dim} and {act_dim}."
-        )
-
-
 def refuse_existing(path: Path, force: bool) -> None:
     """Refuse to overwrite an existing output unless ``force``."""
     if path.exists() and not force:
