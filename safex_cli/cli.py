@@ -89,8 +89,6 @@ def label_cmd(
     """(Re)compute the safety labels of every state: log(N+eps-i)/log(N+eps) * N/C."""
     from safex_cli.demos.store import label_file, summarize
 
-    if c <= 0 or eps <= 0:
-        raise SafexError("--c and --eps must be positive.")
     lo, hi = summarize(label_file(file, c, eps))["labels"]
     out.print(f"labelled {file}: safety in [{lo:.4f}, {hi:.4f}]")
 
@@ -301,10 +299,10 @@ def report_cmd(
     """Table 1 (md, tex, csv), the exploration-length change, Figures 2-3, and report.md."""
     from safex_cli.report.render import make_report
 
-    files = make_report(results, out_dir, compare_paper, window)
-    for note in files.pop("notes"):
+    report = make_report(results, out_dir, compare_paper, window)
+    for note in report.notes:
         Console(stderr=True).print(f"note: {note}", highlight=False)
-    for name, path in files.items():
+    for name, path in report.files.items():
         out.print(f"{name:10s} {path}")
 
 
@@ -315,18 +313,12 @@ def reproduce_cmd(
     workers: int = typer.Option(None, help="Runs side by side (cores)."),
 ) -> None:
     """The whole pipeline: demonstrations, pretraining, the grid, the report."""
-    from safex_cli.grid import GridSpec, run_grid
+    from safex_cli.grid import reproduce_spec, run_grid
     from safex_cli.report.render import make_report
 
-    tasks = {"paper": ["hopper", "walker2d", "humanoid", "idp"]}.get(profile, ["hopper"])
-    seeds = {"paper": [0, 1, 2, 3, 4], "quick": [0, 1]}.get(profile, [0])
-    if profile not in ("paper", "quick", "smoke"):
-        raise SafexError(f"Unknown profile '{profile}': use paper, quick or smoke.")
-    spec = GridSpec(tasks=tasks, seeds=seeds, profile=profile, experiment=profile)
-    results = run_grid(spec, executor, workers)
-    _print_grid(results)
-    files = make_report(Path(spec.results) / spec.experiment, compare_paper=True)
-    files.pop("notes")
+    spec = reproduce_spec(profile)
+    _print_grid(run_grid(spec, executor, workers))
+    files = make_report(Path(spec.results) / spec.experiment, compare_paper=True).files
     out.print(
         f"Table 1:  {files['table_md']}\nFigure 2: {files['figure2']}\n"
         f"Figure 3: {files['figure3']}\nreport:   {files['report']}"

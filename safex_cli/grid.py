@@ -41,6 +41,21 @@ class GridSpec:
     demos_dir: str = "data/demos"
 
 
+# What `safex reproduce` runs: the tasks and seeds of each profile, all algorithms, both variants.
+REPRODUCE = {
+    "paper": (["hopper", "walker2d", "humanoid", "idp"], [0, 1, 2, 3, 4]),
+    "quick": (["hopper"], [0, 1]),
+    "smoke": (["hopper"], [0]),
+}
+
+
+def reproduce_spec(profile: str) -> GridSpec:
+    if profile not in REPRODUCE:
+        raise SafexError(f"Unknown profile '{profile}': use one of {', '.join(REPRODUCE)}.")
+    tasks, seeds = REPRODUCE[profile]
+    return GridSpec(tasks=tasks, seeds=seeds, profile=profile, experiment=profile)
+
+
 def load_spec(config: Path | None, **flags: Any) -> GridSpec:
     """A grid from a TOML file (keys as GridSpec's fields), with explicit flags on top."""
     values: dict[str, Any] = {}

@@ -94,6 +94,7 @@ FIXED_ON_RESUME = (
     "batch_size",
     "buffer_size",
     "max_env_steps",
+    "compile",  # compiled and eager updates round differently
     "demos",
     "safety_model",
 )
@@ -124,9 +125,7 @@ class RunConfig:
     val_every: int = 100
 
     def sac_config(self) -> SACConfig:
-        return SACConfig(
-            batch_size=self.batch_size, buffer_size=self.buffer_size, warmup_steps=self.warmup_steps
-        )
+        return SACConfig(batch_size=self.batch_size)
 
 
 def run_dir(
@@ -223,6 +222,16 @@ def read_config(run: Path) -> RunConfig:
         raise SafexError(f"{path} is damaged and cannot be read.") from e
 
 
+def refuse_changes(saved: RunConfig, given: dict[str, Any], out: Path) -> None:
+    """Refuse, naming the option, a value given for a resumed run that its config contradicts."""
+    for key, value in given.items():
+        if value is not None and key in FIXED_ON_RESUME and getattr(saved, key) != value:
+            raise SafexError(
+                f"--{key.replace('_', '-')} {value} contradicts the run in {out}, "
+                f"which has {getattr(saved, key)}."
+            )
+
+
 def trim_log(path: Path, episodes: int) -> None:
     """Keep the header and the first ``episodes`` rows (those the checkpoint knows about)."""
     lines = path.read_text().splitlines(keepends=True) if path.exists() else []
@@ -234,7 +243,7 @@ def trim_log(path: Path, episodes: int) -> None:
 
 class Rewards:
     """The reward side of a run: the extrinsic reward, the exploration module of Proto or L2E
-    (issue 5) and the safety transform, combined per phase; plus their per-episode statistics.
+    and the safety transform, combined per phase; plus their per-episode statistics.
     """
 
     def __init__(self, cfg: RunConfig, obs_dim: int, act_dim: int, device: torch.device):
@@ -347,19 +356,14 @@ def train(
 ) -> RunResult:
     """Run (or continue) the two-phase protocol of ``cfg`` in the run directory ``out``.
 
+    A new run with safety first pretrains its model if it names only demonstrations.
     ``on_episode(agent, env_steps)``, if given, is called after each episode; returning True
     ends the run there (it is then finished, as with ``max_env_steps``).
     """
     out = Path(out)
     ckpt_path = out / "checkpoint.pt"
     if resume:
-        saved = read_config(out)
-        for key in FIXED_ON_RESUME:
-            if getattr(saved, key) != getattr(cfg, key):
-                raise SafexError(
-                    f"--{key.replace('_', '-')} {getattr(cfg, key)} contradicts the run in {out}, "
-                    f"which has {getattr(saved, key)}."
-                )
+        refuse_changes(read_config(out), asdict(cfg), out)
         if (out / "done").exists():
             raise SafexError(f"{out} holds a finished run: there is nothing to resume.")
         state = load_checkpoint(ckpt_path)
@@ -368,6 +372,7 @@ def train(
             raise SafexError(f"{out} holds a finished run: pass --force to replace it.")
         if ckpt_path.exists() and not force:
             raise SafexError(f"{out} holds an unfinished run: pass --resume or --force.")
+        cfg = prepare_safety(cfg, progress)  # before anything of the old run is removed
         if force and out.exists():
             shutil.rmtree(out)
         state = None
@@ -564,24 +569,10 @@ def start_run(
     out = Path(out) if out is not None else run_dir(experiment, t.name, algo, safety, seed)
     if not resume:
         cfg = make_config(task, algo, safety, seed, profile or "paper", **overrides)
-        if (out / "done").exists() and not force:  # refuse before any pretraining
-            raise SafexError(f"{out} holds a finished run: pass --force to replace it.")
-        return train(prepare_safety(cfg, progress), out, force=force, progress=progress)
+        return train(cfg, out, force=force, progress=progress)
     saved = read_config(out)
-    given = {
-        "task": t.name,
-        "algo": algo,
-        "safety": safety,
-        "seed": seed,
-        "profile": profile,
-        **overrides,
-    }
-    for key, value in given.items():
-        if value is not None and key in FIXED_ON_RESUME and getattr(saved, key) != value:
-            raise SafexError(
-                f"--{key.replace('_', '-')} {value} contradicts the run in {out}, "
-                f"which has {getattr(saved, key)}."
-            )
+    given = {"task": t.name, "algo": algo, "safety": safety, "seed": seed, "profile": profile}
+    refuse_changes(saved, {**given, **overrides}, out)
     cfg = dataclasses.replace(
         saved, **{k: v for k, v in overrides.items() if v is not None and k not in FIXED_ON_RESUME}
     )

@@ -55,6 +55,7 @@ def test_label_twice_same_bytes_and_constants(safex, hopper_demos, tmp_path):
     path.write_bytes(hopper_demos.read_bytes())
     assert safex("label", path, "--c", "100").code == 0
     first = path.read_bytes()
+    one_sentence_error(safex("label", path, "--c", "0"), "positive")
     assert safex("label", path, "--c", "100").code == 0
     assert path.read_bytes() == first
     with h5py.File(path) as f:

@@ -75,7 +75,8 @@ def fake_results(tmp_path) -> Path:
 
 
 def test_table_numbers_from_known_logs(fake_results):
-    files = make_report(fake_results)
+    report = make_report(fake_results)
+    files = report.files
     table = pd.read_csv(files["table_csv"])
     sac = table[(table.algo == "sac") & (~table.safety)].iloc[0]
     # Acc Reward: max task return per seed = 300, 200 -> mean 250, std 70.71
@@ -89,7 +90,7 @@ def test_table_numbers_from_known_logs(fake_results):
     assert "| SAC | 250 ± 71 | 25 ± 14 | 60 ± 28 | 2 |" in md
     assert r"$250 \pm 71$" in files["table_tex"].read_text()
     # the unfinished Proto run is named, not counted
-    assert any("proto/seed-0: unfinished" in n for n in files["notes"])
+    assert any("proto/seed-0: unfinished" in n for n in report.notes)
     assert "unfinished" in files["report"].read_text()
 
 
@@ -102,7 +103,7 @@ def test_exploration_gain_and_interval(fake_results):
 
 
 def test_figures_are_real_images_and_compare_paper(fake_results, tmp_path):
-    files = make_report(fake_results, tmp_path / "out", compare_paper=True)
+    files = make_report(fake_results, tmp_path / "out", compare_paper=True).files
     for name in ("figure2", "figure3"):
         png = files[name].read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000

@@ -153,6 +153,9 @@ def test_bad_input(safex, tmp_path):
         safex("train", "--task", "hopper", "--episodes-per-phase", "9", "--out", "run", "--resume"),
         "--episodes-per-phase 9",
     )
+    one_sentence_error(
+        safex("train", *SMOKE, "--compile", "--out", "run", "--resume"), "--compile True"
+    )
     ckpt = Path("run") / "checkpoint.pt"
     ckpt.write_bytes(ckpt.read_bytes()[:1000])
     one_sentence_error(

@@ -27,8 +27,6 @@ class Disagreement(nn.Module):
 
     def _optimiser(self) -> FusedAdam:
         if self._opt is None:  # made after .to(device), on the parameters where they live
-            for p in self.models.parameters():
-                p.grad = torch.zeros_like(p)
             self._opt = FusedAdam(list(self.models.parameters()), lr=self._lr)
         return self._opt
 
@@ -42,8 +40,7 @@ class Disagreement(nn.Module):
         if learn:
             opt = self._optimiser()
             _, b, d = pred.shape
-            # d/dpred of mean over models, rows and dimensions of (pred - next_obs)^2, times n:
-            # each model minimises its own MSE
+            # each model minimises its own MSE over rows and dimensions: d/dpred of their sum
             grad = (pred - batch.next_obs).mul_(2.0 / (b * d))
             self.models.backward(grad, inputs)
             opt.step()

@@ -20,15 +20,15 @@ from torch import nn
 class BatchedMLP(nn.Module):
     """``n`` MLPs with ReLU hidden layers; weights (n, fan_in, fan_out), biases (n, 1, fan_out)."""
 
-    def __init__(self, n: int, sizes: list[int], generator: torch.Generator | None = None):
+    def __init__(self, n: int, sizes: list[int]):
         super().__init__()
         self.n = n
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for fan_in, fan_out in itertools.pairwise(sizes):
             bound = 1 / math.sqrt(fan_in)  # nn.Linear's default initialisation
-            w = torch.empty(n, fan_in, fan_out).uniform_(-bound, bound, generator=generator)
-            b = torch.empty(n, 1, fan_out).uniform_(-bound, bound, generator=generator)
+            w = torch.empty(n, fan_in, fan_out).uniform_(-bound, bound)
+            b = torch.empty(n, 1, fan_out).uniform_(-bound, bound)
             self.weights.append(nn.Parameter(w))
             self.biases.append(nn.Parameter(b))
 
@@ -84,6 +84,9 @@ class FusedAdam:
         self, params: list[torch.Tensor], lr: float, betas=(0.9, 0.999), eps: float = 1e-8
     ):
         self.params = list(params)
+        for p in self.params:  # gradients are written in place by the hand-written backward
+            if p.grad is None:
+                p.grad = torch.zeros_like(p)
         self.grads = [p.grad for p in self.params]
         self.lr, self.betas, self.eps = lr, betas, eps
         self.exp_avg = [torch.zeros_like(p) for p in self.params]

@@ -28,15 +28,13 @@ RewardFn = Callable[[Batch], torch.Tensor]
 
 @dataclass
 class SACConfig:
-    """SAC settings of DESIGN.md."""
+    """SAC settings of DESIGN.md (the buffer and warm-up belong to the run: ``RunConfig``)."""
 
     lr: float = 3e-4
     batch_size: int = 256
-    buffer_size: int = 1_000_000
     tau: float = 0.005
     gamma: float = 0.99
     hidden: int = 256
-    warmup_steps: int = 5000
     init_alpha: float = 1.0
 
 
@@ -118,13 +116,9 @@ class SAC:
         self.critic_target = BatchedMLP(2, sizes).to(self.device)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
-        for module in (self.actor, self.critic):
-            for p in module.parameters():
-                p.grad = torch.zeros_like(p)
         self.log_alpha = torch.full(
             (), math.log(cfg.init_alpha), device=self.device, requires_grad=True
         )
-        self.log_alpha.grad = torch.zeros_like(self.log_alpha)
         self.target_entropy = -float(act_dim)
         self.critic_opt = FusedAdam(list(self.critic.parameters()), lr=cfg.lr)
         # Adam is elementwise, so one optimiser for the actor and alpha equals two with one lr.

@@ -268,6 +268,8 @@ def label_file(path: Path | str, c: float = DEFAULT_C, eps: float = DEFAULT_EPS)
     The file is validated first; labels are written into a copy that replaces the original, so an
     interrupted labelling leaves the old file untouched. Labelling twice gives the same bytes.
     """
+    if c <= 0 or eps <= 0:
+        raise SafexError("--c and --eps must be positive.")
     path = Path(path)
     demos = read_demos(path, require_labels=False)
     tmp = path.with_name(path.name + ".labelling")

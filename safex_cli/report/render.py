@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -156,10 +157,16 @@ def figure(
     return written
 
 
+@dataclass
+class Report:
+    files: dict[str, Path]  # what was written, by name
+    notes: list[str]  # runs left out (unfinished, unreadable) and rows with no run
+
+
 def make_report(
     results: Path, out: Path | None = None, compare_paper: bool = False, window: int = 10
-) -> dict[str, Path]:
-    """Render everything for the runs under ``results``; returns the files written."""
+) -> Report:
+    """Render everything for the runs under ``results``."""
     results = Path(results)
     if not results.is_dir():
         raise SafexError(f"{results} is not a folder of runs.")
@@ -242,5 +249,4 @@ def make_report(
     if notes:
         report += ["## Runs left out", "", *[f"- {n}" for n in notes], ""]
     _write(files["report"], "\n".join(report))
-    files["notes"] = notes  # type: ignore[assignment]
-    return files
+    return Report(files, notes)

@@ -47,8 +47,6 @@ class SafetyLearner:
 
     def __init__(self, model: SafetyModel, lr: float = 3e-4):
         self.model = model
-        for p in model.mlp.parameters():
-            p.grad = torch.zeros_like(p)
         self.opt = FusedAdam(list(model.mlp.parameters()), lr=lr)
 
     @torch.no_grad()
