@@ -34,6 +34,7 @@ bench: install
 	$(PY) bench/throughput.py
 	$(PY) bench/learning.py
 	$(PY) bench/pretrain.py
+	$(PY) bench/floor.py
 
 clean:
 	rm -rf .venv .tools .pytest_cache .ruff_cache

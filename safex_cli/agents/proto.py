@@ -17,6 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from safex_cli.agents.nets import FusedAdam
 from safex_cli.buffer import Batch
 
 
@@ -55,52 +56,50 @@ class Proto(nn.Module):
         self.register_buffer("queue", torch.zeros(queue_size, pred_dim))
         self.queue_ptr = 0
         self.topk, self.temperature, self.target_tau, self.lr = topk, temperature, target_tau, lr
-        self._opt: torch.optim.Adam | None = None
+        self._opt: FusedAdam | None = None
 
-    def _optimiser(self) -> torch.optim.Adam:
-        if self._opt is None:
+    def _optimiser(self) -> FusedAdam:
+        if self._opt is None:  # made after .to(device), on the parameters where they live
             params = [
                 *self.predictor.parameters(),
                 *self.projector.parameters(),
                 *self.protos.parameters(),
             ]
-            self._opt = torch.optim.Adam(params, lr=self.lr, fused=True)
+            self._opt = FusedAdam(params, lr=self.lr)
         return self._opt
 
     @torch.no_grad()
     def _normalise_protos(self) -> None:
         self.protos.weight.copy_(F.normalize(self.protos.weight, dim=1))
 
-    def _learn(self, batch: Batch) -> None:
+    def _learn(self, obs: torch.Tensor, next_embedding: torch.Tensor) -> None:
+        """One swapped-prediction step: the online network predicts, from each state, the codes
+        the target network assigns to the next state (whose embedding is ``next_embedding``)."""
         self._normalise_protos()
         with torch.enable_grad():
-            s = F.normalize(self.projector(self.predictor(batch.obs)), dim=1)
+            s = F.normalize(self.projector(self.predictor(obs)), dim=1)
             log_p = F.log_softmax(self.protos(s) / self.temperature, dim=1)
             with torch.no_grad():
-                t = F.normalize(self.projector_target(self.predictor_target(batch.next_obs)), dim=1)
+                t = F.normalize(self.projector_target(next_embedding), dim=1)
                 codes = sinkhorn_knopp(self.protos(t) / self.temperature)
             loss = -(codes * log_p).sum(1).mean()
             opt = self._optimiser()
-            opt.zero_grad(set_to_none=False)
+            torch._foreach_zero_(opt.grads)  # backward accumulates into the optimiser's grads
             loss.backward()
         opt.step()
-        with torch.no_grad():
-            for target, online in (
-                (self.predictor_target, self.predictor),
-                (self.projector_target, self.projector),
-            ):
-                torch._foreach_lerp_(
-                    list(target.parameters()), list(online.parameters()), self.target_tau
-                )
 
     @torch.no_grad()
     def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
-        """Distance of each next state's target embedding to its k-th nearest queue entry; with
-        ``learn``, first a training step, then one candidate per prototype joins the queue."""
+        """Distance of each next state's target embedding to its k-th nearest queue entry.
+
+        With ``learn``, URLB's order: a training step, then one candidate per prototype joins the
+        queue, the reward is taken, and last the target network moves towards the online one.
+        """
+        embedding = self.predictor_target(batch.next_obs)
         if learn:
-            self._learn(batch)
+            self._learn(batch.obs, embedding)
         self._normalise_protos()
-        z = F.normalize(self.predictor_target(batch.next_obs), dim=1)
+        z = F.normalize(embedding, dim=1)
         if learn:
             # each prototype picks a state with probability softmax over the batch: sampled by
             # inverting the CDF (one uniform per prototype, not one random number per entry)
@@ -111,9 +110,20 @@ class Proto(nn.Module):
             ptr = self.queue_ptr
             self.queue[ptr : ptr + k] = z[candidates]
             self.queue_ptr = (ptr + k) % len(self.queue)
-        dist = torch.cdist(z, self.queue)
-        nearest = dist.topk(self.topk, dim=1, largest=False, sorted=False).values
-        return nearest.amax(1)  # the k-th nearest
+        # z and the queue's entries are unit vectors, so |z - q|^2 = 2 - 2 z.q: the k-th nearest
+        # entry is the k-th most similar one, found without a (B, queue) distance matrix
+        nearest = (z @ self.queue.T).topk(self.topk, dim=1, sorted=False).values
+        similarity = nearest.amin(1)  # of the k most similar, the least: the k-th nearest
+        reward = (2.0 - 2.0 * similarity).clamp_(min=0.0).sqrt_()
+        if learn:
+            for target, online in (
+                (self.predictor_target, self.predictor),
+                (self.projector_target, self.projector),
+            ):
+                torch._foreach_lerp_(
+                    list(target.parameters()), list(online.parameters()), self.target_tau
+                )
+        return reward
 
     def state_dict(self, *args, **kwargs) -> dict:
         state = {"nets": super().state_dict(), "queue_ptr": self.queue_ptr}

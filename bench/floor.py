@@ -1,0 +1,212 @@
+"""What the safety model, Proto and L2E cost per training step, and the least they *could* cost.
+
+Each module's cost is measured in one process, interleaved with plain SAC over many short rounds
+(the least disturbed round of each counts: this machine's timing is noisy), on real Hopper-v5
+transitions: batch 256 and the network sizes of DESIGN.md. A
+training step is one environment step (action, MuJoCo step, buffer write, sampling) plus one
+update, so a module's cost per step is its time over the time of a plain SAC step.
+
+The floor: every matrix product a module computes is recorded (a dispatch mode sees forward and
+backward alike) and replayed alone, on fresh tensors of the same shapes and strides. The
+products are the method's arithmetic at the specified sizes; the replay runs them with nothing
+between them, so their time over a SAC step bounds from below what any implementation of the
+module can cost on this CPU. The same products in bf16 (this CPU's AMX units) show the bound
+with mixed precision.
+
+    python bench/floor.py [--rounds 7]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import time
+from collections.abc import Callable
+
+import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+
+from safex_cli.agents.base import make_module
+from safex_cli.agents.sac import SAC, extrinsic
+from safex_cli.buffer import ReplayBuffer
+from safex_cli.envs import make_env
+from safex_cli.safety.model import SafetyLearner, SafetyModel
+from safex_cli.safety.shaping import SafetyShaping
+from safex_cli.train import Rewards, RunConfig
+
+aten = torch.ops.aten
+MATRIX_PRODUCTS = {
+    getattr(op, overload)
+    for op in (aten.mm, aten.addmm, aten.bmm, aten.baddbmm)
+    for overload in ("default", "out")
+}
+TARGETS = {"safety": 0.10, "proto": 0.30, "l2e": 0.30}  # issues 4 and 5
+
+
+class RecordProducts(TorchDispatchMode):
+    """Remembers (op, shapes and strides of the tensor arguments, other arguments) of every
+    matrix product dispatched while it is active."""
+
+    def __init__(self):
+        super().__init__()
+        self.calls: list[tuple] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        if func in MATRIX_PRODUCTS:
+
+            def spec(a):
+                return (a.shape, a.stride()) if isinstance(a, torch.Tensor) else a
+
+            self.calls.append(
+                (func, [spec(a) for a in args], {k: spec(v) for k, v in kwargs.items()})
+            )
+        return func(*args, **kwargs)
+
+
+def fresh(shape: torch.Size, stride: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
+    """Random values laid out like the recorded argument (broadcast strides of 0 included)."""
+    extent = 1 + sum((n - 1) * st for n, st in zip(shape, stride, strict=True))
+    return torch.randn(extent, dtype=dtype).as_strided(shape, stride)
+
+
+def replayer(calls: list[tuple], dtype: torch.dtype) -> Callable[[], None]:
+    """A function that computes the recorded products again on fresh tensors of ``dtype``."""
+    prepared = []
+    for func, spec, kwargs in calls:
+
+        def make(s):
+            return fresh(*s, dtype) if isinstance(s, tuple) else s
+
+        prepared.append((func, [make(s) for s in spec], {k: make(v) for k, v in kwargs.items()}))
+
+    def run() -> None:
+        for func, args, kwargs in prepared:
+            func(*args, **kwargs)
+
+    return run
+
+
+def per_call_ms(fn: Callable[[], object], calls: int) -> float:
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        fn()
+    return (time.perf_counter() - t0) / calls * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--rounds", type=int, default=30)
+    ap.add_argument("--calls", type=int, default=20, help="calls timed per round")
+    ap.add_argument("--only", default="safety,proto,l2e", help="modules to measure")
+    ap.add_argument(
+        "--compile",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="compile the updates, as the paper profile trains (default: on)",
+    )
+    args = ap.parse_args()
+    modules = args.only.split(",")
+    if unknown := set(modules) - set(TARGETS):
+        ap.error(f"unknown module(s) {', '.join(sorted(unknown))}; choose from safety,proto,l2e")
+    torch.set_num_threads(2)
+    torch.set_flush_denormal(True)
+    torch.manual_seed(0)
+
+    # real Hopper transitions from a random policy, episodes closed so that states are labelled
+    env = make_env("hopper")
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    low, high = env.action_space.low, env.action_space.high
+    buffer = ReplayBuffer(20_000, obs_dim, act_dim)
+    obs, _ = env.reset(seed=0)
+    while len(buffer) < 5000:
+        act = env.action_space.sample()
+        nxt, r, term, trunc, _ = env.step(act)
+        buffer.add(obs, act, r, nxt, term)
+        obs = nxt
+        if term or trunc:
+            buffer.finish_episode()
+            obs, _ = env.reset()
+    cpu = torch.device("cpu")
+    safety = SafetyLearner(SafetyModel(obs_dim))
+    proto = make_module("proto", obs_dim, act_dim, cpu)
+    l2e = make_module("l2e", obs_dim, act_dim, cpu)
+    batches = itertools.cycle([buffer.sample(256) for _ in range(args.calls)])
+    next_batch = batches.__next__
+    # each module alone, as the SAC update calls it (the floors are recorded from these)
+    alone = {
+        "safety": lambda b: safety.step(b.obs, b.safety, b.labelled)[0],
+        "proto": lambda b: proto.reward(b, learn=True),
+        "l2e": lambda b: l2e.reward(b, learn=True),
+    }
+    # the reward functions train.py builds: safety shapes the extrinsic reward inside the
+    # (compiled) update; the exploration modules run outside the compiler (train.Rewards)
+    explorers = {
+        name: Rewards(
+            RunConfig("hopper", "Hopper-v5", algo=name, compile=args.compile),
+            obs_dim,
+            act_dim,
+            cpu,
+        )
+        for name in ("proto", "l2e")
+        if name in modules
+    }
+    reward_fns = {
+        "sac": extrinsic,
+        "safety": SafetyShaping(safety, extrinsic, torch.tensor(0.5)),
+        **{name: r.reward_fn("explore") for name, r in explorers.items()},
+    }
+    reward_fns = {k: fn for k, fn in reward_fns.items() if k == "sac" or k in modules}
+    alone = {k: fn for k, fn in alone.items() if k in modules}
+    agents = {name: SAC(obs_dim, act_dim, low, high) for name in reward_fns}
+    updates = {
+        name: torch.compile(a.update) if args.compile else a.update for name, a in agents.items()
+    }
+
+    def env_step() -> None:  # the rest of a training step, as train.py does it
+        nonlocal obs
+        nxt, r, term, trunc, _ = env.step(agents["sac"].act(obs))
+        buffer.add(obs, env.action_space.sample(), r, nxt, term)
+        obs = env.reset()[0] if term or trunc else nxt
+
+    timed: dict[str, Callable[[], object]] = {"env": env_step}
+    for name, update in updates.items():
+        timed[name] = lambda u=update, fn=reward_fns[name]: u(next_batch(), fn)
+    for name, fn in {"sac": lambda b: agents["sac"].update(b), **alone}.items():
+        with RecordProducts() as rec:
+            fn(next_batch())
+        for dtype in (torch.float32, torch.bfloat16) if name != "sac" else (torch.float32,):
+            timed[f"floor {name} {dtype}"] = replayer(rec.calls, dtype)
+        print(f"{name:7s}: {len(rec.calls)} matrix products per update")
+
+    for fn in timed.values():  # warm up (and compile) every path
+        for _ in range(20):
+            fn()
+    ms: dict[str, list[float]] = {k: [] for k in timed}
+    for _ in range(args.rounds):  # interleaved, so slow spells of the machine hit all alike
+        for name, fn in timed.items():
+            ms[name].append(per_call_ms(fn, args.calls))
+    med = {k: min(v) for k, v in ms.items()}  # the least disturbed round of each
+    step = med["env"] + med["sac"]
+    print(
+        f"\nplain SAC step: {step:.2f} ms = environment {med['env']:.2f} + update "
+        f"{med['sac']:.2f} ({'compiled' if args.compile else 'eager'}); the update's matrix "
+        f"products alone: {med['floor sac torch.float32']:.2f} ms\n"
+    )
+    print(f"{'module':8s}{'measured':>18s}{'floor fp32':>18s}{'floor bf16':>18s}{'target':>9s}")
+    for name in modules:
+        cost = [
+            med[name] - med["sac"],
+            med[f"floor {name} torch.float32"],
+            med[f"floor {name} torch.bfloat16"],
+        ]
+        cells = "".join(f"{f'{c:.2f} ms {c / step:+.0%}':>18s}" for c in cost)
+        print(f"{name:8s}{cells}{TARGETS[name]:>+9.0%}")
+    print(
+        f"\n(extra time per training step over a plain SAC step; each the least disturbed of "
+        f"{args.rounds} interleaved rounds of {args.calls} calls)"
+    )
+
+
+if __name__ == "__main__":
+    main()
