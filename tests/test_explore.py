@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from safex_cli.agents.l2e import Disagreement
+from safex_cli.agents.l2e import Disagreement, ForwardModels
 from safex_cli.agents.proto import Proto, sinkhorn_knopp
 from safex_cli.buffer import Batch
 from tests.test_train import kill_and_resume, rows
@@ -57,6 +57,32 @@ def test_proto_reward_is_the_distance_to_the_kth_nearest_queue_entry():
     z = torch.nn.functional.normalize(proto.predictor_target(obs), dim=1).detach()
     expected = torch.cdist(z, proto.queue).sort(dim=1).values[:, proto.topk - 1]
     torch.testing.assert_close(proto.reward(_batch(obs)), expected, atol=1e-5, rtol=1e-4)
+
+
+def test_forward_models_backward_matches_autograd():
+    torch.manual_seed(0)
+    models = ForwardModels(n=5, in_dim=6, hidden=32, out_dim=4).double()
+    for p in models.parameters():
+        p.grad = torch.zeros_like(p)
+    x = torch.randn(17, 6, dtype=torch.float64)
+    grad_out = torch.randn(5, 17, 4, dtype=torch.float64)
+    with torch.no_grad():
+        out, cache = models(x)
+        models.backward(grad_out, cache)
+    # the same five models, one at a time, with autograd
+    w1 = models.w1.detach().clone().requires_grad_()
+    w2 = models.w2.detach().clone().requires_grad_()
+    b2 = models.b2.detach().clone().requires_grad_()
+    loss = 0.0
+    for k in range(5):
+        cols = slice(32 * k, 32 * (k + 1))
+        h = torch.relu(x @ w1[:-1, cols] + w1[-1, cols])
+        out_k = h @ w2[k] + b2[k]
+        torch.testing.assert_close(out[k], out_k.detach())
+        loss = loss + (grad_out[k] * out_k).sum()
+    loss.backward()
+    for mine, ref in ((models.w1, w1), (models.w2, w2), (models.b2, b2)):
+        torch.testing.assert_close(mine.grad, ref.grad)
 
 
 def test_disagreement_is_larger_outside_the_trained_region():

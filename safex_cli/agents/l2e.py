@@ -4,16 +4,57 @@ Supervised Exploration via Disagreement"), as URLB runs it on states.
 Five forward models (state, action) -> next state, one hidden layer of 1024 each, learn on the
 agent's batch; the intrinsic reward is the variance of their predictions, averaged over the state
 dimensions: large where the models have not yet seen enough to agree. The five models are one
-batched network with a hand-written backward pass (``nets.py``), not a Python loop.
+batched network with a hand-written backward pass, not a Python loop.
 """
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
-from safex_cli.agents.nets import BatchedMLP, FusedAdam
+from safex_cli.agents.nets import FusedAdam
 from safex_cli.buffer import Batch
+
+
+class ForwardModels(nn.Module):
+    """``n`` one-hidden-layer MLPs on a shared input, as one network with a hand-written backward.
+
+    The models share their input, so their first layers are a single matrix product ``n * hidden``
+    wide, whose biases are the last row of its weights (the input gets a column of ones): at
+    5 x 1024 the hidden activations are megabytes, and this spares passes over them (a bias copy,
+    a bias-gradient sum). The second layers are one batched product over a view of the same
+    activations. Initialised as ``nn.Linear``.
+    """
+
+    def __init__(self, n: int, in_dim: int, hidden: int, out_dim: int):
+        super().__init__()
+        self.n, self.hidden = n, hidden
+        b1, b2 = 1 / math.sqrt(in_dim), 1 / math.sqrt(hidden)
+        self.w1 = nn.Parameter(torch.empty(in_dim + 1, n * hidden).uniform_(-b1, b1))
+        self.w2 = nn.Parameter(torch.empty(n, hidden, out_dim).uniform_(-b2, b2))
+        self.b2 = nn.Parameter(torch.empty(n, 1, out_dim).uniform_(-b2, b2))
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        """Predictions (n, B, out) for inputs (B, in), and what :meth:`backward` needs."""
+        x1 = torch.cat([x, torch.ones(len(x), 1, dtype=x.dtype, device=x.device)], -1)
+        h = torch.mm(x1, self.w1).relu_()  # (B, n * hidden): model k's units in block k
+        out = torch.baddbmm(self.b2, self._per_model(h), self.w2)
+        return out, (x1, h)
+
+    def _per_model(self, t: torch.Tensor) -> torch.Tensor:
+        return t.view(len(t), self.n, self.hidden).transpose(0, 1)  # (n, B, hidden), a view
+
+    def backward(self, grad_out: torch.Tensor, cache: tuple[torch.Tensor, torch.Tensor]) -> None:
+        """Write the parameter gradients of ``sum(grad_out * out)`` into their ``.grad``."""
+        x1, h = cache
+        torch.bmm(self._per_model(h).transpose(1, 2), grad_out, out=self.w2.grad)
+        torch.sum(grad_out, dim=1, keepdim=True, out=self.b2.grad)
+        g = torch.empty_like(h)
+        torch.bmm(grad_out, self.w2.transpose(1, 2), out=self._per_model(g))
+        torch.ops.aten.threshold_backward.grad_input(g, h, 0.0, grad_input=g)  # ReLU, in place
+        torch.mm(x1.T, g, out=self.w1.grad)
 
 
 class Disagreement(nn.Module):
@@ -21,7 +62,7 @@ class Disagreement(nn.Module):
         self, obs_dim: int, act_dim: int, n_models: int = 5, hidden: int = 1024, lr: float = 1e-4
     ):
         super().__init__()
-        self.models = BatchedMLP(n_models, [obs_dim + act_dim, hidden, obs_dim])
+        self.models = ForwardModels(n_models, obs_dim + act_dim, hidden, obs_dim)
         self._lr = lr
         self._opt: FusedAdam | None = None
 
