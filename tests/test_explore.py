@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 import torch
+import torch.nn.functional as F
 
 from safex_cli.agents.l2e import Disagreement, ForwardModels
 from safex_cli.agents.proto import Proto, sinkhorn_knopp
@@ -46,6 +49,26 @@ def test_proto_rewards_novel_states_more():
     familiar = proto.reward(_batch(seen[:64]))
     novel = proto.reward(_batch(torch.randn(64, 6) * 0.1 + 5.0))
     assert novel.mean() > 2 * familiar.mean(), (novel.mean(), familiar.mean())
+
+
+def test_proto_learning_step_gradients_match_autograd():
+    torch.manual_seed(0)
+    proto = Proto(obs_dim=6, num_protos=32, queue_size=128).double()
+    obs, next_obs = torch.randn(40, 6, dtype=torch.float64), torch.randn(40, 6, dtype=torch.float64)
+    reference = copy.deepcopy(proto)
+    with torch.no_grad():
+        proto._learn(obs, proto.predictor_target(next_obs))  # leaves its gradients in .grad
+    # the loss as URLB writes it, differentiated by autograd
+    with torch.no_grad():
+        reference.protos.weight.copy_(F.normalize(reference.protos.weight, dim=1))
+        t = F.normalize(reference.projector_target(reference.predictor_target(next_obs)), dim=1)
+        codes = sinkhorn_knopp(reference.protos(t) / reference.temperature)
+    s = F.normalize(reference.projector(reference.predictor(obs)), dim=1)
+    log_p = F.log_softmax(reference.protos(s) / reference.temperature, dim=1)
+    (-(codes * log_p).sum(1).mean()).backward()
+    for (name, mine), ref in zip(proto.named_parameters(), reference.parameters(), strict=True):
+        if ref.grad is not None:
+            torch.testing.assert_close(mine.grad, ref.grad, msg=name)
 
 
 def test_proto_reward_is_the_distance_to_the_kth_nearest_queue_entry():

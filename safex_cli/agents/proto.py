@@ -74,19 +74,37 @@ class Proto(nn.Module):
 
     def _learn(self, obs: torch.Tensor, next_embedding: torch.Tensor) -> None:
         """One swapped-prediction step: the online network predicts, from each state, the codes
-        the target network assigns to the next state (whose embedding is ``next_embedding``)."""
+        the target network assigns to the next state (whose embedding is ``next_embedding``).
+
+        The loss is ``-mean_b sum_k codes * log_softmax(protos(normalize(projector(predictor(
+        obs)))) / T)``; its backward pass is written out below (no autograd), gradients straight
+        into the optimiser's buffers.
+        """
         self._normalise_protos()
-        with torch.enable_grad():
-            s = F.normalize(self.projector(self.predictor(obs)), dim=1)
-            log_p = F.log_softmax(self.protos(s) / self.temperature, dim=1)
-            with torch.no_grad():
-                t = F.normalize(self.projector_target(next_embedding), dim=1)
-                codes = sinkhorn_knopp(self.protos(t) / self.temperature)
-            loss = -(codes * log_p).sum(1).mean()
-            opt = self._optimiser()
-            torch._foreach_zero_(opt.grads)  # backward accumulates into the optimiser's grads
-            loss.backward()
-        opt.step()
+        (wp, bp, w1, b1, w2, b2, protos) = self._optimiser().params
+        (dwp, dbp, dw1, db1, dw2, db2, dprotos) = self._opt.grads
+        e = torch.addmm(bp, obs, wp.T)
+        h = torch.addmm(b1, e, w1.T).relu_()
+        u = torch.addmm(b2, h, w2.T)
+        norm = u.norm(dim=1, keepdim=True).clamp_min_(1e-12)  # as F.normalize
+        s = u / norm
+        p = torch.softmax(s @ protos.T / self.temperature, dim=1)
+        t = F.normalize(self.projector_target(next_embedding), dim=1)
+        codes = sinkhorn_knopp(t @ protos.T / self.temperature)
+        # rows of codes sum to 1, so d loss / d logits = (softmax - codes) / B
+        d_scores = (p - codes).mul_(1.0 / (self.temperature * len(obs)))
+        torch.mm(d_scores.T, s, out=dprotos)
+        d_s = d_scores @ protos
+        d_u = (d_s - s * (s * d_s).sum(1, keepdim=True)).div_(norm)  # through the normalisation
+        torch.mm(d_u.T, h, out=dw2)
+        torch.sum(d_u, 0, out=db2)
+        d_h = torch.ops.aten.threshold_backward(d_u @ w2, h, 0.0)  # through the ReLU
+        torch.mm(d_h.T, e, out=dw1)
+        torch.sum(d_h, 0, out=db1)
+        d_e = d_h @ w1
+        torch.mm(d_e.T, obs, out=dwp)
+        torch.sum(d_e, 0, out=dbp)
+        self._opt.step()
 
     @torch.no_grad()
     def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
