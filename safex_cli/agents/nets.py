@@ -4,7 +4,7 @@ SAC's update is small matrix products between which autograd's bookkeeping costs
 arithmetic on a CPU. Writing the backward pass of a ReLU MLP by hand (a few lines) removes that
 overhead and lets the gradients land straight in preallocated ``.grad`` tensors, which a fused
 Adam then consumes. ``n`` models share the input and run as batched matrix products: the twin
-critics are ``n = 2``, the actor ``n = 1``, L2E's forward-model ensemble ``n = 5``. The tests check
+critics are ``n = 2``, the actor and the safety model ``n = 1``. The tests check
 every gradient against autograd.
 """
 
