@@ -74,12 +74,13 @@ def test_proto_learning_step_gradients_match_autograd():
 def test_proto_reward_is_the_distance_to_the_kth_nearest_queue_entry():
     torch.manual_seed(0)
     proto = Proto(obs_dim=6, num_protos=32, queue_size=128)
-    for _ in range(8):  # fill the queue with real candidates
-        proto.reward(_batch(torch.randn(256, 6)), learn=True)
     obs = torch.randn(64, 6)
-    z = torch.nn.functional.normalize(proto.predictor_target(obs), dim=1).detach()
-    expected = torch.cdist(z, proto.queue).sort(dim=1).values[:, proto.topk - 1]
-    torch.testing.assert_close(proto.reward(_batch(obs)), expected, atol=1e-5, rtol=1e-4)
+    for steps in (1, 8):  # a queue with entries still zero, then a full one
+        for _ in range(steps):
+            proto.reward(_batch(torch.randn(256, 6)), learn=True)
+        z = F.normalize(proto.predictor_target(obs), dim=1).detach()
+        expected = torch.cdist(z, proto.queue).sort(dim=1).values[:, proto.topk - 1]
+        torch.testing.assert_close(proto.reward(_batch(obs)), expected, atol=1e-5, rtol=1e-4)
 
 
 def test_forward_models_backward_matches_autograd():

@@ -81,7 +81,7 @@ class Proto(nn.Module):
         into the optimiser's buffers.
         """
         self._normalise_protos()
-        (wp, bp, w1, b1, w2, b2, protos) = self._optimiser().params
+        (wp, bp, w1, b1, w2, b2, protos) = self._optimiser().params  # in _optimiser's order
         (dwp, dbp, dw1, db1, dw2, db2, dprotos) = self._opt.grads
         e = torch.addmm(bp, obs, wp.T)
         h = torch.addmm(b1, e, w1.T).relu_()
@@ -128,11 +128,11 @@ class Proto(nn.Module):
             ptr = self.queue_ptr
             self.queue[ptr : ptr + k] = z[candidates]
             self.queue_ptr = (ptr + k) % len(self.queue)
-        # z and the queue's entries are unit vectors, so |z - q|^2 = 2 - 2 z.q: the k-th nearest
-        # entry is the k-th most similar one, found without a (B, queue) distance matrix
-        nearest = (z @ self.queue.T).topk(self.topk, dim=1, sorted=False).values
-        similarity = nearest.amin(1)  # of the k most similar, the least: the k-th nearest
-        reward = (2.0 - 2.0 * similarity).clamp_(min=0.0).sqrt_()
+        # |z - q|^2 = 1 + |q|^2 - 2 z.q as |z| = 1, so the k nearest entries are the k largest
+        # 2 z.q - |q|^2: one product, no (B, queue) distance matrix (entries not yet filled are 0)
+        closeness = torch.addmm(self.queue.square().sum(1).neg_(), z, self.queue.T, alpha=2.0)
+        kth = closeness.topk(self.topk, dim=1, sorted=False).values.amin(1)  # the k-th nearest
+        reward = (1.0 - kth).clamp_(min=0.0).sqrt_()
         if learn:
             for target, online in (
                 (self.predictor_target, self.predictor),
