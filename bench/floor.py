@@ -1,19 +1,18 @@
 """What the safety model, Proto and L2E cost per training step, and the least they *could* cost.
 
-Each module's cost is measured in one process, interleaved with plain SAC over many short rounds
-(the least disturbed round of each counts: this machine's timing is noisy), on real Hopper-v5
-transitions: batch 256 and the network sizes of DESIGN.md. A
-training step is one environment step (action, MuJoCo step, buffer write, sampling) plus one
-update, so a module's cost per step is its time over the time of a plain SAC step.
+Each module's cost is measured in one process on real Hopper-v5 transitions, at batch 256 and the
+network sizes of DESIGN.md, interleaved with plain SAC over many short rounds; the least
+disturbed round of each counts, since this machine's timing is noisy. A training step is one
+environment step (action, MuJoCo step, buffer write) plus one update, so a module's cost per step
+is the time it adds over a plain SAC step.
 
 The floor: every matrix product a module computes is recorded (a dispatch mode sees forward and
-backward alike) and replayed alone, on fresh tensors of the same shapes and strides. The
-products are the method's arithmetic at the specified sizes; the replay runs them with nothing
-between them, so their time over a SAC step bounds from below what any implementation of the
-module can cost on this CPU. The same products in bf16 (this CPU's AMX units) show the bound
-with mixed precision.
+backward alike) and replayed alone, on fresh tensors of the same shapes and strides. That is the
+module's arithmetic at the specified sizes with nothing between the products, so its time over a
+SAC step bounds from below what the module can cost with this machine's BLAS. The same products
+in bf16 (this CPU's AMX units) give the bound with mixed precision.
 
-    python bench/floor.py [--rounds 7]
+    python bench/floor.py [--rounds 30] [--calls 20] [--only safety,proto,l2e] [--no-compile]
 """
 
 from __future__ import annotations
