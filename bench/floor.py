@@ -164,9 +164,13 @@ def main() -> None:
 
     def env_step() -> None:  # the rest of a training step, as train.py does it
         nonlocal obs
-        nxt, r, term, trunc, _ = env.step(agents["sac"].act(obs))
-        buffer.add(obs, env.action_space.sample(), r, nxt, term)
-        obs = env.reset()[0] if term or trunc else nxt
+        act = agents["sac"].act(obs)
+        nxt, r, term, trunc, _ = env.step(act)
+        buffer.add(obs, act, r, nxt, term)
+        if term or trunc:
+            buffer.finish_episode()
+            nxt, _ = env.reset()
+        obs = nxt
 
     timed: dict[str, Callable[[], object]] = {"env": env_step}
     for name, update in updates.items():
