@@ -101,7 +101,7 @@ def test_forward_models_backward_matches_autograd():
     for k in range(5):
         cols = slice(32 * k, 32 * (k + 1))
         h = torch.relu(x @ w1[:-1, cols] + w1[-1, cols])
-        out_k = h @ w2[k] + b2[k]
+        out_k = h @ w2[k].T + b2[k]
         torch.testing.assert_close(out[k], out_k.detach())
         loss = loss + (grad_out[k] * out_k).sum()
     loss.backward()

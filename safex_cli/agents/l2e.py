@@ -25,7 +25,8 @@ class ForwardModels(nn.Module):
     wide, whose biases are the last row of its weights (the input gets a column of ones): at
     5 x 1024 the hidden activations are megabytes, and this spares passes over them (a bias copy,
     a bias-gradient sum). The second layers are one batched product over a view of the same
-    activations. Initialised as ``nn.Linear``.
+    activations, their weights stored (n, out, hidden) as ``nn.Linear`` stores them: MKL computes
+    the weight gradient faster that way round. Initialised as ``nn.Linear``.
     """
 
     def __init__(self, n: int, in_dim: int, hidden: int, out_dim: int):
@@ -33,14 +34,14 @@ class ForwardModels(nn.Module):
         self.n, self.hidden = n, hidden
         b1, b2 = 1 / math.sqrt(in_dim), 1 / math.sqrt(hidden)
         self.w1 = nn.Parameter(torch.empty(in_dim + 1, n * hidden).uniform_(-b1, b1))
-        self.w2 = nn.Parameter(torch.empty(n, hidden, out_dim).uniform_(-b2, b2))
+        self.w2 = nn.Parameter(torch.empty(n, out_dim, hidden).uniform_(-b2, b2))
         self.b2 = nn.Parameter(torch.empty(n, 1, out_dim).uniform_(-b2, b2))
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
         """Predictions (n, B, out) for inputs (B, in), and what :meth:`backward` needs."""
         x1 = torch.cat([x, torch.ones(len(x), 1, dtype=x.dtype, device=x.device)], -1)
         h = torch.mm(x1, self.w1).relu_()  # (B, n * hidden): model k's units in block k
-        out = torch.baddbmm(self.b2, self._per_model(h), self.w2)
+        out = torch.baddbmm(self.b2, self._per_model(h), self.w2.transpose(1, 2))
         return out, (x1, h)
 
     def _per_model(self, t: torch.Tensor) -> torch.Tensor:
@@ -49,10 +50,10 @@ class ForwardModels(nn.Module):
     def backward(self, grad_out: torch.Tensor, cache: tuple[torch.Tensor, torch.Tensor]) -> None:
         """Write the parameter gradients of ``sum(grad_out * out)`` into their ``.grad``."""
         x1, h = cache
-        torch.bmm(self._per_model(h).transpose(1, 2), grad_out, out=self.w2.grad)
+        torch.bmm(grad_out.transpose(1, 2), self._per_model(h), out=self.w2.grad)
         torch.sum(grad_out, dim=1, keepdim=True, out=self.b2.grad)
         g = torch.empty_like(h)
-        torch.bmm(grad_out, self.w2.transpose(1, 2), out=self._per_model(g))
+        torch.bmm(grad_out, self.w2, out=self._per_model(g))
         torch.ops.aten.threshold_backward.grad_input(g, h, 0.0, grad_input=g)  # ReLU, in place
         torch.mm(x1.T, g, out=self.w1.grad)
 
