@@ -9,7 +9,7 @@ import torch
 import torch.nn.functional as F
 
 from safex_cli.agents.l2e import Disagreement, ForwardModels
-from safex_cli.agents.proto import Proto, sinkhorn_knopp
+from safex_cli.agents.proto import Proto, kth_largest, sinkhorn_knopp
 from safex_cli.buffer import Batch
 from tests.test_train import kill_and_resume, rows
 
@@ -71,9 +71,20 @@ def test_proto_learning_step_gradients_match_autograd():
             torch.testing.assert_close(mine.grad, ref.grad, msg=name)
 
 
+def test_kth_largest_matches_topk_with_repeats():
+    torch.manual_seed(0)
+    x = torch.randn(64, 2048)
+    x[0, :5] = 9.0  # the k largest all in one chunk
+    x[1, ::64] = 7.0  # a tie across every chunk
+    x[2] = 0.0  # all equal
+    x[3, [5, 700, 1900]] = 4.0  # in three different chunks
+    for k in (1, 2, 3, 5):
+        torch.testing.assert_close(kth_largest(x, k), x.topk(k, dim=1).values[:, -1])
+
+
 def test_proto_reward_is_the_distance_to_the_kth_nearest_queue_entry():
     torch.manual_seed(0)
-    proto = Proto(obs_dim=6, num_protos=32, queue_size=128)
+    proto = Proto(obs_dim=6)  # DESIGN.md's sizes: 512 prototypes, a queue of 2048
     obs = torch.randn(64, 6)
     for steps in (1, 8):  # a queue with entries still zero, then a full one
         for _ in range(steps):

@@ -32,6 +32,22 @@ def sinkhorn_knopp(scores: torch.Tensor, iterations: int = 3) -> torch.Tensor:
     return (q / q.sum(dim=0, keepdim=True)).T
 
 
+def kth_largest(x: torch.Tensor, k: int, chunk: int = 64) -> torch.Tensor:
+    """The k-th largest value of each row of ``x`` (B, N), repeats counted, as ``topk`` gives it.
+
+    ``topk`` over 2048 columns is slow on the CPU. Every one of a row's k largest entries lies in
+    a chunk whose maximum is among the row's k largest chunk maxima, so ``topk`` need only run
+    over the chunk maxima and then over the entries of those k chunks: about twice as fast.
+    """
+    b, n = x.shape
+    if n % chunk or n // chunk <= k:
+        return x.topk(k, dim=1, sorted=False).values.amin(1)
+    chunks = x.view(b, n // chunk, chunk)
+    best = chunks.amax(2).topk(k, dim=1, sorted=False).indices  # (B, k)
+    candidates = chunks.gather(1, best.unsqueeze(-1).expand(b, k, chunk)).view(b, k * chunk)
+    return candidates.topk(k, dim=1, sorted=False).values.amin(1)
+
+
 class Proto(nn.Module):
     def __init__(
         self,
@@ -131,7 +147,7 @@ class Proto(nn.Module):
         # |z - q|^2 = 1 + |q|^2 - 2 z.q as |z| = 1, so the k nearest entries are the k largest
         # 2 z.q - |q|^2: one product, no (B, queue) distance matrix (entries not yet filled are 0)
         closeness = torch.addmm(self.queue.square().sum(1).neg_(), z, self.queue.T, alpha=2.0)
-        kth = closeness.topk(self.topk, dim=1, sorted=False).values.amin(1)  # the k-th nearest
+        kth = kth_largest(closeness, self.topk)  # of the k-th nearest entry
         reward = (1.0 - kth).clamp_(min=0.0).sqrt_()
         if learn:
             for target, online in (
