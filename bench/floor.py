@@ -172,41 +172,46 @@ def main() -> None:
             nxt, _ = env.reset()
         obs = nxt
 
-    timed: dict[str, Callable[[], object]] = {"env": env_step}
-    for name, update in updates.items():
-        timed[name] = lambda u=update, fn=reward_fns[name]: u(next_batch(), fn)
-    for name, fn in {"sac": lambda b: agents["sac"].update(b), **alone}.items():
+    floors: dict[str, Callable[[], None]] = {}
+    for name, fn in alone.items():
         with RecordProducts() as rec:
             fn(next_batch())
-        for dtype in (torch.float32, torch.bfloat16) if name != "sac" else (torch.float32,):
-            timed[f"floor {name} {dtype}"] = replayer(rec.calls, dtype)
+        for dtype in (torch.float32, torch.bfloat16):
+            floors[f"{name} {dtype}"] = replayer(rec.calls, dtype)
         print(f"{name:7s}: {len(rec.calls)} matrix products per update")
 
-    for fn in timed.values():  # warm up (and compile) every path
-        for _ in range(20):
-            fn()
-    ms: dict[str, list[float]] = {k: [] for k in timed}
-    for _ in range(args.rounds):  # interleaved, so slow spells of the machine hit all alike
-        for name, fn in timed.items():
-            ms[name].append(per_call_ms(fn, args.calls))
-    med = {k: min(v) for k, v in ms.items()}  # the least disturbed round of each
-    step = med["env"] + med["sac"]
+    def least(timed: dict[str, Callable[[], object]]) -> dict[str, float]:
+        """ms per call of each, the least disturbed of interleaved rounds (the machine's slow
+        spells hit all alike)."""
+        for fn in timed.values():  # warm up (and compile) every path
+            for _ in range(20):
+                fn()
+        ms: dict[str, list[float]] = {k: [] for k in timed}
+        for _ in range(args.rounds):
+            for name, fn in timed.items():
+                ms[name].append(per_call_ms(fn, args.calls))
+        return {k: min(v) for k, v in ms.items()}
+
     print(
-        f"\nplain SAC step: {step:.2f} ms = environment {med['env']:.2f} + update "
-        f"{med['sac']:.2f} ({'compiled' if args.compile else 'eager'}); the update's matrix "
-        f"products alone: {med['floor sac torch.float32']:.2f} ms\n"
+        f"\n{'module':8s}{'SAC step':>10s}{'measured':>17s}{'floor fp32':>17s}{'floor bf16':>17s}"
     )
-    print(f"{'module':8s}{'measured':>18s}{'floor fp32':>18s}{'floor bf16':>18s}{'target':>9s}")
-    for name in modules:
-        cost = [
-            med[name] - med["sac"],
-            med[f"floor {name} torch.float32"],
-            med[f"floor {name} torch.bfloat16"],
-        ]
-        cells = "".join(f"{f'{c:.2f} ms {c / step:+.0%}':>18s}" for c in cost)
-        print(f"{name:8s}{cells}{TARGETS[name]:>+9.0%}")
+    for name in modules:  # one module at a time: a big one would disturb the others' rounds
+        t = least(
+            {
+                "env": env_step,
+                "sac": lambda: updates["sac"](next_batch(), extrinsic),
+                name: lambda u=updates[name], fn=reward_fns[name]: u(next_batch(), fn),
+                "fp32": floors[f"{name} {torch.float32}"],
+                "bf16": floors[f"{name} {torch.bfloat16}"],
+            }
+        )
+        step = t["env"] + t["sac"]
+        cost = [t[name] - t["sac"], t["fp32"], t["bf16"]]
+        cells = "".join(f"{f'{c:.2f} ms {c / step:+.0%}':>17s}" for c in cost)
+        print(f"{name:8s}{f'{step:.2f} ms':>10s}{cells}   (target {TARGETS[name]:+.0%})")
     print(
-        f"\n(extra time per training step over a plain SAC step; each the least disturbed of "
+        f"\n(extra time per training step over a plain SAC step, environment step and "
+        f"{'compiled' if args.compile else 'eager'} update; each the least disturbed of "
         f"{args.rounds} interleaved rounds of {args.calls} calls)"
     )
 
