@@ -35,9 +35,10 @@ def sinkhorn_knopp(scores: torch.Tensor, iterations: int = 3) -> torch.Tensor:
 def kth_largest(x: torch.Tensor, k: int, chunk: int = 64) -> torch.Tensor:
     """The k-th largest value of each row of ``x`` (B, N), repeats counted, as ``topk`` gives it.
 
-    ``topk`` over 2048 columns is slow on the CPU. Every one of a row's k largest entries lies in
-    a chunk whose maximum is among the row's k largest chunk maxima, so ``topk`` need only run
-    over the chunk maxima and then over the entries of those k chunks: about twice as fast.
+    ``topk`` over 2048 columns is slow on the CPU. A row's k largest values are always found
+    among the entries of its k chunks with the largest maxima (a chunk left out has a maximum no
+    larger than k chosen entries), so ``topk`` need only run over the chunk maxima and then over
+    those k chunks: about twice as fast.
     """
     b, n = x.shape
     if n % chunk or n // chunk <= k:
