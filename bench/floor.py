@@ -12,7 +12,8 @@ module's arithmetic at the specified sizes with nothing between the products, so
 SAC step bounds from below what the module can cost with this machine's BLAS. The same products
 in bf16 (this CPU's AMX units) give the bound with mixed precision.
 
-    python bench/floor.py [--rounds 30] [--calls 20] [--only safety,proto,l2e] [--no-compile]
+    python bench/floor.py [--rounds 30] [--calls 20] [--only safety,proto,l2e] [--products]
+                          [--no-compile]
 """
 
 from __future__ import annotations
@@ -86,6 +87,21 @@ def replayer(calls: list[tuple], dtype: torch.dtype) -> Callable[[], None]:
     return run
 
 
+def product_shape(call: tuple) -> tuple[str, int]:
+    """'(B x) M x K x N' of a recorded product, and its FLOPs."""
+    func, spec, _ = call
+    first = (
+        1
+        if func in (aten.addmm.default, aten.addmm.out, aten.baddbmm.default, aten.baddbmm.out)
+        else 0
+    )
+    a, b = spec[first][0], spec[first + 1][0]
+    batch = a[0] if len(a) == 3 else 1
+    m, k, n = a[-2], a[-1], b[-1]
+    text = (f"{batch} x " if len(a) == 3 else "") + f"{m} x {k} x {n}"
+    return text, 2 * batch * m * k * n
+
+
 def per_call_ms(fn: Callable[[], object], calls: int) -> float:
     t0 = time.perf_counter()
     for _ in range(calls):
@@ -98,6 +114,9 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=30)
     ap.add_argument("--calls", type=int, default=20, help="calls timed per round")
     ap.add_argument("--only", default="safety,proto,l2e", help="modules to measure")
+    ap.add_argument(
+        "--products", action="store_true", help="also time each module's products one by one"
+    )
     ap.add_argument(
         "--compile",
         action=argparse.BooleanOptionalAction,
@@ -173,9 +192,11 @@ def main() -> None:
         obs = nxt
 
     floors: dict[str, Callable[[], None]] = {}
+    recorded: dict[str, list[tuple]] = {}
     for name, fn in alone.items():
         with RecordProducts() as rec:
             fn(next_batch())
+        recorded[name] = rec.calls
         for dtype in (torch.float32, torch.bfloat16):
             floors[f"{name} {dtype}"] = replayer(rec.calls, dtype)
         print(f"{name:7s}: {len(rec.calls)} matrix products per update")
@@ -209,6 +230,17 @@ def main() -> None:
         cost = [t[name] - t["sac"], t["fp32"], t["bf16"]]
         cells = "".join(f"{f'{c:.2f} ms {c / step:+.0%}':>17s}" for c in cost)
         print(f"{name:8s}{f'{step:.2f} ms':>10s}{cells}   (target {TARGETS[name]:+.0%})")
+    if args.products:  # each product alone: its shape, its time in fp32 and bf16, its rate
+        for name in modules:
+            print(f"\n{name}: (batch x) M x K x N      fp32 us   bf16 us   fp32 GFLOPS")
+            for call in recorded[name]:
+                shape, flops = product_shape(call)
+                t = least({d: replayer([call], d) for d in (torch.float32, torch.bfloat16)})
+                us32, us16 = t[torch.float32] * 1e3, t[torch.bfloat16] * 1e3
+                print(
+                    f"  {call[0].__name__:18s}{shape:>18s}{us32:9.0f}{us16:10.0f}"
+                    f"{flops / us32 / 1e3:12.0f}"
+                )
     print(
         f"\n(extra time per training step over a plain SAC step, environment step and "
         f"{'compiled' if args.compile else 'eager'} update; each the least disturbed of "
