@@ -1,0 +1,44 @@
+"""The floor benchmark runs, and records the products each module really computes."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+from bench.floor import RecordProducts, product_shape, replayer
+from safex_cli.safety.model import SafetyLearner, SafetyModel
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_recorder_sees_the_safety_steps_forward_and_backward_products():
+    learner = SafetyLearner(SafetyModel(obs_dim=11))
+    obs = torch.randn(256, 11)
+    with RecordProducts() as rec:
+        learner.step(obs, torch.rand(256), torch.ones(256))
+    shapes = sorted(product_shape(call)[0] for call in rec.calls)
+    # forward: 3 layers; backward: 3 weight gradients and 2 input gradients (none for the input)
+    assert len(shapes) == 8, shapes
+    assert shapes.count("1 x 256 x 256 x 256") == 3  # the hidden layer: forward, dW, dX
+    flops = sum(product_shape(call)[1] for call in rec.calls)
+    assert 95e6 < flops < 110e6  # about 100 MFLOP, as the README says
+    replayer(rec.calls, torch.float32)()  # the products replay on fresh tensors
+    replayer(rec.calls, torch.bfloat16)()
+
+
+def test_floor_bench_prints_a_row_per_module():
+    out = subprocess.run(
+        [sys.executable, "bench/floor.py", "--rounds", "1", "--calls", "2", "--no-compile"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    for module in ("safety", "proto", "l2e"):
+        row = next(
+            line for line in out.splitlines() if line.startswith(module) and "target" in line
+        )
+        assert row.count("ms") == 4, row  # SAC step, measured, two floors
