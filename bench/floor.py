@@ -26,7 +26,6 @@ from collections.abc import Callable
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from safex_cli.agents.base import make_module
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import ReplayBuffer
 from safex_cli.envs import make_env
@@ -146,36 +145,23 @@ def main() -> None:
             buffer.finish_episode()
             obs, _ = env.reset()
     cpu = torch.device("cpu")
-    safety = SafetyLearner(SafetyModel(obs_dim))
-    proto = make_module("proto", obs_dim, act_dim, cpu)
-    l2e = make_module("l2e", obs_dim, act_dim, cpu)
     batches = itertools.cycle([buffer.sample(256) for _ in range(args.calls)])
     next_batch = batches.__next__
-    # each module alone, as the SAC update calls it (the floors are recorded from these)
-    alone = {
-        "safety": lambda b: safety.step(b.obs, b.safety, b.labelled)[0],
-        "proto": lambda b: proto.reward(b, learn=True),
-        "l2e": lambda b: l2e.reward(b, learn=True),
-    }
-    # the reward functions train.py builds: safety shapes the extrinsic reward inside the
-    # (compiled) update; the exploration modules run outside the compiler (train.Rewards)
-    explorers = {
-        name: Rewards(
-            RunConfig("hopper", "Hopper-v5", algo=name, compile=args.compile),
-            obs_dim,
-            act_dim,
-            cpu,
-        )
-        for name in ("proto", "l2e")
-        if name in modules
-    }
-    reward_fns = {
-        "sac": extrinsic,
-        "safety": SafetyShaping(safety, extrinsic, torch.tensor(0.5)),
-        **{name: r.reward_fn("explore") for name, r in explorers.items()},
-    }
-    reward_fns = {k: fn for k, fn in reward_fns.items() if k == "sac" or k in modules}
-    alone = {k: fn for k, fn in alone.items() if k in modules}
+    # per module: the reward function train.py builds (the exploration modules run outside the
+    # compiled update, the safety transform inside it), and the module alone, as the SAC update
+    # calls it (the floors are recorded from that)
+    reward_fns: dict[str, Callable] = {"sac": extrinsic}
+    alone: dict[str, Callable] = {}
+    for name in ("proto", "l2e"):
+        if name in modules:
+            cfg = RunConfig("hopper", "Hopper-v5", algo=name, compile=args.compile)
+            rewards = Rewards(cfg, obs_dim, act_dim, cpu)
+            reward_fns[name] = rewards.reward_fn("explore")
+            alone[name] = lambda b, m=rewards.explorer: m.reward(b, learn=True)
+    if "safety" in modules:
+        safety = SafetyLearner(SafetyModel(obs_dim))
+        reward_fns["safety"] = SafetyShaping(safety, extrinsic, torch.tensor(0.5))
+        alone["safety"] = lambda b: safety.step(b.obs, b.safety, b.labelled)[0]
     agents = {name: SAC(obs_dim, act_dim, low, high) for name in reward_fns}
     updates = {
         name: torch.compile(a.update) if args.compile else a.update for name, a in agents.items()

@@ -26,7 +26,8 @@ class ForwardModels(nn.Module):
     5 x 1024 the hidden activations are megabytes, and this spares passes over them (a bias copy,
     a bias-gradient sum). The second layers are one batched product over a view of the same
     activations, their weights stored (n, out, hidden) as ``nn.Linear`` stores them: MKL computes
-    the weight gradient faster that way round. Initialised as ``nn.Linear``.
+    the weight gradient faster that way round (202 against 316 us, measured once here).
+    Initialised as ``nn.Linear``.
     """
 
     def __init__(self, n: int, in_dim: int, hidden: int, out_dim: int):

@@ -98,8 +98,9 @@ class Proto(nn.Module):
         into the optimiser's buffers.
         """
         self._normalise_protos()
-        (wp, bp, w1, b1, w2, b2, protos) = self._optimiser().params  # in _optimiser's order
-        (dwp, dbp, dw1, db1, dw2, db2, dprotos) = self._opt.grads
+        opt = self._optimiser()
+        (wp, bp, w1, b1, w2, b2, protos) = opt.params  # in _optimiser's order
+        (dwp, dbp, dw1, db1, dw2, db2, dprotos) = opt.grads
         e = torch.addmm(bp, obs, wp.T)
         h = torch.addmm(b1, e, w1.T).relu_()
         u = torch.addmm(b2, h, w2.T)
@@ -121,7 +122,7 @@ class Proto(nn.Module):
         d_e = d_h @ w1
         torch.mm(d_e.T, obs, out=dwp)
         torch.sum(d_e, 0, out=dbp)
-        self._opt.step()
+        opt.step()
 
     @torch.no_grad()
     def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
