@@ -28,7 +28,8 @@ from torch.utils._python_dispatch import TorchDispatchMode
 
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import ReplayBuffer
-from safex_cli.envs import make_env
+from safex_cli.envs import make_env, random_transitions
+from safex_cli.machine import cpu_model
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 from safex_cli.train import Rewards, RunConfig
@@ -39,7 +40,7 @@ MATRIX_PRODUCTS = {
     for op in (aten.mm, aten.addmm, aten.bmm, aten.baddbmm)
     for overload in ("default", "out")
 }
-TARGETS = {"safety": 0.10, "proto": 0.30, "l2e": 0.30}  # issues 4 and 5
+TARGETS = {"safety": 0.10, "proto": 0.30, "l2e": 0.30}  # the targets set for these modules
 
 
 class RecordProducts(TorchDispatchMode):
@@ -135,15 +136,11 @@ def main() -> None:
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     low, high = env.action_space.low, env.action_space.high
     buffer = ReplayBuffer(20_000, obs_dim, act_dim)
-    obs, _ = env.reset(seed=0)
-    while len(buffer) < 5000:
-        act = env.action_space.sample()
-        nxt, r, term, trunc, _ = env.step(act)
-        buffer.add(obs, act, r, nxt, term)
-        obs = nxt
-        if term or trunc:
+    for *transition, ended in random_transitions(env, 5000):
+        buffer.add(*transition)
+        if ended:
             buffer.finish_episode()
-            obs, _ = env.reset()
+    obs, _ = env.reset(seed=1)
     cpu = torch.device("cpu")
     batches = itertools.cycle([buffer.sample(256) for _ in range(args.calls)])
     next_batch = batches.__next__
@@ -199,6 +196,7 @@ def main() -> None:
                 ms[name].append(per_call_ms(fn, args.calls))
         return {k: min(v) for k, v in ms.items()}
 
+    print(f"CPU: {cpu_model()}")
     print(
         f"\n{'module':8s}{'SAC step':>10s}{'measured':>17s}{'floor fp32':>17s}{'floor bf16':>17s}"
     )

@@ -65,3 +65,15 @@ def make_env(task: Task | str, seed: int | None = None) -> gym.Env:
     if seed is not None:
         env.action_space.seed(seed)
     return env
+
+
+def random_transitions(env: gym.Env, steps: int, seed: int = 0):
+    """``steps`` transitions of the uniform random policy, as ``(obs, action, reward, next_obs,
+    terminated, episode_ended)``; a new episode starts after each end (for benches and tests)."""
+    env.action_space.seed(seed)
+    obs, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        action = env.action_space.sample()
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        yield obs, action, float(reward), next_obs, terminated, terminated or truncated
+        obs = env.reset()[0] if terminated or truncated else next_obs

@@ -10,7 +10,8 @@ import torch.nn.functional as F
 
 from safex_cli.agents.l2e import Disagreement, ForwardModels
 from safex_cli.agents.proto import Proto, kth_largest, sinkhorn_knopp
-from safex_cli.buffer import Batch
+from safex_cli.buffer import Batch, ReplayBuffer
+from safex_cli.envs import make_env, random_transitions
 from tests.test_train import kill_and_resume, rows
 
 
@@ -43,11 +44,13 @@ def test_sinkhorn_codes_row_and_column_sums():
 def test_proto_rewards_novel_states_more():
     torch.manual_seed(0)
     proto = Proto(obs_dim=6, num_protos=32, queue_size=128)
-    seen = torch.randn(256, 6) * 0.1
+    # the embedding is normalised, so novelty is a new direction: a cluster along another axis
+    axis = torch.eye(6)
+    seen = torch.randn(256, 6) * 0.1 + axis[0]
     for _ in range(20):
         proto.reward(_batch(seen), learn=True)
     familiar = proto.reward(_batch(seen[:64]))
-    novel = proto.reward(_batch(torch.randn(64, 6) * 0.1 + 5.0))
+    novel = proto.reward(_batch(torch.randn(64, 6) * 0.1 + axis[1]))
     assert novel.mean() > 2 * familiar.mean(), (novel.mean(), familiar.mean())
 
 
@@ -57,11 +60,11 @@ def test_proto_learning_step_gradients_match_autograd():
     obs, next_obs = torch.randn(40, 6, dtype=torch.float64), torch.randn(40, 6, dtype=torch.float64)
     reference = copy.deepcopy(proto)
     with torch.no_grad():
-        proto._learn(obs, proto.predictor_target(next_obs))  # leaves its gradients in .grad
-    # the loss as URLB writes it, differentiated by autograd
+        proto._learn(obs, next_obs)  # leaves its gradients in .grad
+    # the loss as URLB's update_proto writes it, differentiated by autograd
     with torch.no_grad():
         reference.protos.weight.copy_(F.normalize(reference.protos.weight, dim=1))
-        t = F.normalize(reference.projector_target(reference.predictor_target(next_obs)), dim=1)
+        t = F.normalize(reference.predictor_target(next_obs), dim=1)
         codes = sinkhorn_knopp(reference.protos(t) / reference.temperature)
     s = F.normalize(reference.projector(reference.predictor(obs)), dim=1)
     log_p = F.log_softmax(reference.protos(s) / reference.temperature, dim=1)
@@ -69,6 +72,99 @@ def test_proto_learning_step_gradients_match_autograd():
     for (name, mine), ref in zip(proto.named_parameters(), reference.parameters(), strict=True):
         if ref.grad is not None:
             torch.testing.assert_close(mine.grad, ref.grad, msg=name)
+
+
+def _urlb_proto_step(ref: Proto, obs, next_obs, candidates) -> torch.Tensor:
+    """URLB's update_proto, compute_intr_reward and soft update, with autograd and torch.optim
+    (the candidates given, since the two draw them from different random streams)."""
+    opt = torch.optim.Adam(
+        [*ref.predictor.parameters(), *ref.projector.parameters(), *ref.protos.parameters()],
+        lr=ref.lr,
+    )
+    with torch.no_grad():
+        ref.protos.weight.copy_(F.normalize(ref.protos.weight, dim=1))
+    s = F.normalize(ref.projector(ref.predictor(obs)), dim=1)
+    log_p_s = F.log_softmax(ref.protos(s) / ref.temperature, dim=1)
+    with torch.no_grad():
+        t = F.normalize(ref.predictor_target(next_obs), dim=1)  # no target projector
+        q_t = sinkhorn_knopp(ref.protos(t) / ref.temperature)
+    opt.zero_grad()
+    (-(q_t * log_p_s).sum(dim=1).mean()).backward()
+    opt.step()
+    with torch.no_grad():
+        ref.protos.weight.copy_(F.normalize(ref.protos.weight, dim=1))
+        z = F.normalize(ref.predictor(next_obs), dim=1)  # the online predictor, after the step
+        k = len(candidates)
+        ref.queue[ref.queue_ptr : ref.queue_ptr + k] = z[candidates]
+        z_to_q = torch.norm(z[:, None, :] - ref.queue[None, :, :], dim=2, p=2)
+        own = candidates[None, :] == torch.arange(len(z))[:, None]  # safex's one departure
+        z_to_q[:, ref.queue_ptr : ref.queue_ptr + k][own] = float("inf")
+        reward = torch.topk(z_to_q, ref.topk, dim=1, largest=False).values[:, -1]
+        targets, online = ref.predictor_target.parameters(), ref.predictor.parameters()
+        for p_t, p in zip(targets, online, strict=True):
+            p_t.lerp_(p, ref.target_tau)
+    return reward
+
+
+def test_proto_step_is_urlbs_update_proto_and_compute_intr_reward():
+    torch.manual_seed(0)
+    proto = Proto(obs_dim=6, num_protos=32, queue_size=128).double()
+    with torch.no_grad():  # a queue with entries from earlier batches (and a fresh Adam)
+        proto.queue.copy_(
+            F.normalize(torch.randn(128, 6, dtype=torch.float64) @ proto.predictor.weight.T)
+        )
+    proto.queue_ptr = 64
+    assert not hasattr(proto, "projector_target")
+    ref = copy.deepcopy(proto)
+    batch = _batch(torch.randn(64, 6, dtype=torch.float64))
+    batch.next_obs = torch.randn(64, 6, dtype=torch.float64)
+    ptr = proto.queue_ptr
+    reward = proto.reward(batch, learn=True)
+    # which state each prototype queued: the batch row its new queue entry equals
+    z = F.normalize(proto.predictor(batch.next_obs), dim=1)
+    candidates = torch.cdist(proto.queue[ptr : ptr + 32], z).argmin(1)
+    torch.testing.assert_close(proto.queue[ptr : ptr + 32], z[candidates])
+    expected = _urlb_proto_step(ref, batch.obs, batch.next_obs, candidates)
+    torch.testing.assert_close(reward, expected)
+    for (name, mine), theirs in zip(
+        proto.state_dict()["nets"].items(), ref.state_dict()["nets"].values(), strict=True
+    ):
+        torch.testing.assert_close(mine, theirs, msg=name)
+
+
+def test_proto_networks_start_orthogonal_as_urlbs_weight_init():
+    proto = Proto(obs_dim=11)
+    w = proto.projector[0].weight  # 512 x 128: orthonormal columns
+    torch.testing.assert_close(w.T @ w, torch.eye(128), atol=1e-5, rtol=0)
+    assert proto.predictor.bias.abs().max() == 0
+    torch.testing.assert_close(proto.predictor_target.weight, proto.predictor.weight)
+
+
+@pytest.fixture(scope="module")
+def hopper_buffer() -> ReplayBuffer:
+    """5000 real Hopper-v5 transitions of the random policy, episodes closed."""
+    env = make_env("hopper")
+    buffer = ReplayBuffer(5000, env.observation_space.shape[0], env.action_space.shape[0])
+    for *transition, ended in random_transitions(env, 5000):
+        buffer.add(*transition)
+        if ended:
+            buffer.finish_episode()
+    return buffer
+
+
+@pytest.mark.parametrize("exclude", [True, False])
+def test_proto_rewards_are_not_zeroed_by_a_batchs_own_copies(hopper_buffer, exclude):
+    torch.manual_seed(0)
+    proto = Proto(obs_dim=11, exclude_own_copies=exclude)  # 512 prototypes, a queue of 2048
+    for _ in range(4):  # fills the queue
+        proto.reward(hopper_buffer.sample(256), learn=True)
+    zeros = torch.cat(
+        [(proto.reward(hopper_buffer.sample(256), learn=True) == 0) for _ in range(8)]
+    )
+    if exclude:
+        assert zeros.float().mean() < 0.02
+    else:  # the copies a batch queues of itself: a state picked 3 times is its own 3rd neighbour
+        assert zeros.float().mean() > 0.05
 
 
 def test_kth_largest_matches_topk_with_repeats():
@@ -89,7 +185,7 @@ def test_proto_reward_is_the_distance_to_the_kth_nearest_queue_entry():
     for steps in (1, 8):  # a queue with entries still zero, then a full one
         for _ in range(steps):
             proto.reward(_batch(torch.randn(256, 6)), learn=True)
-        z = F.normalize(proto.predictor_target(obs), dim=1).detach()
+        z = F.normalize(proto.predictor(obs), dim=1).detach()
         expected = torch.cdist(z, proto.queue).sort(dim=1).values[:, proto.topk - 1]
         torch.testing.assert_close(proto.reward(_batch(obs)), expected, atol=1e-5, rtol=1e-4)
 
@@ -118,6 +214,39 @@ def test_forward_models_backward_matches_autograd():
     loss.backward()
     for mine, ref in ((models.w1, w1), (models.w2, w2), (models.b2, b2)):
         torch.testing.assert_close(mine.grad, ref.grad)
+
+
+def test_disagreement_step_is_urlbs_update_disagreement_and_reward():
+    torch.manual_seed(0)
+    model = Disagreement(obs_dim=4, act_dim=2, hidden=32, lr=1e-3).double()
+    batch = _batch(torch.randn(50, 4, dtype=torch.float64))
+    batch.action = torch.randn(50, 2, dtype=torch.float64)
+    batch.next_obs = torch.randn(50, 4, dtype=torch.float64)
+    w1, w2, b2 = (p.detach().clone().requires_grad_() for p in model.models.parameters())
+    reward = model.reward(batch, learn=True)
+
+    # URLB: five nn.Sequential models, loss = mean L2 norm of the errors, torch.optim.Adam,
+    # then torch.var (unbiased) of the predictions of the updated models, mean over dimensions
+    def predictions():
+        x = torch.cat([batch.obs, batch.action], -1)
+        return torch.stack(
+            [
+                torch.relu(x @ w1[:-1, 32 * k : 32 * (k + 1)] + w1[-1, 32 * k : 32 * (k + 1)])
+                @ w2[k].T
+                + b2[k]
+                for k in range(5)
+            ]
+        )
+
+    opt = torch.optim.Adam([w1, w2, b2], lr=1e-3)
+    errors = torch.norm(batch.next_obs - predictions(), dim=-1, p=2)  # (models, batch)
+    errors.mean().backward()
+    opt.step()
+    with torch.no_grad():
+        expected = torch.var(predictions(), dim=0).mean(dim=-1)
+    torch.testing.assert_close(reward, expected)
+    for mine, theirs in zip(model.models.parameters(), (w1, w2, b2), strict=True):
+        torch.testing.assert_close(mine, theirs)
 
 
 def test_disagreement_is_larger_outside_the_trained_region():

@@ -2,9 +2,10 @@
 Supervised Exploration via Disagreement"), as URLB runs it on states.
 
 Five forward models (state, action) -> next state, one hidden layer of 1024 each, learn on the
-agent's batch; the intrinsic reward is the variance of their predictions, averaged over the state
-dimensions: large where the models have not yet seen enough to agree. The five models are one
-batched network with a hand-written backward pass, not a Python loop.
+agent's batch by the mean L2 norm of their errors; the intrinsic reward, taken after that step, is
+the (unbiased) variance of their predictions, averaged over the state dimensions: large where the
+models have not yet seen enough to agree. The five models are one batched network with a
+hand-written backward pass, not a Python loop; URLB's ``nn.Linear`` initialisation is kept.
 """
 
 from __future__ import annotations
@@ -75,19 +76,23 @@ class Disagreement(nn.Module):
 
     @torch.no_grad()
     def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
-        """Variance of the 5 predictions (mean over dimensions); with ``learn``, one MSE step of
-        every model on the batch (the reward uses the predictions made before it)."""
-        pred, inputs = self.models(torch.cat([batch.obs, batch.action], -1))
-        # variance over the models, by hand: torch.var over a leading axis of 5 is slow on CPU
-        intrinsic = (pred - pred.mean(0)).square_().mean(0).mean(-1)
+        """URLB's ``compute_intr_reward``: the unbiased variance of the 5 predictions, averaged
+        over the state dimensions. With ``learn``, URLB's ``update_disagreement`` first: one step
+        of every model on the mean L2 norm of its error, and the reward from the models after it.
+        """
+        inputs = torch.cat([batch.obs, batch.action], -1)
+        pred, cache = self.models(inputs)
         if learn:
-            opt = self._optimiser()
-            _, b, d = pred.shape
-            # each model minimises its own MSE over rows and dimensions: d/dpred of their sum
-            grad = (pred - batch.next_obs).mul_(2.0 / (b * d))
-            self.models.backward(grad, inputs)
+            opt = self._optimiser()  # first: it allocates the gradients backward writes into
+            n, b, _ = pred.shape
+            # loss = mean over models and rows of |pred - next_obs|; its gradient per prediction
+            err = pred.sub_(batch.next_obs)
+            grad = err.div_(err.norm(dim=-1, keepdim=True).clamp_min_(1e-12)).mul_(1.0 / (n * b))
+            self.models.backward(grad, cache)
             opt.step()
-        return intrinsic
+            pred, _ = self.models(inputs)
+        # torch.var(pred, 0) by hand: torch.var over a leading axis of 5 is slow on the CPU
+        return (pred - pred.mean(0)).square_().sum(0).mean(-1).div_(len(pred) - 1)
 
     def state_dict(self, *args, **kwargs) -> dict:
         state = {"models": self.models.state_dict()}

@@ -1,12 +1,21 @@
 """Proto (Yarats, Fergus, Lazaric and Pinto, 2021, "Reinforcement Learning with Prototypical
-Representations"), on states, as URLB runs it.
+Representations"), on states, as URLB's ``agent/proto.py`` runs it.
 
-States are embedded by a linear predictor (128), projected (128-512-128) and scored against 512
-L2-normalised prototypes. The online network learns to predict, for each state, the Sinkhorn-Knopp
-codes that the EMA target network assigns to the next state (a swapped-prediction loss with
-temperature 0.1). Each batch also sends one candidate per prototype into a FIFO queue of 2048
-target embeddings; the intrinsic reward of a state is the distance from its target embedding to
-the 3rd nearest entry of the queue: a k-NN estimate of state-visitation entropy.
+States are embedded by a linear predictor (128) with an EMA target. The online side projects the
+embedding (128-512-128) and scores it against 512 L2-normalised prototypes; it learns to predict,
+for each state, the Sinkhorn-Knopp codes of ``normalize(predictor_target(s'))`` (no target
+projector), a swapped-prediction loss with temperature 0.1. After that step the batch's next
+states are embedded with the *online* predictor, each prototype sends one of them into a FIFO
+queue of 2048 embeddings, and the intrinsic reward of a state is the distance from its embedding
+to the 3rd nearest queue entry: a k-NN estimate of state-visitation entropy. Last, the target
+predictor moves towards the online one.
+
+One departure, on purpose: a state is never scored against the copies of itself that its own
+batch just queued (``exclude_own_copies``). URLB's batch of 1024 gives a state on average half a
+copy in the queue; at DESIGN.md's batch of 256 it has two, so a state chosen by 3 or more
+prototypes is its own 3rd nearest neighbour and gets a reward of exactly 0, set by sampling
+counts rather than novelty (about a fifth of the rewards on real Hopper states;
+``bench/proto_zeros.py``).
 """
 
 from __future__ import annotations
@@ -19,6 +28,14 @@ from torch import nn
 
 from safex_cli.agents.nets import FusedAdam
 from safex_cli.buffer import Batch
+
+
+def weight_init(m: nn.Module) -> None:
+    """URLB's ``utils.weight_init`` for linear layers: orthogonal weights, zero biases."""
+    if isinstance(m, nn.Linear):
+        nn.init.orthogonal_(m.weight)
+        if m.bias is not None:
+            nn.init.zeros_(m.bias)
 
 
 def sinkhorn_knopp(scores: torch.Tensor, iterations: int = 3) -> torch.Tensor:
@@ -61,18 +78,20 @@ class Proto(nn.Module):
         temperature: float = 0.1,
         target_tau: float = 0.05,
         lr: float = 1e-4,
+        exclude_own_copies: bool = True,
     ):
         super().__init__()
         self.predictor = nn.Linear(obs_dim, pred_dim)
         self.projector = nn.Sequential(
             nn.Linear(pred_dim, proj_hidden), nn.ReLU(), nn.Linear(proj_hidden, pred_dim)
         )
-        self.predictor_target = copy.deepcopy(self.predictor).requires_grad_(False)
-        self.projector_target = copy.deepcopy(self.projector).requires_grad_(False)
         self.protos = nn.Linear(pred_dim, num_protos, bias=False)
+        self.apply(weight_init)
+        self.predictor_target = copy.deepcopy(self.predictor).requires_grad_(False)
         self.register_buffer("queue", torch.zeros(queue_size, pred_dim))
         self.queue_ptr = 0
         self.topk, self.temperature, self.target_tau, self.lr = topk, temperature, target_tau, lr
+        self.exclude_own_copies = exclude_own_copies
         self._opt: FusedAdam | None = None
 
     def _optimiser(self) -> FusedAdam:
@@ -89,13 +108,14 @@ class Proto(nn.Module):
     def _normalise_protos(self) -> None:
         self.protos.weight.copy_(F.normalize(self.protos.weight, dim=1))
 
-    def _learn(self, obs: torch.Tensor, next_embedding: torch.Tensor) -> None:
-        """One swapped-prediction step: the online network predicts, from each state, the codes
-        the target network assigns to the next state (whose embedding is ``next_embedding``).
+    def _learn(self, obs: torch.Tensor, next_obs: torch.Tensor) -> None:
+        """URLB's ``update_proto``: the online network predicts, from each state, the codes that
+        the target predictor assigns to the next state.
 
         The loss is ``-mean_b sum_k codes * log_softmax(protos(normalize(projector(predictor(
-        obs)))) / T)``; its backward pass is written out below (no autograd), gradients straight
-        into the optimiser's buffers.
+        obs)))) / T)`` with ``codes = sinkhorn(protos(normalize(predictor_target(next_obs))) /
+        T)``; its backward pass is written out below (no autograd), gradients straight into the
+        optimiser's buffers.
         """
         self._normalise_protos()
         opt = self._optimiser()
@@ -107,7 +127,7 @@ class Proto(nn.Module):
         norm = u.norm(dim=1, keepdim=True).clamp_min_(1e-12)  # as F.normalize
         s = u / norm
         p = torch.softmax(s @ protos.T / self.temperature, dim=1)
-        t = F.normalize(self.projector_target(next_embedding), dim=1)
+        t = F.normalize(self.predictor_target(next_obs), dim=1)
         codes = sinkhorn_knopp(t @ protos.T / self.temperature)
         # rows of codes sum to 1, so d loss / d logits = (softmax - codes) / B
         d_scores = (p - codes).mul_(1.0 / (self.temperature * len(obs)))
@@ -126,16 +146,18 @@ class Proto(nn.Module):
 
     @torch.no_grad()
     def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
-        """Distance of each next state's target embedding to its k-th nearest queue entry.
+        """URLB's ``compute_intr_reward``: distance of each next state's online embedding to its
+        k-th nearest queue entry.
 
-        With ``learn``, URLB's order: a training step, then one candidate per prototype joins the
-        queue, the reward is taken, and last the target network moves towards the online one.
+        With ``learn``, URLB's order: the prototype step, then one candidate per prototype joins
+        the queue, the reward is taken, and last the target predictor moves towards the online one.
         """
-        embedding = self.predictor_target(batch.next_obs)
         if learn:
-            self._learn(batch.obs, embedding)
+            self._learn(batch.obs, batch.next_obs)
         self._normalise_protos()
-        z = F.normalize(embedding, dim=1)
+        z = F.normalize(self.predictor(batch.next_obs), dim=1)
+        # |z - q|^2 = 1 + |q|^2 - 2 z.q as |z| = 1, so the k nearest entries are the k largest
+        # 2 z.q - |q|^2: one product, no (B, queue) distance matrix (entries not yet filled are 0)
         if learn:
             # each prototype picks a state with probability softmax over the batch: sampled by
             # inverting the CDF (one uniform per prototype, not one random number per entry)
@@ -146,19 +168,18 @@ class Proto(nn.Module):
             ptr = self.queue_ptr
             self.queue[ptr : ptr + k] = z[candidates]
             self.queue_ptr = (ptr + k) % len(self.queue)
-        # |z - q|^2 = 1 + |q|^2 - 2 z.q as |z| = 1, so the k nearest entries are the k largest
-        # 2 z.q - |q|^2: one product, no (B, queue) distance matrix (entries not yet filled are 0)
         closeness = torch.addmm(self.queue.square().sum(1).neg_(), z, self.queue.T, alpha=2.0)
+        if learn and self.exclude_own_copies:
+            own = candidates.unsqueeze(0) == torch.arange(len(z), device=z.device).unsqueeze(1)
+            closeness[:, ptr : ptr + k].masked_fill_(own, float("-inf"))
         kth = kth_largest(closeness, self.topk)  # of the k-th nearest entry
         reward = (1.0 - kth).clamp_(min=0.0).sqrt_()
         if learn:
-            for target, online in (
-                (self.predictor_target, self.predictor),
-                (self.projector_target, self.projector),
-            ):
-                torch._foreach_lerp_(
-                    list(target.parameters()), list(online.parameters()), self.target_tau
-                )
+            torch._foreach_lerp_(
+                list(self.predictor_target.parameters()),
+                list(self.predictor.parameters()),
+                self.target_tau,
+            )
         return reward
 
     def state_dict(self, *args, **kwargs) -> dict:

@@ -1,0 +1,27 @@
+"""What machine this is, for the figures benches and reports print beside their timings."""
+
+from __future__ import annotations
+
+import os
+import platform
+from pathlib import Path
+
+# the widest matrix instructions the CPU has: what makes one 2-core machine twice another's speed
+_ISA = (("amx_tile", "AMX"), ("avx512f", "AVX-512"), ("avx2", "AVX2"))
+
+
+def cpu_model() -> str:
+    """The CPU's model name, its widest matrix instructions and the cores this process may use,
+    e.g. 'AMD EPYC 7B13 (AVX2), 2 cores'."""
+    info: dict[str, str] = {}
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            info.setdefault(key.strip(), value.strip())
+    except OSError:
+        pass
+    name = info.get("model name") or platform.processor() or platform.machine()
+    flags = set(info.get("flags", "").split())
+    isa = next((label for flag, label in _ISA if flag in flags), "")
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{name}{f' ({isa})' if isa else ''}, {cores} cores"
