@@ -83,7 +83,13 @@ def export_demos_cmd(
 @app.command("label")
 def label_cmd(
     file: Path = typer.Argument(..., help="A safex demonstration file."),
-    c: float = typer.Option(500.0, "--c", help="Normalising constant C (the episode cap)."),
+    c: float | None = typer.Option(
+        None,
+        "--c",
+        help="Normalising constant C (default: the environment's episode cap, 500 for the "
+        "paper's tasks).",
+        show_default=False,
+    ),
     eps: float = typer.Option(1e-10, "--eps", help="The small constant eps of the formula."),
 ) -> None:
     """(Re)compute the safety labels of every state: log(N+eps-i)/log(N+eps) * N/C."""

@@ -35,6 +35,7 @@ from safex_cli.demos.store import read_attrs
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.progress import progress_bar
+from safex_cli.safety.labels import DEFAULT_EPS, default_c
 from safex_cli.safety.model import SafetyLearner, load_safety_model, pretrain
 from safex_cli.safety.shaping import SafetyShaping, alpha_at
 
@@ -257,9 +258,13 @@ class Rewards:
             else torch.compiler.disable(lambda batch: self.explorer.reward(batch, learn=True))
         )
         self.safety: SafetyLearner | None = None
+        # the agent's own episodes are labelled on the scale of the safety model's labels
+        self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
         if cfg.safety:
-            model, _ = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
+            model, saved = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
             self.safety = SafetyLearner(model.to(device))
+            self.label_c = float(saved.get("safety_c", self.label_c))
+            self.label_eps = float(saved.get("safety_eps", self.label_eps))
 
     def reward_fn(self, phase: str) -> Callable[[Batch], torch.Tensor]:
         """Intrinsic (learning) in exploration for Proto and L2E, else extrinsic; then shaped."""
@@ -332,18 +337,23 @@ class RunResult:
     finished: bool
 
 
-def _rng_state(env, np_rng: np.random.Generator) -> dict:
-    return {
+def _rng_state(env, np_rng: np.random.Generator, device: torch.device) -> dict:
+    state = {
         "torch": torch.get_rng_state(),
         "numpy": np_rng.bit_generator.state,
         "env": env.unwrapped.np_random.bit_generator.state,
     }
+    if device.type == "cuda":  # the policy's and the modules' noise is drawn on the GPU
+        state["cuda"] = torch.cuda.get_rng_state(device)
+    return state
 
 
-def _set_rng_state(state: dict, env, np_rng: np.random.Generator) -> None:
+def _set_rng_state(state: dict, env, np_rng: np.random.Generator, device: torch.device) -> None:
     torch.set_rng_state(state["torch"])
     np_rng.bit_generator.state = state["numpy"]
     env.unwrapped.np_random.bit_generator.state = state["env"]
+    if device.type == "cuda" and "cuda" in state:
+        torch.cuda.set_rng_state(state["cuda"], device)
 
 
 def train(
@@ -388,12 +398,14 @@ def train(
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     low, high = env.action_space.low, env.action_space.high
     agent = SAC(obs_dim, act_dim, low, high, cfg.sac_config(), cfg.device)
-    buffer = ReplayBuffer(cfg.buffer_size, obs_dim, act_dim, seed=cfg.seed)
     device = torch.device(cfg.device)
     update = torch.compile(agent.update) if cfg.compile else agent.update
     total_episodes = 2 * cfg.episodes_per_phase
 
     rewards = Rewards(cfg, obs_dim, act_dim, device)  # before the random states are restored below
+    buffer = ReplayBuffer(
+        cfg.buffer_size, obs_dim, act_dim, seed=cfg.seed, c=rewards.label_c, eps=rewards.label_eps
+    )
 
     episode, env_steps, wall_offset = 0, 0, 0.0
     obs, _ = env.reset(seed=cfg.seed)
@@ -402,7 +414,7 @@ def train(
         rewards.load_state_dict(state["rewards"])
         buffer.load_state_dict(state["buffer"])
         load_buffer(out, state, buffer)
-        _set_rng_state(state["rng"], env, np_rng)
+        _set_rng_state(state["rng"], env, np_rng, device)
         episode, env_steps, wall_offset = state["episode"], state["env_steps"], state["wall_s"]
         obs, _ = env.reset()
         trim_log(out / "episodes.csv", episode)
@@ -423,7 +435,7 @@ def train(
             {
                 "agent": agent.state_dict(),
                 "buffer": buffer.state_dict(),
-                "rng": _rng_state(env, np_rng),
+                "rng": _rng_state(env, np_rng, device),
                 "episode": episode,
                 "env_steps": env_steps,
                 "wall_s": wall_offset + time.perf_counter() - start,

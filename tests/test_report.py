@@ -114,6 +114,19 @@ def test_figures_are_real_images_and_compare_paper(fake_results, tmp_path):
     )
 
 
+def test_compare_paper_shows_the_gains_of_the_papers_table(safex, tmp_path):
+    root = tmp_path / "exp"
+    for algo in ("sac", "proto", "l2e"):
+        for safety in (False, True):
+            _fake_run(root, algo, safety, 0, [10, 20], [30, 50], [100.0, 300.0])
+    assert safex("report", root, "--compare-paper").code == 0
+    report = (root / "report" / "report.md").read_text()
+    # Table 1 of the paper, averaged per task: SAC +55.4%, Proto +6.0%, L2E +55.1%; the
+    # paper's text says +55%, +55% and +6%
+    for algo, table, text in (("sac", 55.4, 55.0), ("proto", 6.0, 55.0), ("l2e", 55.1, 6.0)):
+        assert f"| {algo} | +0.0% | [+0.0%, +0.0%] | 1 | +{table:.1f}% | +{text:.1f}% |" in report
+
+
 def test_report_bad_input(safex, tmp_path):
     one_sentence_error(safex("report", tmp_path / "none"), "not a folder")
     (tmp_path / "empty").mkdir()

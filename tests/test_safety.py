@@ -11,7 +11,8 @@ import pandas as pd
 import pytest
 import torch
 
-from safex_cli.demos.store import read_demos
+from safex_cli.demos.store import read_attrs, read_demos
+from safex_cli.safety.labels import safety_of_steps
 from safex_cli.safety.model import SafetyLearner, SafetyModel, load_safety_model, pretrain
 from safex_cli.safety.shaping import alpha_at, shape
 from tests.conftest import one_sentence_error
@@ -114,6 +115,27 @@ def test_learner_step_matches_autograd_and_ignores_unlabelled():
         torch.testing.assert_close(a, b)
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_learner_takes_no_step_on_a_batch_with_no_labelled_state(compiled):
+    torch.manual_seed(0)
+    learner = SafetyLearner(SafetyModel(4, hidden=16), lr=1e-2)
+    obs, target = torch.randn(8, 4), torch.rand(8)
+    step = torch.compile(learner.step) if compiled else learner.step
+    step(obs, target, torch.ones(8))  # momentum to coast on
+
+    def state() -> list[torch.Tensor]:
+        opt = learner.opt
+        return [t.clone() for t in (*opt.params, *opt.exp_avg, *opt.exp_avg_sq, *opt.steps)]
+
+    before = state()
+    step(obs, target, torch.zeros(8))
+    for a, b in zip(state(), before, strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    step(obs, target, torch.ones(8))
+    assert not torch.equal(learner.opt.params[0], before[0])
+    assert learner.opt.steps[0] == 2
+
+
 SAFE = [
     "--task",
     "hopper",
@@ -143,6 +165,31 @@ def test_train_with_safety_learns_alongside_and_resumes(safex, demos, pretrained
     # kill and resume gives the same rows
     resumed = kill_and_resume(safex, [*SAFE, "--safety-model", model_path], tmp_path / "killed")
     assert resumed == log
+
+
+def test_run_labels_its_episodes_on_its_safety_models_scale(safex, hopper_demos, tmp_path):
+    demos = tmp_path / "c250.h5"
+    demos.write_bytes(hopper_demos.read_bytes())
+    assert safex("label", demos, "--c", "250").code == 0
+    pretrain_args = ["--epochs", "5", "--val-every", "5", "--val-episodes", "2", "--out", "m.pt"]
+    assert safex("pretrain", demos, *pretrain_args).code == 0
+    args = ["--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "3", "--safety"]
+    assert safex("train", *args, "--safety-model", "m.pt", "--out", "run").code == 0
+    (buffer_file,) = (tmp_path / "run").glob("buffer-*.npz")
+    with np.load(buffer_file) as z:
+        step, episode, safety, labelled = z["step"], z["episode"], z["safety"], z["labelled"]
+    assert labelled.all()  # every episode of the run finished
+    length = np.bincount(episode)[episode]
+    torch.testing.assert_close(safety, safety_of_steps(step, length, c=250.0))
+    assert not np.allclose(safety, safety_of_steps(step, length, c=500.0))
+
+
+def test_c_defaults_to_the_environments_step_limit(safex, tmp_path):
+    # not one of the paper's tasks: C is its own registered limit, 1000 steps
+    assert safex("record-demos", "InvertedPendulum-v5", "-n", "2", "--out", "ip.h5").code == 0
+    assert read_attrs("ip.h5")["safety_c"] == 1000.0
+    assert safex("label", "ip.h5").code == 0
+    assert read_attrs("ip.h5")["safety_c"] == 1000.0
 
 
 def test_train_with_demos_pretrains_then_reuses(safex, demos):

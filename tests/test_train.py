@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from safex_cli.train import COLUMNS, evaluate, load_policy, make_config, train
 from tests.conftest import one_sentence_error
@@ -188,3 +189,11 @@ def test_sac_learns_inverted_pendulum(tmp_path):
     result = train(cfg, tmp_path / "ip", progress=False, on_episode=evaluate_every_2k)
     assert result.env_steps <= 25_000
     assert max(r for _, r in evaluations) >= 900, evaluations
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_gpu_run_resumes_to_the_same_log(safex, tmp_path):
+    # the policy's noise and Proto's candidates are drawn from the CUDA generator
+    args = [*SMOKE, "--device", "cuda", "--algo", "proto"]
+    assert safex("train", *args, "--out", tmp_path / "reference").code == 0
+    assert kill_and_resume(safex, args, tmp_path / "killed") == rows(tmp_path / "reference")

@@ -93,17 +93,28 @@ class FusedAdam:
         self.exp_avg_sq = [torch.zeros_like(p) for p in self.params]
         self.steps = [torch.zeros((), dtype=torch.float32, device=p.device) for p in self.params]
 
-    def step(self) -> None:
-        torch._foreach_add_(self.steps, 1.0)
+    def step(self, skip: torch.Tensor | None = None) -> None:
+        """One Adam step on the gradients in ``.grad``.
+
+        ``skip``, a 0-d float tensor that is 1.0 where the step must not be taken (a batch with
+        nothing to learn from), leaves the parameters, the moments and the step count as they
+        were; it is read on the device, so deciding costs no host synchronisation.
+        """
+        keep = 1.0 if skip is None else 1.0 - skip
+        if skip is None:
+            torch._foreach_add_(self.steps, 1.0)
+        else:
+            torch._foreach_add_(self.steps, [keep] * len(self.steps))
         if torch.compiler.is_compiling():  # the same update, as ops the compiler can fuse
             b1, b2 = self.betas
             for p, g, m, v, t in zip(
                 self.params, self.grads, self.exp_avg, self.exp_avg_sq, self.steps, strict=True
             ):
-                m.lerp_(g, 1 - b1)
-                v.mul_(b2).addcmul_(g, g, value=1 - b2)
+                m.lerp_(g, (1 - b1) * keep)
+                v.lerp_(g * g, (1 - b2) * keep)
+                t = t.clamp(min=1.0)  # a skipped first step: no bias correction by zero
                 denom = (v / (1 - b2**t)).sqrt_().add_(self.eps)
-                p.addcdiv_(m, denom, value=-self.lr / (1 - b1**t))
+                p.sub_(m / denom * (keep * self.lr / (1 - b1**t)))
             return
         torch._fused_adam_(
             self.params,
@@ -119,6 +130,7 @@ class FusedAdam:
             eps=self.eps,
             amsgrad=False,
             maximize=False,
+            found_inf=skip,
         )
 
     def state_dict(self) -> dict:

@@ -20,7 +20,7 @@ import h5py
 import numpy as np
 
 from safex_cli.errors import SafexError
-from safex_cli.safety.labels import DEFAULT_C, DEFAULT_EPS, safety_labels
+from safex_cli.safety.labels import DEFAULT_EPS, default_c, safety_labels
 
 FORMAT = "safex-demos/1"
 _PARTIAL = "_partial_episode"
@@ -109,7 +109,7 @@ class DemoWriter:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._target = self.path.with_name(self.path.name + ".partial") if atomic else self.path
-        self.c = float(attrs.get("safety_c", DEFAULT_C))
+        self.c = float(attrs.get("safety_c") or default_c(attrs["env_id"]))
         self.eps = float(attrs.get("safety_eps", DEFAULT_EPS))
         # The default (oldest) superblock: a newer one marks the file "open for writing" and a
         # killed writer would leave it unreadable without h5clear.
@@ -262,16 +262,21 @@ def read_demos(path: Path | str, *, require_labels: bool = True) -> DemoSet:
     return DemoSet(path, attrs, episodes)
 
 
-def label_file(path: Path | str, c: float = DEFAULT_C, eps: float = DEFAULT_EPS) -> DemoSet:
+def label_file(
+    path: Path | str, c: float | None = None, eps: float = DEFAULT_EPS
+) -> DemoSet:
     """(Re)write every episode's ``infos/safety`` and the label constants, atomically.
+
+    ``c`` defaults to the environment's episode cap (:func:`default_c`).
 
     The file is validated first; labels are written into a copy that replaces the original, so an
     interrupted labelling leaves the old file untouched. Labelling twice gives the same bytes.
     """
-    if c <= 0 or eps <= 0:
+    if (c is not None and c <= 0) or eps <= 0:
         raise SafexError("--c and --eps must be positive.")
     path = Path(path)
     demos = read_demos(path, require_labels=False)
+    c = default_c(demos.env_id) if c is None else c
     tmp = path.with_name(path.name + ".labelling")
     tmp.write_bytes(path.read_bytes())
     try:

@@ -1,4 +1,14 @@
-"""Table 1 of the paper (``paper.txt``): Acc Reward, Exp. Length, Task Length per task and row."""
+"""Table 1 of the paper: Acc Reward, Exp. Length, Task Length per task and row, as printed.
+
+Two things in it do not read as they stand (``docs/paper-readings.md``):
+
+- The paper's text says the enhancement lengthens exploration by 55% for SAC and for Proto and
+  by 6% for L2E; its own table, averaged per task, gives SAC +55.4%, Proto +6.0% and L2E +55.1%:
+  the text swaps Proto and L2E. :func:`exp_length_gains` computes the table's figures.
+- InvertedDoublePendulum's Acc Reward of 9360 is about 9.36 per step over 1000 steps: a
+  500-step episode (the cap the paper's own Exp. and Task Lengths of 498-499 imply) cannot reach
+  it. See :data:`IDP_NOTE`.
+"""
 
 PAPER_TABLE1: dict[str, dict[str, tuple[float, float, float]]] = {
     "hopper": {
@@ -34,5 +44,28 @@ PAPER_TABLE1: dict[str, dict[str, tuple[float, float, float]]] = {
         "L2E+Ours": (1374, 151, 391),
     },
 }
-# The paper's reported change in exploration length from the enhancement (section 3).
-PAPER_EXP_LENGTH_GAIN = {"sac": 55.0, "proto": 55.0, "l2e": 6.0}
+# The labels of Table 1's rows, per algorithm: (without, with the enhancement).
+PAPER_ROWS = {
+    "sac": ("SAC", "SAC+Ours"),
+    "proto": ("Proto", "Proto+Ours"),
+    "l2e": ("L2E", "L2E+Ours"),
+}
+# What the paper's text (section 3) says the enhancement does to exploration length, in %.
+PAPER_TEXT_GAIN = {"sac": 55.0, "proto": 55.0, "l2e": 6.0}
+IDP_NOTE = (
+    "The paper's idp Acc Reward (9360 for most rows) is about 9.36 per step over 1000 steps; "
+    "safex caps episodes at 500 steps, where the most an episode can earn is about 4680, so "
+    "read the idp Acc Reward against half the paper's figure (its Exp. and Task Lengths compare "
+    "as they are)."
+)
+
+
+def exp_length_gains() -> dict[str, float]:
+    """Per algorithm, the % change in Exp. Length with the enhancement that the paper's Table 1
+    gives: the mean over its four tasks of the per-task change (as the text's SAC figure is)."""
+    return {
+        algo: 100.0
+        * sum(t[ours][1] / t[base][1] - 1 for t in PAPER_TABLE1.values())
+        / len(PAPER_TABLE1)
+        for algo, (base, ours) in PAPER_ROWS.items()
+    }

@@ -20,7 +20,7 @@ from safex_cli.report.metrics import (
     per_run_table,
     summary_table,
 )
-from safex_cli.report.paper import PAPER_EXP_LENGTH_GAIN, PAPER_TABLE1
+from safex_cli.report.paper import IDP_NOTE, PAPER_TABLE1, PAPER_TEXT_GAIN, exp_length_gains
 
 COLUMNS = [
     ("acc_reward", "Acc Reward"),
@@ -216,15 +216,27 @@ def make_report(
     )
     files.update(figure2=fig2[0], figure3=fig3[0])
     gain_lines = [
-        "| algorithm | change in Exp. Length | 95% CI | tasks | paper |",
-        "|---|---|---|---|---|",
+        "| algorithm | change in Exp. Length | 95% CI | tasks |"
+        + (" paper's Table 1 | paper's text |" if compare_paper else ""),
+        "|---|---|---|---|" + ("---|---|" if compare_paper else ""),
     ]
+    paper_gain = exp_length_gains()
     for _, g in gain.iterrows():
-        paper = PAPER_EXP_LENGTH_GAIN.get(g.algo)
-        gain_lines.append(
+        line = (
             f"| {g.algo} | {g.gain_pct:+.1f}% | [{g.ci_low:+.1f}%, {g.ci_high:+.1f}%]"
-            f" | {int(g.tasks)} | {'' if paper is None else f'+{paper:.0f}%'} |"
+            f" | {int(g.tasks)} |"
         )
+        if compare_paper:
+            table, text = paper_gain.get(g.algo), PAPER_TEXT_GAIN.get(g.algo)
+            line += "".join(f" {'' if v is None else f'{v:+.1f}%'} |" for v in (table, text))
+        gain_lines.append(line)
+    if compare_paper:
+        gain_lines += [
+            "",
+            "The paper's figures are the mean over its four tasks of the per-task change in its "
+            "Table 1; its text says +55% for SAC and Proto and +6% for L2E, which swaps Proto "
+            "and L2E.",
+        ]
     report = [
         f"# safex report: {results}",
         "",
@@ -235,6 +247,7 @@ def make_report(
         "## Table 1",
         "",
         md,
+        *([IDP_NOTE, ""] if compare_paper and "idp" in set(summary.task) else []),
         "## What the safety enhancement does to exploration length",
         "",
         *gain_lines,

@@ -1,15 +1,23 @@
 """The paper's safety formula: how far a state is from the end of its episode, log-scaled.
 
 ``Safety(s_i) = log(N + eps - i) / log(N + eps) * N / C`` for i = 0..N-1; the final observation
-s_N, on which no action was taken, gets 0 (DESIGN.md).
+s_N, on which no action was taken, gets 0. C is the episode cap, 500 for the paper's four
+tasks ("the maximum length of their episodes"), and another environment's own step limit.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from safex_cli.envs import EPISODE_CAP, episode_cap
+
 DEFAULT_EPS = 1e-10
-DEFAULT_C = 500.0
+DEFAULT_C = float(EPISODE_CAP)
+
+
+def default_c(env_id: str) -> float:
+    """The normalising constant C for an environment: its episode cap (500 for the paper's)."""
+    return float(episode_cap(env_id))
 
 
 def safety_labels(n: int, c: float = DEFAULT_C, eps: float = DEFAULT_EPS) -> np.ndarray:

@@ -58,19 +58,23 @@ class SafetyLearner:
         with_loss: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """One step on the (weighted) mean squared error; returns the predictions made before
-        it and, if asked, the loss (learning alongside the agent does not need it)."""
+        it and, if asked, the loss (learning alongside the agent does not need it). With
+        ``weight`` all zero (no labelled state in the batch) no step is taken."""
         out, inputs = self.model.mlp(self.model.normalise(obs))
         pred = out[0, :, 0]
         err = pred - target
+        skip = None
         if weight is None:
             grad = err * (2.0 / len(obs))
             loss = err.square().mean() if with_loss else None
         else:
-            denom = weight.sum().clamp_min(1.0)
+            total = weight.sum()
+            skip = (total == 0).float()  # no labelled state: no step (Adam would coast on)
+            denom = total.clamp_min(1.0)
             grad = (err * weight).mul_(2.0).div_(denom)
             loss = (err.square() * weight).sum() / denom if with_loss else None
         self.model.mlp.backward(grad.view(1, -1, 1), inputs)
-        self.opt.step()
+        self.opt.step(skip)
         return pred, loss
 
     def state_dict(self) -> dict:
