@@ -314,7 +314,11 @@ def report_cmd(
 
 @app.command("reproduce")
 def reproduce_cmd(
-    profile: str = typer.Option("quick", help="quick (one task, minutes) or paper (days)."),
+    profile: str = typer.Option(
+        "quick",
+        help="quick (one task, minutes), medium (two tasks, SAC, 5 seeds: under 100 minutes "
+        "on 2 cores) or paper (days).",
+    ),
     executor: str = typer.Option("local", help="local or ray."),
     workers: int = typer.Option(None, help="Runs side by side (cores)."),
 ) -> None:

@@ -25,7 +25,7 @@ from safex_cli.progress import progress_bar
 from safex_cli.train import ALGOS, PROFILES, run_dir
 
 # Demonstrations per profile: episodes to record and steps to train their SAC demonstrator.
-DEMOS = {"paper": (100, 20_000), "quick": (20, 3000), "smoke": (12, 300)}
+DEMOS = {"paper": (100, 20_000), "medium": (100, 5000), "quick": (20, 3000), "smoke": (12, 300)}
 
 
 @dataclass
@@ -41,19 +41,27 @@ class GridSpec:
     demos_dir: str = "data/demos"
 
 
-# What `safex reproduce` runs: the tasks and seeds of each profile, all algorithms, both variants.
+# What `safex reproduce` runs: the tasks, algorithms and seeds of each profile, both variants.
 REPRODUCE = {
-    "paper": (["hopper", "walker2d", "humanoid", "idp"], [0, 1, 2, 3, 4]),
-    "quick": (["hopper"], [0, 1]),
-    "smoke": (["hopper"], [0]),
+    "paper": (["hopper", "walker2d", "humanoid", "idp"], list(ALGOS), [0, 1, 2, 3, 4]),
+    "medium": (["hopper", "walker2d"], ["sac"], [0, 1, 2, 3, 4]),
+    "quick": (["hopper"], list(ALGOS), [0, 1]),
+    "smoke": (["hopper"], list(ALGOS), [0]),
 }
 
 
 def reproduce_spec(profile: str) -> GridSpec:
     if profile not in REPRODUCE:
         raise SafexError(f"Unknown profile '{profile}': use one of {', '.join(REPRODUCE)}.")
-    tasks, seeds = REPRODUCE[profile]
-    return GridSpec(tasks=tasks, seeds=seeds, profile=profile, experiment=profile)
+    tasks, algos, seeds = REPRODUCE[profile]
+    return GridSpec(
+        tasks=tasks,
+        algos=algos,
+        seeds=seeds,
+        profile=profile,
+        experiment=profile,
+        demos_dir=f"data/demos/{profile}",  # each profile's demonstrations are its own
+    )
 
 
 def load_spec(config: Path | None, **flags: Any) -> GridSpec:

@@ -64,6 +64,16 @@ PROFILES: dict[str, dict[str, Any]] = {
         "pretrain_epochs": 1000,
         "val_every": 100,
     },
+    # sized on 2 cores: the most seeds of SAC with and without safety in 100 minutes (README)
+    "medium": {
+        "episodes_per_phase": 100,
+        "warmup_steps": 300,
+        "buffer_size": 100_000,
+        "batch_size": 256,
+        "checkpoint_every": 20,
+        "pretrain_epochs": 1000,
+        "val_every": 100,
+    },
     "quick": {
         "episodes_per_phase": 40,
         "warmup_steps": 300,

@@ -9,8 +9,9 @@ import pandas as pd
 import pytest
 
 from safex_cli.grid import GridSpec, run_grid
-from safex_cli.report.metrics import exploration_gain, find_runs, per_run_table
+from safex_cli.report.metrics import find_runs, per_run_table
 from safex_cli.report.render import make_report
+from safex_cli.report.stats import exploration_stats
 from tests.conftest import one_sentence_error
 
 
@@ -96,10 +97,14 @@ def test_table_numbers_from_known_logs(fake_results):
 
 def test_exploration_gain_and_interval(fake_results):
     runs, _ = find_runs(fake_results)
-    gain = exploration_gain(per_run_table(runs)).set_index("algo")
-    assert gain.loc["sac", "gain_pct"] == pytest.approx(60.0)  # 40 / 25 - 1
-    assert gain.loc["sac", "ci_low"] <= 60.0 <= gain.loc["sac", "ci_high"]
-    assert gain.loc["sac", "ci_low"] < gain.loc["sac", "ci_high"]
+    stats = exploration_stats(per_run_table(runs)).set_index(["algo", "task"])
+    for task in ("hopper", "all"):  # one task: the aggregate is that task's
+        sac = stats.loc[("sac", task)]
+        assert sac.change_pct == pytest.approx(60.0)  # 40 / 25 - 1
+        assert sac.ci_low <= 60.0 <= sac.ci_high and sac.ci_low < sac.ci_high
+        # with: 30 and 50; without: 15 and 35: 3 of 4 pairs favour the safety model
+        assert sac.prob_improvement == pytest.approx(0.75)
+        assert sac.seeds == 2 and sac.paper_change_pct == pytest.approx(100 * (386 / 241 - 1))
 
 
 def test_figures_are_real_images_and_compare_paper(fake_results, tmp_path):
@@ -124,7 +129,7 @@ def test_compare_paper_shows_the_gains_of_the_papers_table(safex, tmp_path):
     # Table 1 of the paper, averaged per task: SAC +55.4%, Proto +6.0%, L2E +55.1%; the
     # paper's text says +55%, +55% and +6%
     for algo, table, text in (("sac", 55.4, 55.0), ("proto", 6.0, 55.0), ("l2e", 55.1, 6.0)):
-        assert f"| {algo} | +0.0% | [+0.0%, +0.0%] | 1 | +{table:.1f}% | +{text:.1f}% |" in report
+        assert f"| {algo} | +{table:.1f}% | +{text:.1f}% |" in report
 
 
 def test_report_bad_input(safex, tmp_path):

@@ -262,9 +262,7 @@ def read_demos(path: Path | str, *, require_labels: bool = True) -> DemoSet:
     return DemoSet(path, attrs, episodes)
 
 
-def label_file(
-    path: Path | str, c: float | None = None, eps: float = DEFAULT_EPS
-) -> DemoSet:
+def label_file(path: Path | str, c: float | None = None, eps: float = DEFAULT_EPS) -> DemoSet:
     """(Re)write every episode's ``infos/safety`` and the label constants, atomically.
 
     ``c`` defaults to the environment's episode cap (:func:`default_c`).

@@ -2,7 +2,8 @@
 
 Acc Reward = highest episode return in the task phase; Exp. Length = mean episode length in the
 exploration phase; Task Length = mean episode length in the task phase. Each is computed per run,
-then averaged over seeds with the standard deviation; intervals are 95% bootstrap over seeds.
+then averaged over seeds with the standard deviation; the statistics of the change in Exp. Length
+with the enhancement are in ``stats.py``.
 """
 
 from __future__ import annotations
@@ -123,37 +124,3 @@ def bootstrap_mean_ci(
     idx = rng.integers(0, n, size=(n_boot, n))
     means = np.take(samples, idx, axis=axis).mean(axis=axis + 1)
     return np.percentile(means, 2.5, axis=0), np.percentile(means, 97.5, axis=0)
-
-
-def exploration_gain(per_run: pd.DataFrame, n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
-    """Per algorithm: % change of mean exploration length with the enhancement, averaged over
-    the tasks that have both variants, with a 95% bootstrap interval over seeds."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for algo in per_run.algo.unique():
-        pairs = []
-        for task in sorted(per_run.task.unique()):
-            g = per_run[(per_run.algo == algo) & (per_run.task == task)]
-            plain = g[~g.safety].exp_length.to_numpy()
-            safe = g[g.safety].exp_length.to_numpy()
-            if len(plain) and len(safe):
-                pairs.append((plain, safe))
-        if not pairs:
-            continue
-        point = np.mean([100 * (s.mean() / p.mean() - 1) for p, s in pairs])
-        boots = np.zeros(n_boot)
-        for p, s in pairs:
-            pb = p[rng.integers(0, len(p), (n_boot, len(p)))].mean(1)
-            sb = s[rng.integers(0, len(s), (n_boot, len(s)))].mean(1)
-            boots += 100 * (sb / pb - 1)
-        boots /= len(pairs)
-        out.append(
-            {
-                "algo": algo,
-                "gain_pct": float(point),
-                "ci_low": float(np.percentile(boots, 2.5)),
-                "ci_high": float(np.percentile(boots, 97.5)),
-                "tasks": len(pairs),
-            }
-        )
-    return pd.DataFrame(out)

@@ -15,12 +15,12 @@ from safex_cli.report.metrics import (
     ROWS,
     Run,
     bootstrap_mean_ci,
-    exploration_gain,
     find_runs,
     per_run_table,
     summary_table,
 )
 from safex_cli.report.paper import IDP_NOTE, PAPER_TABLE1, PAPER_TEXT_GAIN, exp_length_gains
+from safex_cli.report.stats import conclusion, exploration_stats
 
 COLUMNS = [
     ("acc_reward", "Acc Reward"),
@@ -157,6 +157,58 @@ def figure(
     return written
 
 
+def _pct(v) -> str:
+    return "" if v is None or pd.isna(v) else f"{v:+.1f}%"
+
+
+def stats_lines(gain: pd.DataFrame, compare_paper: bool = False) -> list[str]:
+    """The conclusions, one sentence per algorithm, then the statistics behind them."""
+    if gain.empty:
+        return ["No algorithm has runs both with and without the safety model.", ""]
+    overall = gain[gain.task == "all"]
+    lines = [*[f"- {conclusion(row)}" for _, row in overall.iterrows()], ""]
+    lines += [
+        "| algorithm | task | Exp. Length without -> with | change | 95% CI | P(improvement) "
+        "[95% CI] | IQM of length / 500, without -> with | seeds | paper | seeds needed |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for _, g in gain.iterrows():
+        needed = "" if g.seeds_needed is None or pd.isna(g.seeds_needed) else int(g.seeds_needed)
+        lines.append(
+            f"| {g.algo} | {g.task} | {g.exp_length_plain:.1f} -> {g.exp_length_safety:.1f} "
+            f"| {g.change_pct:+.1f}% | [{g.ci_low:+.1f}%, {g.ci_high:+.1f}%] "
+            f"| {g.prob_improvement:.2f} [{g.poi_low:.2f}, {g.poi_high:.2f}] "
+            f"| {g.iqm_plain:.3f} -> {g.iqm_safety:.3f} | {int(g.seeds)} "
+            f"| {_pct(g.paper_change_pct)} | {needed} |"
+        )
+    lines += [
+        "",
+        "Change: % change of the mean Exp. Length with the safety model (over tasks: the mean "
+        "of the per-task changes). Intervals: 95% stratified bootstrap over seeds (5000 "
+        "replicates, seeds resampled within each task and variant). P(improvement): the chance "
+        "that a seed with the safety model explores longer than one without (ties count "
+        "half), averaged over tasks. IQM: interquartile mean over runs. Paper: its Table 1. "
+        "Seeds needed: per variant, to detect the paper's change at this variance (two-sided "
+        "5% test, 80% power, normal approximation).",
+        "",
+    ]
+    if compare_paper:
+        paper_gain = exp_length_gains()
+        lines += [
+            "| algorithm | paper's Table 1, mean over its 4 tasks | paper's text |",
+            "|---|---|---|",
+            *[
+                f"| {a} | {_pct(paper_gain.get(a))} | {_pct(PAPER_TEXT_GAIN.get(a))} |"
+                for a in overall.algo
+            ],
+            "",
+            "The paper's text says +55% for SAC and Proto and +6% for L2E; its Table 1 gives "
+            "+55.4%, +6.0% and +55.1%: the text swaps Proto and L2E.",
+            "",
+        ]
+    return lines
+
+
 @dataclass
 class Report:
     files: dict[str, Path]  # what was written, by name
@@ -177,7 +229,7 @@ def make_report(
     out.mkdir(parents=True, exist_ok=True)
     per_run = per_run_table(runs)
     summary = summary_table(per_run)
-    gain = exploration_gain(per_run)
+    gain = exploration_stats(per_run)
     for task in _tasks(summary):
         for algo, safety, label in ROWS:
             if summary[
@@ -189,7 +241,7 @@ def make_report(
         "table_tex": out / "table1.tex",
         "table_csv": out / "table1.csv",
         "runs_csv": out / "runs.csv",
-        "gain_csv": out / "exploration_gain.csv",
+        "stats_csv": out / "exploration_stats.csv",
         "report": out / "report.md",
     }
     md = table_markdown(summary, compare_paper)
@@ -197,7 +249,7 @@ def make_report(
     _write(files["table_tex"], table_latex(summary))
     _write(files["table_csv"], summary.to_csv(index=False))
     _write(files["runs_csv"], per_run.to_csv(index=False))
-    _write(files["gain_csv"], gain.to_csv(index=False))
+    _write(files["stats_csv"], gain.to_csv(index=False))
     fig2 = figure(
         runs,
         "return",
@@ -215,28 +267,7 @@ def make_report(
         window,
     )
     files.update(figure2=fig2[0], figure3=fig3[0])
-    gain_lines = [
-        "| algorithm | change in Exp. Length | 95% CI | tasks |"
-        + (" paper's Table 1 | paper's text |" if compare_paper else ""),
-        "|---|---|---|---|" + ("---|---|" if compare_paper else ""),
-    ]
-    paper_gain = exp_length_gains()
-    for _, g in gain.iterrows():
-        line = (
-            f"| {g.algo} | {g.gain_pct:+.1f}% | [{g.ci_low:+.1f}%, {g.ci_high:+.1f}%]"
-            f" | {int(g.tasks)} |"
-        )
-        if compare_paper:
-            table, text = paper_gain.get(g.algo), PAPER_TEXT_GAIN.get(g.algo)
-            line += "".join(f" {'' if v is None else f'{v:+.1f}%'} |" for v in (table, text))
-        gain_lines.append(line)
-    if compare_paper:
-        gain_lines += [
-            "",
-            "The paper's figures are the mean over its four tasks of the per-task change in its "
-            "Table 1; its text says +55% for SAC and Proto and +6% for L2E, which swaps Proto "
-            "and L2E.",
-        ]
+    gain_lines = stats_lines(gain, compare_paper)
     report = [
         f"# safex report: {results}",
         "",
@@ -248,7 +279,7 @@ def make_report(
         "",
         md,
         *([IDP_NOTE, ""] if compare_paper and "idp" in set(summary.task) else []),
-        "## What the safety enhancement does to exploration length",
+        "## Does the safety model lengthen exploration?",
         "",
         *gain_lines,
         "",

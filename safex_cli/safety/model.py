@@ -108,8 +108,14 @@ def _states(demos: DemoSet, episodes: list[int]) -> tuple[np.ndarray, np.ndarray
 
 
 def default_model_path(demo_file: Path) -> Path:
-    """``data/models/<demo file stem>/safety.pt``; pretrain.csv and pretrain.png go beside it."""
-    return Path("data/models") / Path(demo_file).stem / "safety.pt"
+    """``data/models/<demo file stem>/safety.pt`` (``data/models/<folder>/<stem>/`` for a file in
+    a sub-folder of ``demos``, as each reproduce profile keeps its own); pretrain.csv and
+    pretrain.png go beside it."""
+    demo_file = Path(demo_file)
+    folder = demo_file.parent
+    if folder.name != "demos" and folder.parent.name == "demos":
+        return Path("data/models") / folder.name / demo_file.stem / "safety.pt"
+    return Path("data/models") / demo_file.stem / "safety.pt"
 
 
 def pretrain(
