@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -258,6 +259,44 @@ def _print_grid(results: list[dict]) -> None:
     print(", ".join(f"{v} {k}" for k, v in counts.items()))
 
 
+DRY_RUN = typer.Option(
+    False,
+    "--dry-run",
+    help="Print what the grid would cost (runs, environment steps, core-hours from a short "
+    "calibration here, disk) and run nothing.",
+)
+
+
+def _print_cost(spec) -> None:
+    from safex_cli.cost import demo_steps, grid_cost, size
+    from safex_cli.machine import cpu_model
+
+    cores = os.cpu_count() or 1
+    out.print(f"calibrating on {cpu_model()} (one thread per run) ...")
+    costs = grid_cost(spec)
+    table = Table("task", "row", "runs", "steps/run", "steps/s", "core-hours", "disk/run")
+    for c in costs:
+        row = f"{c.algo}{'+safety' if c.safety else ''}"
+        table.add_row(
+            c.task, row, str(c.runs), f"{c.steps_per_run:,}", f"{c.steps_per_second:.0f}",
+            f"{c.core_hours:.2f}", size(c.disk_per_run),
+        )  # fmt: skip
+    out.print(table)
+    runs = sum(c.runs for c in costs)
+    steps = sum(c.runs * c.steps_per_run for c in costs) + demo_steps(spec)
+    hours = sum(c.core_hours for c in costs)
+    disk = sum(c.runs * c.disk_per_run for c in costs)
+    memory = max(c.memory_per_run for c in costs)
+    out.print(
+        f"{runs} runs, about {steps:,} environment steps (demonstrators included), "
+        f"{hours:.1f} core-hours: {hours / cores:.1f} hours on this machine's {cores} cores; "
+        f"{size(disk)} of checkpoints and buffers; {size(memory)} of replay "
+        "buffer per running run. Steps assume the episode lengths of the paper's Table 1 (an "
+        "upper end for profiles shorter than the paper's); speeds are eager updates (--compile "
+        "makes them faster)."
+    )
+
+
 def _csv(value: str | None, cast=str) -> list | None:
     return None if value is None else [cast(v.strip()) for v in value.split(",") if v.strip()]
 
@@ -276,6 +315,7 @@ def grid_cmd(
     executor: str = typer.Option("local", help="local (a process pool) or ray."),
     workers: int = typer.Option(None, help="Runs side by side (cores)."),
     address: str = typer.Option(None, help="With --executor ray: an existing cluster's address."),
+    dry_run: bool = DRY_RUN,
 ) -> None:
     """Run tasks x algorithms x {plain, +safety} x seeds; finished runs are skipped."""
     from safex_cli.grid import load_spec, run_grid
@@ -289,6 +329,8 @@ def grid_cmd(
         experiment=experiment,
         episodes_per_phase=episodes_per_phase,
     )
+    if dry_run:
+        return _print_cost(spec)
     results = run_grid(spec, executor, workers, address)
     _print_grid(results)
     if any(r["status"] == "failed" for r in results):
@@ -321,12 +363,15 @@ def reproduce_cmd(
     ),
     executor: str = typer.Option("local", help="local or ray."),
     workers: int = typer.Option(None, help="Runs side by side (cores)."),
+    dry_run: bool = DRY_RUN,
 ) -> None:
     """The whole pipeline: demonstrations, pretraining, the grid, the report."""
     from safex_cli.grid import reproduce_spec, run_grid
     from safex_cli.report.render import make_report
 
     spec = reproduce_spec(profile)
+    if dry_run:
+        return _print_cost(spec)
     _print_grid(run_grid(spec, executor, workers))
     files = make_report(Path(spec.results) / spec.experiment, compare_paper=True).files
     out.print(

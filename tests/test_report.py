@@ -221,3 +221,13 @@ def test_grid_bad_input(safex, tmp_path):
         safex("grid", "--tasks", "hopper", "--executor", "slurm"), "Unknown executor"
     )
     one_sentence_error(safex("grid"), "needs tasks")
+
+
+def test_dry_run_prices_the_grid_and_runs_nothing(safex, tmp_path):
+    r = safex("grid", "--tasks", "hopper", "--algos", "sac", "--seeds", "0,1,2", "--dry-run")
+    assert r.code == 0, r.err
+    text = " ".join(r.out.split())
+    assert "6 runs" in text and "core-hours" in text and "of checkpoints and buffers" in text
+    # quick profile: 40 episodes per phase at the paper's Hopper lengths (SAC 241 + 486)
+    assert f"{40 * (241 + 486):,}" in r.out
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no results, no demonstrations

@@ -1,0 +1,151 @@
+"""What a grid will cost before it runs: runs, environment steps, core-hours on this machine, disk.
+
+Environment steps are estimated from episode lengths: the paper's Table 1 reports, per task and
+row, the mean episode length of each phase after 2500 episodes of it, and a run of E episodes per
+phase takes about E x (Exp. Length + Task Length) steps. That is the right figure for the paper
+profile and an upper end for shorter ones (their agents have had less time to learn to stay up);
+a task outside the paper gets half its episode cap. The speed is measured, not assumed: a short
+calibration times real training steps (environment step, buffer, update, exploration module and
+safety model) of each kind of run on one thread, since a grid gives each run ``cores / workers``
+threads and core-hours add up per core.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import torch
+
+from safex_cli.agents.base import make_module
+from safex_cli.agents.sac import SAC, extrinsic
+from safex_cli.buffer import ReplayBuffer
+from safex_cli.envs import episode_cap, make_env, random_transitions, resolve_task
+from safex_cli.grid import DEMOS, GridSpec
+from safex_cli.report.metrics import LABELS
+from safex_cli.report.paper import PAPER_TABLE1
+from safex_cli.safety.model import SafetyLearner, SafetyModel
+from safex_cli.safety.shaping import SafetyShaping
+from safex_cli.train import PROFILES
+
+
+@dataclass
+class RunCost:
+    """One kind of run of a grid (task, algorithm, variant) and what its runs cost."""
+
+    task: str
+    algo: str
+    safety: bool
+    runs: int
+    steps_per_run: int
+    steps_per_second: float  # measured, one thread
+    disk_per_run: int  # bytes: the checkpoint and its buffer file
+    memory_per_run: int  # bytes: the preallocated replay buffer
+
+    @property
+    def core_hours(self) -> float:
+        return self.runs * self.steps_per_run / self.steps_per_second / 3600
+
+
+def expected_length(task: str, algo: str, safety: bool) -> tuple[float, float]:
+    """Mean episode length of the exploration and the task phase, from the paper's Table 1."""
+    table = PAPER_TABLE1.get(task)
+    if table is None:
+        half = episode_cap(resolve_task(task).env_id) / 2
+        return half, half
+    _, exp_length, task_length = table[LABELS[(algo, safety)]]
+    return float(exp_length), float(task_length)
+
+
+def _state_bytes(obj) -> int:
+    if isinstance(obj, torch.Tensor):
+        return obj.numel() * obj.element_size()
+    if isinstance(obj, dict):
+        return sum(_state_bytes(v) for v in obj.values())
+    if isinstance(obj, list | tuple):
+        return sum(_state_bytes(v) for v in obj)
+    return 0
+
+
+def calibrate(task: str, algo: str, safety: bool, batch_size: int, steps: int = 150) -> tuple:
+    """(training steps per second on one thread, bytes of the networks and optimisers)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        env = make_env(task)
+        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+        agent = SAC(obs_dim, act_dim, env.action_space.low, env.action_space.high)
+        module = make_module(algo, obs_dim, act_dim, torch.device("cpu"))
+        reward_fn = (lambda b: module.reward(b, learn=True)) if module is not None else extrinsic
+        learner = None
+        if safety:
+            learner = SafetyLearner(SafetyModel(obs_dim))
+            reward_fn = SafetyShaping(learner, reward_fn, torch.tensor(1.0))
+        buffer = ReplayBuffer(steps + 2 * batch_size, obs_dim, act_dim)
+        for *transition, ended in random_transitions(env, 2 * batch_size):
+            buffer.add(*transition)
+            if ended:
+                buffer.finish_episode()
+        obs, _ = env.reset(seed=1)
+        elapsed = 0.0
+        for k in range(steps + 10):  # the first 10 warm the kernels up, untimed
+            t0 = time.perf_counter()
+            action = agent.act(obs)
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            buffer.add(obs, action, reward, next_obs, terminated)
+            obs = next_obs
+            if terminated or truncated:
+                buffer.finish_episode()
+                obs, _ = env.reset()
+            agent.update(buffer.sample(batch_size), reward_fn)
+            if k >= 10:
+                elapsed += time.perf_counter() - t0
+        env.close()
+        nets = _state_bytes(agent.state_dict())
+        nets += _state_bytes(module.state_dict()) if module is not None else 0
+        nets += _state_bytes(learner.state_dict()) if learner is not None else 0
+        return steps / elapsed, nets
+    finally:
+        torch.set_num_threads(threads)
+
+
+def grid_cost(spec: GridSpec, calibration_steps: int = 150) -> list[RunCost]:
+    """The cost of each kind of run of ``spec``, with its speed measured here."""
+    prof = PROFILES[spec.profile]
+    episodes = spec.episodes_per_phase or prof["episodes_per_phase"]
+    out = []
+    for task in spec.tasks:
+        t = resolve_task(task)
+        per_transition = 4 * (2 * t.obs_dim + t.act_dim + 5) + 2 * 8  # buffer.py's fields
+        for algo in spec.algos:
+            for safety in spec.variants:
+                exp_length, task_length = expected_length(t.name, algo, safety)
+                steps = round(episodes * (exp_length + task_length))
+                sps, nets = calibrate(t.name, algo, safety, prof["batch_size"], calibration_steps)
+                kept = min(steps, prof["buffer_size"])
+                out.append(
+                    RunCost(
+                        t.name,
+                        algo,
+                        safety,
+                        len(spec.seeds),
+                        steps,
+                        sps,
+                        kept * per_transition + nets,
+                        prof["buffer_size"] * per_transition,
+                    )
+                )
+    return out
+
+
+def size(n: float) -> str:
+    """Bytes, as a person reads them: '512 MB', '2.8 GB'."""
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6)):
+        if n >= scale:
+            return f"{n / scale:.1f} {unit}"
+    return f"{n / 1e3:.0f} kB"
+
+
+def demo_steps(spec: GridSpec) -> int:
+    """Environment steps of the demonstrators each safety task trains first."""
+    return DEMOS[spec.profile][1] * len(spec.tasks) if True in spec.variants else 0
