@@ -30,14 +30,14 @@ FORCE = typer.Option(False, "--force", help="Replace an existing output.")
 @app.command("record-demos")
 def record_demos_cmd(
     task: str = typer.Argument(..., help="hopper, walker2d, humanoid, idp, or a Gymnasium id."),
-    episodes: int = typer.Option(100, "--episodes", "-n", help="Episodes to record."),
+    episodes: int = typer.Option(100, "--episodes", "-n", min=1, help="Episodes to record."),
     policy: str = typer.Option(
         "random", help="random, sac (train a demonstrator first), or a run directory/checkpoint."
     ),
     demonstrator_steps: int = typer.Option(
-        20_000, help="Environment steps to train the SAC demonstrator (with --policy sac)."
+        20_000, min=1, help="Environment steps to train the SAC demonstrator (with --policy sac)."
     ),
-    seed: int = typer.Option(0, help="Seed of the environment and the policy."),
+    seed: int = typer.Option(0, min=0, help="Seed of the environment and the policy."),
     out_file: Path = typer.Option(
         None, "--out", help="Output file (default: data/demos/<task>.h5)."
     ),
@@ -160,7 +160,7 @@ def demos_validate_cmd(
 def train_cmd(
     algo: str = typer.Option("sac", help="sac, proto or l2e."),
     task: str = typer.Option(..., help="hopper, walker2d, humanoid, idp, or a Gymnasium id."),
-    seed: int = typer.Option(0, help="Seed of everything random in the run."),
+    seed: int = typer.Option(0, min=0, help="Seed of everything random in the run."),
     safety: bool = typer.Option(
         False, "--safety", help="Shape the reward with the safety model: r * (1 + alpha * safety)."
     ),
@@ -172,20 +172,22 @@ def train_cmd(
     safety_model: str = typer.Option(None, help="With --safety: a model from 'safex pretrain'."),
     profile: str = typer.Option(None, help="paper (default), quick or smoke: sets the budgets."),
     episodes_per_phase: int = typer.Option(
-        None, help="Episodes of each phase (exploration, then task) (paper: 2500)."
+        None, min=1, help="Episodes of each phase (exploration, then task) (paper: 2500)."
     ),
-    warmup_steps: int = typer.Option(None, help="Uniform-random steps before learning (5000)."),
-    batch_size: int = typer.Option(None, help="Minibatch size (256)."),
-    buffer_size: int = typer.Option(None, help="Replay buffer capacity (1e6)."),
-    checkpoint_every: int = typer.Option(None, help="Checkpoint every K episodes (100)."),
-    max_env_steps: int = typer.Option(None, help="Stop after this many environment steps."),
+    warmup_steps: int = typer.Option(
+        None, min=0, help="Uniform-random steps before learning (5000)."
+    ),
+    batch_size: int = typer.Option(None, min=1, help="Minibatch size (256)."),
+    buffer_size: int = typer.Option(None, min=1, help="Replay buffer capacity (1e6)."),
+    checkpoint_every: int = typer.Option(None, min=1, help="Checkpoint every K episodes (100)."),
+    max_env_steps: int = typer.Option(None, min=1, help="Stop after this many environment steps."),
     out_dir: Path = typer.Option(
         None, "--out", help="Run directory (default: results/<experiment>/<task>/<algo>/seed-<n>)."
     ),
     experiment: str = typer.Option("default", help="Experiment name of the default run directory."),
     resume: bool = typer.Option(False, help="Continue the interrupted run in the run directory."),
     force: bool = typer.Option(False, help="Replace a finished or unfinished run."),
-    threads: int = typer.Option(None, help="Torch threads (2)."),
+    threads: int = typer.Option(None, min=1, help="Torch threads (2)."),
     device: str = typer.Option(None, help="cpu (default) or cuda."),
     compile_update: bool = typer.Option(
         None,
@@ -229,10 +231,12 @@ def train_cmd(
 @app.command("pretrain")
 def pretrain_cmd(
     file: Path = typer.Argument(..., help="A labelled demonstration file."),
-    epochs: int = typer.Option(1000, help="Training epochs."),
-    val_every: int = typer.Option(100, help="Validate every this many epochs; the best is kept."),
-    val_episodes: int = typer.Option(10, help="Episodes held out for validation."),
-    seed: int = typer.Option(0, help="Seed of the split and the initialisation."),
+    epochs: int = typer.Option(1000, min=1, help="Training epochs."),
+    val_every: int = typer.Option(
+        100, min=1, help="Validate every this many epochs; the best is kept."
+    ),
+    val_episodes: int = typer.Option(10, min=1, help="Episodes held out for validation."),
+    seed: int = typer.Option(0, min=0, help="Seed of the split and the initialisation."),
     out_file: Path = typer.Option(
         None,
         "--out",
@@ -251,12 +255,23 @@ def pretrain_cmd(
     )
 
 
-def _print_grid(results: list[dict]) -> None:
+def _print_grid(results: list[dict]) -> int:
+    """One line per run, a count per status; the exit status: 130 if the grid was stopped, 1 if
+    a run failed (after the others finished), else 0."""
+    from safex_cli.grid import STATUSES
+
     for r in results:
         reason = f": {r['reason']}" if r.get("reason") else ""
-        print(f"{r['status']:9s} {r['out']} ({r.get('episodes', 0)} episodes){reason}")
-    counts = {s: sum(r["status"] == s for r in results) for s in ("done", "skipped", "failed")}
-    print(", ".join(f"{v} {k}" for k, v in counts.items()))
+        print(f"{r['status']:11s} {r['out']} ({r.get('episodes', 0)} episodes){reason}")
+    counts = {s: sum(r["status"] == s for r in results) for s in STATUSES}
+    print(", ".join(f"{v} {k}" for k, v in counts.items() if v or k in ("done", "failed")))
+    if counts["interrupted"] or counts["not started"]:
+        Console(stderr=True).print(
+            f"stopped: {counts['interrupted']} runs interrupted at a checkpoint, "
+            f"{counts['not started']} not started; run the same command again to resume them."
+        )
+        return 130
+    return 1 if counts["failed"] else 0
 
 
 DRY_RUN = typer.Option(
@@ -297,8 +312,13 @@ def _print_cost(spec) -> None:
     )
 
 
-def _csv(value: str | None, cast=str) -> list | None:
-    return None if value is None else [cast(v.strip()) for v in value.split(",") if v.strip()]
+def _csv(value: str | None, cast=str, option: str = "") -> list | None:
+    if value is None:
+        return None
+    try:
+        return [cast(v.strip()) for v in value.split(",") if v.strip()]
+    except ValueError:
+        raise SafexError(f"{option} takes comma-separated integers, not '{value}'.") from None
 
 
 @app.command("grid")
@@ -310,10 +330,10 @@ def grid_cmd(
     experiment: str = typer.Option(
         None, help="Results go to results/<experiment>/ (default: default)."
     ),
-    episodes_per_phase: int = typer.Option(None, help="Override the profile's episodes."),
+    episodes_per_phase: int = typer.Option(None, min=1, help="Override the profile's episodes."),
     config: Path = typer.Option(None, help="A TOML file with these keys (flags win)."),
     executor: str = typer.Option("local", help="local (a process pool) or ray."),
-    workers: int = typer.Option(None, help="Runs side by side (cores)."),
+    workers: int = typer.Option(None, min=1, help="Runs side by side (cores)."),
     address: str = typer.Option(None, help="With --executor ray: an existing cluster's address."),
     dry_run: bool = DRY_RUN,
 ) -> None:
@@ -324,17 +344,14 @@ def grid_cmd(
         config,
         tasks=_csv(tasks),
         algos=_csv(algos),
-        seeds=_csv(seeds, int),
+        seeds=_csv(seeds, int, "--seeds"),
         profile=profile,
         experiment=experiment,
         episodes_per_phase=episodes_per_phase,
     )
     if dry_run:
         return _print_cost(spec)
-    results = run_grid(spec, executor, workers, address)
-    _print_grid(results)
-    if any(r["status"] == "failed" for r in results):
-        sys.exit(1)
+    sys.exit(_print_grid(run_grid(spec, executor, workers, address)))
 
 
 @app.command("report")
@@ -342,7 +359,7 @@ def report_cmd(
     results: Path = typer.Argument(..., help="A results folder, e.g. results/quick."),
     out_dir: Path = typer.Option(None, "--out", help="Where to write (default: <results>/report)."),
     compare_paper: bool = typer.Option(False, help="Put the paper's Table 1 beside ours."),
-    window: int = typer.Option(10, help="Smoothing window of the figures, in episodes."),
+    window: int = typer.Option(10, min=1, help="Smoothing window of the figures, in episodes."),
 ) -> None:
     """Table 1 (md, tex, csv), the exploration-length change, Figures 2-3, and report.md."""
     from safex_cli.report.render import make_report
@@ -362,7 +379,7 @@ def reproduce_cmd(
         "on 2 cores) or paper (days).",
     ),
     executor: str = typer.Option("local", help="local or ray."),
-    workers: int = typer.Option(None, help="Runs side by side (cores)."),
+    workers: int = typer.Option(None, min=1, help="Runs side by side (cores)."),
     dry_run: bool = DRY_RUN,
 ) -> None:
     """The whole pipeline: demonstrations, pretraining, the grid, the report."""
@@ -372,12 +389,15 @@ def reproduce_cmd(
     spec = reproduce_spec(profile)
     if dry_run:
         return _print_cost(spec)
-    _print_grid(run_grid(spec, executor, workers))
+    code = _print_grid(run_grid(spec, executor, workers))
+    if code == 130:
+        sys.exit(code)
     files = make_report(Path(spec.results) / spec.experiment, compare_paper=True).files
     out.print(
         f"Table 1:  {files['table_md']}\nFigure 2: {files['figure2']}\n"
         f"Figure 3: {files['figure3']}\nreport:   {files['report']}"
     )
+    sys.exit(code)
 
 
 def main() -> None:
@@ -394,10 +414,21 @@ def main() -> None:
         sys.exit(e.exit_code)
     except typer.Abort:
         sys.exit(1)
-    except Exception as e:  # click usage errors
-        import click
-
-        if isinstance(e, click.ClickException):
+    except Exception as e:
+        if isinstance(e, _click_errors()):  # a usage error: click's usage line and message
             e.show()
             sys.exit(e.exit_code)
         raise
+
+
+def _click_errors() -> tuple[type, ...]:
+    """Click's exception class, and that of the copy of click typer vendors (typer 0.29 raises
+    its own, ``typer._click``), so that usage errors are caught whichever raised them."""
+    import click
+
+    errors: tuple[type, ...] = (click.ClickException,)
+    try:
+        from typer._click.exceptions import ClickException
+    except ImportError:  # a typer that uses click itself
+        return errors
+    return (*errors, ClickException)

@@ -9,9 +9,12 @@ the runs were made here or on a Ray worker elsewhere.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable
+from concurrent.futures import CancelledError, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -21,8 +24,9 @@ import tomllib
 
 from safex_cli.envs import resolve_task
 from safex_cli.errors import SafexError
+from safex_cli.files import Busy
 from safex_cli.progress import progress_bar
-from safex_cli.train import ALGOS, PROFILES, run_dir
+from safex_cli.train import ALGOS, PROFILES, make_config, run_dir
 
 # Demonstrations per profile: episodes to record and steps to train their SAC demonstrator.
 DEMOS = {"paper": (100, 20_000), "medium": (100, 5000), "quick": (20, 3000), "smoke": (12, 300)}
@@ -87,6 +91,12 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
     if spec.profile not in PROFILES:
         raise SafexError(f"Unknown profile '{spec.profile}': use one of {', '.join(PROFILES)}.")
     spec.tasks = [resolve_task(t).name for t in spec.tasks]
+    if not spec.seeds or not all(isinstance(s, int) and s >= 0 for s in spec.seeds):
+        raise SafexError(f"seeds must be integers >= 0, not {spec.seeds}.")
+    # the settings every run shares, checked before any work starts
+    make_config(
+        spec.tasks[0], "sac", False, 0, spec.profile, episodes_per_phase=spec.episodes_per_phase
+    )
     return spec
 
 
@@ -141,15 +151,37 @@ def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
     return models
 
 
-def execute(job: dict[str, Any], threads: int = 1) -> dict[str, Any]:
-    """Run (resume, or skip) one job; never raises: failures come back as a status."""
+# A grid's worker process learns from this event when its grid is asked to stop.
+_STOP: Any = None
+
+
+def _init_worker(stop) -> None:
+    """In each pool worker: the grid's stop event; signals are the grid's to handle."""
+    global _STOP
+    _STOP = stop
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+
+
+def execute(
+    job: dict[str, Any], threads: int = 1, should_stop: Callable[[], bool] | None = None
+) -> dict[str, Any]:
+    """Run (resume, or skip) one job; never raises: failures come back as a status.
+
+    ``should_stop`` (by default the pool worker's stop event) is asked before the run starts
+    and after each of its episodes: a stopped grid checkpoints its runs and starts no more.
+    """
     from safex_cli.train import start_run
 
+    if should_stop is None and _STOP is not None:
+        should_stop = _STOP.is_set
     out = Path(job["out"])
     summary = {**job, "status": "", "reason": "", "episodes": 0}
     try:
         if (out / "done").exists():
             return {**summary, "status": "skipped"}
+        if should_stop is not None and should_stop():
+            return {**summary, "status": "not started"}
         resume = (out / "checkpoint.pt").exists()
         overrides = {
             "threads": threads,
@@ -167,10 +199,13 @@ def execute(job: dict[str, Any], threads: int = 1) -> dict[str, Any]:
             out,
             resume=resume,
             progress=False,
+            should_stop=should_stop,
             **overrides,
         )
         status = "done" if r.finished else "interrupted"
         return {**summary, "status": status, "episodes": r.episodes, "resumed": resume}
+    except Busy as e:  # another grid (or a safex train) has this run: it is theirs
+        return {**summary, "status": "busy", "reason": str(e)}
     except SafexError as e:
         return {**summary, "status": "failed", "reason": str(e)}
     except Exception as e:  # a bug or a crash in one run must not stop the grid
@@ -195,6 +230,8 @@ def run_grid(
     """Prepare the tasks, then run every job of the grid; returns one summary per run."""
     if executor not in ("local", "ray"):
         raise SafexError(f"Unknown executor '{executor}': use local or ray.")
+    if workers is not None and workers < 1:
+        raise SafexError(f"--workers must be at least 1, not {workers}.")
     workers = workers or _default_workers()
     models = prepare_tasks(spec, progress)
     jobs = plan(spec, models)
@@ -202,24 +239,65 @@ def run_grid(
     if executor == "ray":
         return _run_ray(jobs, workers, threads, address, progress)
     results = []
-    with progress_bar(progress) as bar:
+    ctx = get_context("spawn")
+    stop = ctx.Event()
+    with progress_bar(progress) as bar, GridStop(stop) as stopper:
         task = bar.add_task(f"grid {spec.experiment}", total=len(jobs), stats="")
         if workers == 1:
             for job in jobs:
-                results.append(execute(job, threads))
+                results.append(execute(job, threads, stop.is_set))
                 bar.update(task, advance=1, stats=_stats(results))
             return results
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
-            futures = [pool.submit(execute, job, threads) for job in jobs]
+        with ProcessPoolExecutor(
+            workers, mp_context=ctx, initializer=_init_worker, initargs=(stop,)
+        ) as pool:
+            futures = {pool.submit(execute, job, threads): job for job in jobs}
+            stopper.on_stop = lambda: [f.cancel() for f in futures]
+            stopper.on_kill = lambda: [p.kill() for p in list(pool._processes.values())]
             for future in as_completed(futures):
-                results.append(future.result())
+                try:
+                    results.append(future.result())
+                except CancelledError:
+                    results.append({**futures[future], "status": "not started", "reason": ""})
                 bar.update(task, advance=1, stats=_stats(results))
     return sorted(results, key=lambda r: r["out"])
 
 
+class GridStop:
+    """SIGINT or SIGTERM on a grid: the first asks every running run to finish its episode and
+    checkpoint, and starts no more (``on_stop``); a second stops at once (``on_kill``, then
+    KeyboardInterrupt), which costs at most the episodes since each run's last checkpoint."""
+
+    def __init__(self, stop) -> None:
+        self.stop = stop
+        self.on_stop: Callable[[], object] = lambda: None
+        self.on_kill: Callable[[], object] = lambda: None
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> GridStop:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(ValueError):  # not the main thread: no handler
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        if self.stop.is_set():
+            self.on_kill()
+            raise KeyboardInterrupt
+        self.stop.set()
+        self.on_stop()
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._old.items():
+            signal.signal(sig, handler)
+
+
+STATUSES = ("done", "skipped", "interrupted", "not started", "busy", "failed")
+
+
 def _stats(results: list[dict]) -> str:
-    counts = {s: sum(r["status"] == s for r in results) for s in ("done", "skipped", "failed")}
-    return "  ".join(f"{k} {v}" for k, v in counts.items())
+    counts = {s: sum(r["status"] == s for r in results) for s in STATUSES}
+    return "  ".join(f"{k} {v}" for k, v in counts.items() if v)
 
 
 def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bool):
@@ -233,22 +311,63 @@ def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bo
             ray.init(address=address, log_to_driver=False)
         else:  # a local Ray started by this command
             ray.init(num_cpus=workers * threads, include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(num_cpus=threads, max_retries=0)(execute)
+    flag = ray.remote(num_cpus=0)(StopFlag).remote()
+    remote = ray.remote(num_cpus=threads, max_retries=0)(_execute_on_ray)
     try:
-        refs = [remote.remote(job, threads) for job in jobs]
+        refs = {remote.remote(job, threads, flag): job for job in jobs}
         results = []
-        with progress_bar(progress) as bar:
+        pending = list(refs)
+        with progress_bar(progress) as bar, GridStop(_RayEvent(flag)) as stopper:
+            stopper.on_kill = lambda: [ray.cancel(r, force=True) for r in pending]
             task = bar.add_task("grid (ray)", total=len(refs), stats="")
-            pending = list(refs)
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1)
                 for ref in ready:
                     try:
                         results.append(ray.get(ref))
                     except Exception as e:  # the worker itself died
-                        results.append({"out": "?", "status": "failed", "reason": str(e)})
+                        results.append({**refs[ref], "status": "failed", "reason": str(e)})
                 bar.update(task, advance=len(ready), stats=_stats(results))
     finally:
         if started_here:
             ray.shutdown()
     return sorted(results, key=lambda r: r["out"])
+
+
+class StopFlag:
+    """A Ray actor: the grid's stop request, where every task of the grid can read it."""
+
+    def __init__(self) -> None:
+        self.stopped = False
+
+    def set(self) -> None:
+        self.stopped = True
+
+    def is_set(self) -> bool:
+        return self.stopped
+
+
+class _RayEvent:
+    """The driver's view of a :class:`StopFlag`, with the methods :class:`GridStop` uses."""
+
+    def __init__(self, flag) -> None:
+        self.flag, self._set = flag, False
+
+    def is_set(self) -> bool:
+        return self._set
+
+    def set(self) -> None:
+        import ray
+
+        self._set = True
+        ray.get(self.flag.set.remote())
+
+
+def _execute_on_ray(job: dict[str, Any], threads: int, flag) -> dict[str, Any]:
+    """:func:`execute` in a Ray task: the grid's flag says when to stop, not the signals a
+    terminal's Ctrl-C sends to every process of its group (they are the driver's to handle)."""
+    import ray
+
+    with contextlib.suppress(ValueError):  # a task outside the worker's main thread
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    return execute(job, threads, lambda: ray.get(flag.is_set.remote()))

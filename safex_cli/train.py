@@ -14,6 +14,8 @@ from __future__ import annotations
 import contextlib
 import csv
 import dataclasses
+import errno
+import io
 import json
 import os
 import shutil
@@ -34,6 +36,7 @@ from safex_cli.buffer import Batch, ReplayBuffer
 from safex_cli.demos.store import read_attrs
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.errors import SafexError
+from safex_cli.files import atomic_write, exclusive, failure, writing
 from safex_cli.progress import progress_bar
 from safex_cli.safety.labels import DEFAULT_EPS, default_c
 from safex_cli.safety.model import SafetyLearner, load_safety_model, pretrain
@@ -164,22 +167,44 @@ def make_config(
     cfg = RunConfig(
         task=t.name, env_id=t.env_id, algo=algo, safety=safety, seed=seed, profile=profile, **values
     )
-    if cfg.episodes_per_phase < 1:
-        raise SafexError("--episodes-per-phase must be at least 1.")
+    check_config(cfg)
+    return cfg
+
+
+# the least value of each numeric setting; the command line checks the same bounds itself
+LEAST = {
+    "seed": 0,
+    "episodes_per_phase": 1,
+    "warmup_steps": 0,
+    "batch_size": 1,
+    "buffer_size": 1,
+    "checkpoint_every": 1,
+    "max_env_steps": 1,
+    "threads": 1,
+    "pretrain_epochs": 1,
+    "val_every": 1,
+}
+
+
+def check_config(cfg: RunConfig) -> None:
+    """Refuse, before any work, a setting no run can have (from a profile, a grid or a flag)."""
+    for key, least in LEAST.items():
+        value = getattr(cfg, key)
+        if value is not None and (not isinstance(value, int) or value < least):
+            option = key.replace("_", "-")
+            raise SafexError(f"--{option} must be an integer >= {least}, not {value}.")
+    if cfg.buffer_size < cfg.batch_size:
+        raise SafexError(
+            f"--buffer-size {cfg.buffer_size} is smaller than a batch (--batch-size "
+            f"{cfg.batch_size})."
+        )
     if cfg.device not in ("cpu", "cuda"):
         raise SafexError(f"Unknown device '{cfg.device}': use cpu or cuda.")
     if cfg.device == "cuda" and not torch.cuda.is_available():
         raise SafexError("--device cuda was asked for, but this machine has no CUDA device.")
-    return cfg
 
 
 # --- files ----------------------------------------------------------------------------------
-
-
-def atomic_write(path: Path, data: bytes | str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data.encode() if isinstance(data, str) else data)
-    os.replace(tmp, path)
 
 
 def save_checkpoint(path: Path, state: dict, buffer: ReplayBuffer | None = None) -> None:
@@ -192,12 +217,16 @@ def save_checkpoint(path: Path, state: dict, buffer: ReplayBuffer | None = None)
     if buffer is not None:
         name = f"buffer-{os.urandom(6).hex()}.npz"
         tmp = path.with_name(name + ".tmp")
-        buffer.save_data(tmp)
-        os.replace(tmp, path.with_name(name))
+        with writing(path.with_name(name), tmp, path.with_name(name)):
+            buffer.save_data(tmp)
+            os.replace(tmp, path.with_name(name))
         state = {**state, "buffer_file": name}
     tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    # a failed checkpoint leaves the last complete one, and its buffer file, in place
+    orphan = [path.with_name(state["buffer_file"])] if buffer is not None else []
+    with writing(path, tmp, *orphan):
+        torch.save(state, tmp)
+        os.replace(tmp, path)
     for old in path.parent.glob("buffer-*.npz"):
         if old.name != state.get("buffer_file"):
             old.unlink()
@@ -241,6 +270,34 @@ def refuse_changes(saved: RunConfig, given: dict[str, Any], out: Path) -> None:
                 f"--{key.replace('_', '-')} {value} contradicts the run in {out}, "
                 f"which has {getattr(saved, key)}."
             )
+
+
+class EpisodeLog:
+    """``episodes.csv``, one row appended per episode and on disk at once (no buffering): a
+    row that cannot be written whole is taken back, so the file only ever holds whole rows."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        new = not path.exists() or path.stat().st_size == 0
+        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        if new:
+            self.append(COLUMNS)
+
+    def append(self, row: list) -> None:
+        text = io.StringIO()
+        csv.writer(text).writerow(row)
+        data = text.getvalue().encode()
+        size = os.fstat(self._fd).st_size
+        try:
+            written = os.write(self._fd, data)
+            if written != len(data):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        except OSError as e:
+            os.ftruncate(self._fd, size)  # no partial row
+            raise failure(self.path, e) from e
+
+    def close(self) -> None:
+        os.close(self._fd)
 
 
 def trim_log(path: Path, episodes: int) -> None:
@@ -373,14 +430,22 @@ def train(
     force: bool = False,
     progress: bool = True,
     on_episode: Callable[[SAC, int], bool] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> RunResult:
     """Run (or continue) the two-phase protocol of ``cfg`` in the run directory ``out``.
 
     A new run with safety first pretrains its model if it names only demonstrations.
     ``on_episode(agent, env_steps)``, if given, is called after each episode; returning True
-    ends the run there (it is then finished, as with ``max_env_steps``).
+    ends the run there (it is then finished, as with ``max_env_steps``). ``should_stop()``, if
+    given, is asked after each episode instead of catching SIGINT and SIGTERM (a grid's worker
+    learns from its grid when to stop); True checkpoints and stops the run, unfinished.
+    The run directory is locked for the whole run: a second process on it is refused.
     """
-    out = Path(out)
+    with exclusive(Path(out)):
+        return _train(cfg, Path(out), resume, force, progress, on_episode, should_stop)
+
+
+def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunResult:
     ckpt_path = out / "checkpoint.pt"
     if resume:
         refuse_changes(read_config(out), asdict(cfg), out)
@@ -428,13 +493,7 @@ def train(
         episode, env_steps, wall_offset = state["episode"], state["env_steps"], state["wall_s"]
         obs, _ = env.reset()
         trim_log(out / "episodes.csv", episode)
-    log_path = out / "episodes.csv"
-    new_log = not log_path.exists() or log_path.stat().st_size == 0
-    log_file = open(log_path, "a", newline="")  # noqa: SIM115 - closed in finally
-    log = csv.writer(log_file)
-    if new_log:
-        log.writerow(COLUMNS)
-        log_file.flush()
+    log = EpisodeLog(out / "episodes.csv")
 
     start = time.perf_counter()
     recent: deque[tuple[int, float]] = deque(maxlen=10)
@@ -456,7 +515,10 @@ def train(
 
     finished = episode >= total_episodes  # killed after its last checkpoint, before `done`
     try:
-        with StopRequest() as stop, progress_bar(progress) as bar:
+        signals = StopRequest() if should_stop is None else contextlib.nullcontext()
+        with signals as stop, progress_bar(progress) as bar:
+            if should_stop is None:
+                should_stop = lambda: stop.requested  # noqa: E731
             job = bar.add_task(
                 f"{cfg.algo} {cfg.task} seed {cfg.seed}",
                 total=total_episodes,
@@ -491,7 +553,7 @@ def train(
                 ep_slots = buffer.episode_slots()
                 buffer.finish_episode()
                 intrinsic_return, mean_safety = rewards.episode_stats(buffer, ep_slots)
-                log.writerow(
+                log.append(
                     [
                         episode,
                         phase,
@@ -506,7 +568,6 @@ def train(
                         mean_safety,
                     ]
                 )
-                log_file.flush()
                 recent.append((ep_len, ep_ret))
                 episode += 1
                 sps_n += ep_len
@@ -516,9 +577,10 @@ def train(
                     phase, reward_fn = "task", rewards.reward_fn("task")
                 rewards.set_episode(episode)
                 finished = episode == total_episodes or budget_spent
-                if finished or switch or episode % cfg.checkpoint_every == 0 or stop.requested:
+                stopping = should_stop()
+                if finished or switch or episode % cfg.checkpoint_every == 0 or stopping:
                     checkpoint()
-                if finished or stop.requested:
+                if finished or stopping:
                     break
                 obs, _ = env.reset()
                 now = time.perf_counter()
@@ -534,7 +596,7 @@ def train(
                 if now - sps_t > 10:
                     sps_t, sps_n = now, 0
     finally:
-        log_file.close()
+        log.close()
         env.close()
     if finished:
         (out / "done").touch()
@@ -580,25 +642,28 @@ def start_run(
     resume: bool = False,
     force: bool = False,
     progress: bool = True,
+    should_stop: Callable[[], bool] | None = None,
     **overrides: Any,
 ) -> RunResult:
     """``safex train``: a new run from a profile and options, or the resumption of one.
 
     On ``resume`` the saved ``config.json`` is authoritative: an option given explicitly that
     contradicts it is refused, naming the option; ``threads`` and ``device`` may change.
+    ``should_stop`` is passed to :func:`train`.
     """
     t = resolve_task(task)
     out = Path(out) if out is not None else run_dir(experiment, t.name, algo, safety, seed)
     if not resume:
         cfg = make_config(task, algo, safety, seed, profile or "paper", **overrides)
-        return train(cfg, out, force=force, progress=progress)
+        return train(cfg, out, force=force, progress=progress, should_stop=should_stop)
     saved = read_config(out)
     given = {"task": t.name, "algo": algo, "safety": safety, "seed": seed, "profile": profile}
     refuse_changes(saved, {**given, **overrides}, out)
     cfg = dataclasses.replace(
         saved, **{k: v for k, v in overrides.items() if v is not None and k not in FIXED_ON_RESUME}
     )
-    return train(cfg, out, resume=True, progress=progress)
+    check_config(cfg)
+    return train(cfg, out, resume=True, progress=progress, should_stop=should_stop)
 
 
 # --- trained policies: loading, demonstrators, evaluation -----------------------------------

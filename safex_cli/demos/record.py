@@ -14,6 +14,7 @@ import numpy as np
 from safex_cli.demos.store import DemoWriter, Episode, refuse_existing
 from safex_cli.envs import Task, make_env, resolve_task
 from safex_cli.errors import SafexError
+from safex_cli.files import exclusive, writing
 from safex_cli.progress import progress_bar
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -81,8 +82,15 @@ def record_demos(
     if episodes < 1:
         raise SafexError(f"--episodes must be at least 1, not {episodes}.")
     out = Path(out) if out is not None else Path("data/demos") / f"{task.name}.h5"
-    refuse_existing(out, force)
-    act = make_policy(policy, task, seed, demonstrator_steps)
+    with exclusive(out):
+        refuse_existing(out, force)
+        act = make_policy(policy, task, seed, demonstrator_steps)
+        with writing(out):
+            _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress)
+    return out
+
+
+def _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress) -> None:
     env = make_env(task, seed)
     attrs = {
         "env_id": task.env_id,
@@ -111,4 +119,3 @@ def record_demos(
                 stats=f"len {np.mean(lengths):.0f}  return {np.mean(returns):.1f}",
             )
     env.close()
-    return out

@@ -20,6 +20,7 @@ import h5py
 import numpy as np
 
 from safex_cli.errors import SafexError
+from safex_cli.files import exclusive, writing
 from safex_cli.safety.labels import DEFAULT_EPS, default_c, safety_labels
 
 FORMAT = "safex-demos/1"
@@ -136,7 +137,11 @@ class DemoWriter:
         self._file.flush()
 
     def close(self, ok: bool = True) -> None:
-        self._file.close()
+        try:
+            self._file.close()
+        except Exception:
+            if ok:
+                raise
         if self._target != self.path:
             if ok:
                 os.replace(self._target, self.path)
@@ -276,6 +281,13 @@ def label_file(path: Path | str, c: float | None = None, eps: float = DEFAULT_EP
     demos = read_demos(path, require_labels=False)
     c = default_c(demos.env_id) if c is None else c
     tmp = path.with_name(path.name + ".labelling")
+    with exclusive(path), writing(path, tmp):
+        _relabel(path, tmp, demos, c, eps)
+    demos.attrs.update(safety_c=float(c), safety_eps=float(eps))
+    return demos
+
+
+def _relabel(path: Path, tmp: Path, demos: DemoSet, c: float, eps: float) -> None:
     tmp.write_bytes(path.read_bytes())
     try:
         with h5py.File(tmp, "r+") as f:
@@ -293,8 +305,6 @@ def label_file(path: Path | str, c: float | None = None, eps: float = DEFAULT_EP
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
-    demos.attrs.update(safety_c=float(c), safety_eps=float(eps))
-    return demos
 
 
 def summarize(demos: DemoSet) -> dict[str, Any]:

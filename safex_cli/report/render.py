@@ -10,6 +10,7 @@ import numpy as np
 import pandas as pd
 
 from safex_cli.errors import SafexError
+from safex_cli.files import atomic_write, writing
 from safex_cli.report.metrics import (
     LABELS,
     ROWS,
@@ -31,9 +32,7 @@ TASK_ORDER = ["hopper", "humanoid", "idp", "walker2d"]
 
 
 def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic_write(path, text)
 
 
 def _cell(row: pd.Series, metric: str) -> str:
@@ -150,8 +149,13 @@ def figure(
     for ext in ("png", "pdf"):
         target = path.with_suffix(f".{ext}")
         tmp = target.with_name(target.stem + f".tmp.{ext}")
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, target)
+        try:
+            with writing(target, tmp):
+                fig.savefig(tmp, dpi=110)
+                os.replace(tmp, target)
+        except SafexError:
+            plt.close(fig)
+            raise
         written.append(target)
     plt.close(fig)
     return written

@@ -22,6 +22,7 @@ import torch
 from safex_cli.agents.nets import BatchedMLP, FusedAdam
 from safex_cli.demos.store import DemoSet, read_demos
 from safex_cli.errors import SafexError
+from safex_cli.files import exclusive, writing
 from safex_cli.progress import progress_bar
 
 
@@ -137,6 +138,14 @@ def pretrain(
     """
     demo_file = Path(demo_file)
     out = Path(out) if out is not None else default_model_path(demo_file)
+    with exclusive(out):
+        return _pretrain(demo_file, out, epochs, val_every, val_episodes, seed, batch_size, lr,
+                         progress, reuse)  # fmt: skip
+
+
+def _pretrain(
+    demo_file, out, epochs, val_every, val_episodes, seed, batch_size, lr, progress, reuse
+) -> PretrainResult:
     options = {
         "epochs": epochs,
         "val_every": val_every,
@@ -223,9 +232,13 @@ def pretrain(
         "safety_eps": float(demos.attrs["safety_eps"]),
     }
     tmp = out.with_name(out.name + ".tmp")
-    torch.save(payload, tmp)
-    _write_history(out.parent / "pretrain.csv", history)
-    _plot(out.parent / "pretrain.png", history, model, demos, val_ids)
+    with writing(out, tmp):
+        torch.save(payload, tmp)
+    csv_path, png_path = out.parent / "pretrain.csv", out.parent / "pretrain.png"
+    with writing(csv_path, tmp, csv_path.with_name(csv_path.name + ".tmp")):
+        _write_history(csv_path, history)
+    with writing(png_path, tmp, png_path.with_name(png_path.stem + ".tmp.png")):
+        _plot(png_path, history, model, demos, val_ids)
     os.replace(tmp, out)
     return PretrainResult(out, best[1], best[0])
 

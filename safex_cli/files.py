@@ -1,0 +1,96 @@
+"""Files that survive their writers: one writer per output, writes that fail cleanly.
+
+- :func:`exclusive` holds an OS lock (``flock``) on an output (a run directory, a demonstration
+  file, a model) for as long as a command works on it. The lock dies with its process, so a
+  killed run leaves no stale lock; a second process is refused at once, naming the holder.
+- :func:`writing` turns any failed write (a full disk, a vanished folder) into one sentence
+  naming the file and the cause, and removes the temporary files of that write.
+- :func:`atomic_write` writes a small file under a temporary name and renames it into place.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import os
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+from safex_cli.errors import SafexError
+
+
+class Busy(SafexError):
+    """Another process holds the output this one would write."""
+
+
+def lock_path(target: Path) -> Path:
+    """The lock file of an output: a hidden file beside it (``.seed-0.lock``), so that
+    replacing the output (``--force``) never removes the lock that guards it."""
+    target = Path(target)
+    return target.parent / f".{target.name}.lock"
+
+
+@contextlib.contextmanager
+def exclusive(target: Path) -> Iterator[None]:
+    """Hold the exclusive lock of ``target`` for the block; refuse at once if another has it."""
+    path = lock_path(target)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "another process"
+            raise Busy(
+                f"{target} is in use by process {holder}: wait for it to finish, or stop it, "
+                "before starting another on the same output."
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def failure(path: Path, e: BaseException) -> SafexError:
+    """One sentence for a failed write of ``path``."""
+    path = Path(path)
+    if isinstance(e, OSError) and e.errno is not None:
+        cause = os.strerror(e.errno)
+    else:  # torch.save and h5py report a full disk in their own words
+        cause = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
+        with contextlib.suppress(OSError):
+            if shutil.disk_usage(_existing(path)).free < 1 << 20:
+                cause = os.strerror(errno.ENOSPC)
+    return SafexError(f"Could not write {path}: {cause.rstrip('.')}.")
+
+
+def _existing(path: Path) -> Path:
+    while not path.exists() and path != path.parent:
+        path = path.parent
+    return path
+
+
+@contextlib.contextmanager
+def writing(path: Path, *temporaries: Path) -> Iterator[None]:
+    """Turn a failed write of ``path`` into a :class:`SafexError`, removing ``temporaries``."""
+    try:
+        yield
+    except SafexError:
+        raise
+    except (OSError, RuntimeError) as e:
+        for tmp in temporaries:
+            with contextlib.suppress(OSError):
+                Path(tmp).unlink(missing_ok=True)
+        raise failure(path, e) from e
+
+
+def atomic_write(path: Path, data: bytes | str) -> None:
+    """Write ``data`` to ``path`` through a temporary file renamed into place."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with writing(path, tmp):
+        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+        os.replace(tmp, path)
