@@ -1,7 +1,7 @@
 """What the safety model, Proto and L2E cost per training step, and the least they *could* cost.
 
 Each module's cost is measured in one process on real Hopper-v5 transitions, at batch 256 and the
-network sizes of DESIGN.md, interleaved with plain SAC over many short rounds; the least
+network sizes of docs/design.md, interleaved with plain SAC over many short rounds; the least
 disturbed round of each counts, since this machine's timing is noisy. A training step is one
 environment step (action, MuJoCo step, buffer write) plus one update, so a module's cost per step
 is the time it adds over a plain SAC step.

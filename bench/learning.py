@@ -1,6 +1,6 @@
 """Learning quality: safex SAC against Stable-Baselines3 SAC on Hopper-v5, same budget and seeds.
 
-Both use the settings of DESIGN.md (lr 3e-4, batch 256, 256x256, one update per step, learned
+Both use the settings of docs/design.md (lr 3e-4, batch 256, 256x256, one update per step, learned
 entropy) with the same warm-up; each trained policy is evaluated deterministically (10 episodes,
 500-step cap). Prints the mean final return of each per seed and over seeds.
 

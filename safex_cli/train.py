@@ -54,7 +54,7 @@ COLUMNS = [
     "alpha",
     "env_steps",
     "wall_s",
-    "mean_safety",  # beyond DESIGN.md's columns: mean predicted safety of the episode's states
+    "mean_safety",  # beyond docs/design.md's columns: mean predicted safety of the episode's states
 ]
 PROFILES: dict[str, dict[str, Any]] = {
     "paper": {
@@ -145,7 +145,7 @@ class RunConfig:
 def run_dir(
     experiment: str, task: str, algo: str, safety: bool, seed: int, root: Path = Path("results")
 ) -> Path:
-    """``results/<experiment>/<task>/<algo>[+safety]/seed-<n>`` (DESIGN.md)."""
+    """``results/<experiment>/<task>/<algo>[+safety]/seed-<n>`` (docs/design.md)."""
     return root / experiment / task / (algo + ("+safety" if safety else "")) / f"seed-{seed}"
 
 

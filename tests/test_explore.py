@@ -180,7 +180,7 @@ def test_kth_largest_matches_topk_with_repeats():
 
 def test_proto_reward_is_the_distance_to_the_kth_nearest_queue_entry():
     torch.manual_seed(0)
-    proto = Proto(obs_dim=6)  # DESIGN.md's sizes: 512 prototypes, a queue of 2048
+    proto = Proto(obs_dim=6)  # the paper profile's sizes: 512 prototypes, a queue of 2048
     obs = torch.randn(64, 6)
     for steps in (1, 8):  # a queue with entries still zero, then a full one
         for _ in range(steps):

@@ -12,7 +12,7 @@ predictor moves towards the online one.
 
 One departure, on purpose: a state is never scored against the copies of itself that its own
 batch just queued (``exclude_own_copies``). URLB's batch of 1024 gives a state on average half a
-copy in the queue; at DESIGN.md's batch of 256 it has two, so a state chosen by 3 or more
+copy in the queue; at safex's batch of 256 it has two, so a state chosen by 3 or more
 prototypes is its own 3rd nearest neighbour and gets a reward of exactly 0, set by sampling
 counts rather than novelty (about a fifth of the rewards on real Hopper states;
 ``bench/proto_zeros.py``).

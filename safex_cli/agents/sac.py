@@ -28,7 +28,7 @@ RewardFn = Callable[[Batch], torch.Tensor]
 
 @dataclass
 class SACConfig:
-    """SAC settings of DESIGN.md (the buffer and warm-up belong to the run: ``RunConfig``)."""
+    """SAC settings of docs/design.md (the buffer and warm-up belong to the run: ``RunConfig``)."""
 
     lr: float = 3e-4
     batch_size: int = 256

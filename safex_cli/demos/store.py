@@ -1,6 +1,6 @@
 """The HDF5 demonstration file: Minari's episode layout in one file, plus safex attributes.
 
-Layout (DESIGN.md): a group ``episode_<k>`` per episode with ``observations`` (N+1 rows),
+Layout (docs/design.md): a group ``episode_<k>`` per episode with ``observations`` (N+1 rows),
 ``actions``, ``rewards``, ``terminations``, ``truncations`` (N rows) and ``infos/safety``
 (N+1 rows). File attributes name the environment, spaces, source, seed and label constants.
 Episodes are appended and flushed one at a time, under a temporary group name that is renamed

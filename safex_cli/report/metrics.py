@@ -1,4 +1,4 @@
-"""Metrics from episode logs (DESIGN.md): reads only ``config.json`` and ``episodes.csv``.
+"""Metrics from episode logs (docs/design.md): reads only ``config.json`` and ``episodes.csv``.
 
 Acc Reward = highest episode return in the task phase; Exp. Length = mean episode length in the
 exploration phase; Task Length = mean episode length in the task phase. Each is computed per run,

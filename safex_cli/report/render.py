@@ -275,7 +275,7 @@ def make_report(
     report = [
         f"# safex report: {results}",
         "",
-        "Metrics (DESIGN.md): Acc Reward = highest task-phase episode return; Exp. Length ="
+        "Metrics (docs/design.md): Acc Reward = highest task-phase episode return; Exp. Length ="
         " mean exploration-phase episode length; Task Length = mean task-phase episode "
         "length; mean ± standard deviation over seeds.",
         "",

@@ -1,6 +1,6 @@
 """The safety network: predicts a state's safety label; pretrained on demonstrations.
 
-An MLP with two hidden layers of 256 and one output, L2 loss (the paper, DESIGN.md). Inputs are
+An MLP with two hidden layers of 256 and one output, L2 loss (the paper, docs/design.md). Inputs are
 normalised with the statistics of the training split, saved with the model. Pretraining splits
 the demonstrations by episode (seeded), validates every ``val_every`` epochs and keeps the best
 validation checkpoint, since 90 demonstrations are few and the network over-fits them.
