@@ -77,9 +77,10 @@ PROFILES: dict[str, dict[str, Any]] = {
         "pretrain_epochs": 1000,
         "val_every": 100,
     },
+    # the whole pipeline within 8 minutes on the slowest 2-core machine (README)
     "quick": {
-        "episodes_per_phase": 40,
-        "warmup_steps": 300,
+        "episodes_per_phase": 20,
+        "warmup_steps": 100,
         "buffer_size": 100_000,
         "batch_size": 256,
         "checkpoint_every": 20,

@@ -228,6 +228,6 @@ def test_dry_run_prices_the_grid_and_runs_nothing(safex, tmp_path):
     assert r.code == 0, r.err
     text = " ".join(r.out.split())
     assert "6 runs" in text and "core-hours" in text and "of checkpoints and buffers" in text
-    # quick profile: 40 episodes per phase at the paper's Hopper lengths (SAC 241 + 486)
-    assert f"{40 * (241 + 486):,}" in r.out
+    # quick profile: 20 episodes per phase at the paper's Hopper lengths (SAC 241 + 486)
+    assert f"{20 * (241 + 486):,}" in r.out
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no results, no demonstrations

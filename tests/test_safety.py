@@ -241,4 +241,5 @@ def test_pretrain_cli(safex, demos):
     r = safex("pretrain", demos, "--epochs", "20", "--val-every", "5", "--val-episodes", "5")
     assert r.code == 0, r.err
     folder = Path("data/models/hopper")
-    assert {p.name for p in folder.iterdir()} == {"safety.pt", "pretrain.csv", "pretrain.png"}
+    made = {p.name for p in folder.iterdir() if not p.name.startswith(".")}  # not its lock
+    assert made == {"safety.pt", "pretrain.csv", "pretrain.png"}
