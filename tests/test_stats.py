@@ -66,7 +66,7 @@ def test_no_change_and_the_seeds_a_paper_sized_change_would_need():
     assert row.seeds_needed == pytest.approx(4 * (2.8 * se / row.paper_change_pct) ** 2, rel=0.3)
     text = conclusion(row)
     assert text.startswith("SAC: no detectable change in exploration length")
-    assert f"about {int(row.seeds_needed)} seeds per variant" in text
+    assert f"about {int(row.seeds_needed)}" in text and "the paper's size" in text
 
 
 def test_a_shorter_exploration_is_called_the_opposite_of_the_paper():

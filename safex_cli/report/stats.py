@@ -137,7 +137,9 @@ def conclusion(row: pd.Series) -> str:
     where = f"{tasks} task{'s' if tasks > 1 else ''}, {int(row.seeds)} seeds per variant"
     interval = f"{row.change_pct:+.1f}% [{row.ci_low:+.1f}%, {row.ci_high:+.1f}%]"
     paper = row.paper_change_pct
-    paper_text = "" if paper is None or pd.isna(paper) else f"the paper's {paper:+.1f}%"
+    paper_text = (
+        "" if paper is None or pd.isna(paper) else f"the paper's {paper:+.1f}% (its Table 1)"
+    )
     if row.ci_low > 0:
         text = f"{name}: the safety model lengthens exploration, {interval} ({where})"
         if paper_text:
@@ -151,9 +153,17 @@ def conclusion(row: pd.Series) -> str:
         if paper_text:
             outside = row.ci_high < paper if paper > 0 else row.ci_low > paper
             text += f"; {paper_text} is {'outside' if outside else 'inside'} the interval"
-    if not row.ci_low > 0 and row.seeds_needed is not None and not pd.isna(row.seeds_needed):
-        text += (
-            f"; detecting a change of the paper's size at this variance would take about "
-            f"{int(row.seeds_needed)} seeds per variant"
-        )
+    needed = row.seeds_needed
+    if not row.ci_low > 0 and needed is not None and not pd.isna(needed):
+        needed = int(needed)
+        if needed <= row.seeds:
+            text += (
+                f"; at this variance {int(row.seeds)} seeds per variant would have detected a "
+                f"change of the paper's size (about {needed} suffice)"
+            )
+        else:
+            text += (
+                f"; detecting a change of the paper's size at this variance would take about "
+                f"{needed} seeds per variant"
+            )
     return text + "."
