@@ -166,4 +166,6 @@ def conclusion(row: pd.Series) -> str:
                 f"; detecting a change of the paper's size at this variance would take about "
                 f"{needed} seeds per variant"
             )
+    if row.seeds < 5:  # a percentile bootstrap over 2-4 seeds has few distinct resamples
+        text += f"; with {int(row.seeds)} seeds per variant the interval is too narrow to trust"
     return text + "."
