@@ -218,7 +218,7 @@ def save_checkpoint(path: Path, state: dict, buffer: ReplayBuffer | None = None)
     if buffer is not None:
         name = f"buffer-{os.urandom(6).hex()}.npz"
         tmp = path.with_name(name + ".tmp")
-        with writing(path.with_name(name), tmp, path.with_name(name)):
+        with writing(path.with_name(name), tmp):
             buffer.save_data(tmp)
             os.replace(tmp, path.with_name(name))
         state = {**state, "buffer_file": name}

@@ -158,22 +158,36 @@ def test_a_second_writer_is_refused_and_touches_nothing(tmp_path):
     assert well_formed(run_dir) == 30 and (run_dir / "done").exists()
 
 
-def test_a_second_recorder_or_pretrainer_is_refused(tmp_path, hopper_demos):
-    first = start("record-demos", "hopper", "-n", "400", "--out", "d.h5", cwd=tmp_path)
-    deadline = time.time() + 60
-    while not (tmp_path / "d.h5").exists() and time.time() < deadline:
+def _holding(target: Path, proc: subprocess.Popen, timeout: float = 120) -> None:
+    """Wait until ``proc`` holds the lock of ``target`` (its pid written in the lock file)."""
+    lock = target.parent / f".{target.name}.lock"
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if lock.exists() and lock.read_text().strip() == str(proc.pid):
+            return
+        assert proc.poll() is None, proc.communicate()
         time.sleep(0.05)
-    one_sentence(run("record-demos", "hopper", "-n", "3", "--out", "d.h5", cwd=tmp_path),
-                 "d.h5 is in use by process")  # fmt: skip
-    assert first.wait(timeout=300) == 0, first.communicate()
-    assert run("demos", "validate", "d.h5", cwd=tmp_path).returncode == 0
+    raise AssertionError(f"{proc.pid} did not take {lock}")
+
+
+def test_a_second_recorder_or_pretrainer_is_refused(tmp_path, hopper_demos):
+    # first writers that would run for hours: stopped once the second has been refused
+    first = start("record-demos", "hopper", "-n", "1000000", "--out", "d.h5", cwd=tmp_path)
+    _holding(tmp_path / "d.h5", first)
+    r = run("record-demos", "hopper", "-n", "3", "--out", "d.h5", "--force", cwd=tmp_path)
+    one_sentence(r, f"d.h5 is in use by process {first.pid}")
+    first.kill()
+    first.wait()
+    assert run("demos", "validate", "d.h5", cwd=tmp_path).returncode == 0  # killed, still whole
     args = ["pretrain", hopper_demos, "--val-episodes", "2", "--out", "m.pt"]
-    pretrainer = start(*args, "--epochs", "3000", cwd=tmp_path)
-    time.sleep(4)
-    assert pretrainer.poll() is None
-    one_sentence(run(*args, "--epochs", "5", cwd=tmp_path), "m.pt is in use by process")
+    pretrainer = start(*args, "--epochs", "10000000", cwd=tmp_path)
+    _holding(tmp_path / "m.pt", pretrainer)
+    one_sentence(
+        run(*args, "--epochs", "5", cwd=tmp_path), f"m.pt is in use by process {pretrainer.pid}"
+    )
     pretrainer.kill()
     pretrainer.wait()
+    assert not (tmp_path / "m.pt").exists()
 
 
 def test_two_grids_over_one_experiment_share_its_runs(tmp_path):

@@ -170,8 +170,9 @@ class Proto(nn.Module):
             self.queue_ptr = (ptr + k) % len(self.queue)
         closeness = torch.addmm(self.queue.square().sum(1).neg_(), z, self.queue.T, alpha=2.0)
         if learn and self.exclude_own_copies:
-            own = candidates.unsqueeze(0) == torch.arange(len(z), device=z.device).unsqueeze(1)
-            closeness[:, ptr : ptr + k].masked_fill_(own, float("-inf"))
+            # queue slot ptr + j holds a copy of batch row candidates[j]: not its neighbour
+            slots = torch.arange(ptr, ptr + k, device=z.device)
+            closeness[candidates, slots] = float("-inf")
         kth = kth_largest(closeness, self.topk)  # of the k-th nearest entry
         reward = (1.0 - kth).clamp_(min=0.0).sqrt_()
         if learn:

@@ -27,7 +27,7 @@ from safex_cli.demos.store import (
 )
 from safex_cli.envs import EPISODE_CAP, Task, resolve_task
 from safex_cli.errors import SafexError
-from safex_cli.files import exclusive, writing
+from safex_cli.files import exclusive
 
 
 def minari_root() -> Path:
@@ -213,8 +213,7 @@ def import_demos(
         "policy": kind,
         "seed": -1,
     }
-    partial = out.with_name(out.name + ".partial")
-    with exclusive(out), writing(out, partial), DemoWriter(out, attrs, atomic=True) as writer:
+    with exclusive(out), DemoWriter(out, attrs, atomic=True) as writer:
         for ep in episodes:
             writer.append(ep)
     return out

@@ -14,7 +14,7 @@ import numpy as np
 from safex_cli.demos.store import DemoWriter, Episode, refuse_existing
 from safex_cli.envs import Task, make_env, resolve_task
 from safex_cli.errors import SafexError
-from safex_cli.files import exclusive, writing
+from safex_cli.files import exclusive
 from safex_cli.progress import progress_bar
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -85,8 +85,7 @@ def record_demos(
     with exclusive(out):
         refuse_existing(out, force)
         act = make_policy(policy, task, seed, demonstrator_steps)
-        with writing(out):
-            _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress)
+        _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress)
     return out
 
 

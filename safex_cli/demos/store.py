@@ -114,32 +114,35 @@ class DemoWriter:
         self.eps = float(attrs.get("safety_eps", DEFAULT_EPS))
         # The default (oldest) superblock: a newer one marks the file "open for writing" and a
         # killed writer would leave it unreadable without h5clear.
-        self._file = h5py.File(self._target, "w")
-        self._file.attrs.update(
-            {"format": FORMAT, "safety_c": self.c, "safety_eps": self.eps, **_clean(attrs)}
-        )
-        self._file.attrs["total_episodes"] = 0
-        self._file.attrs["total_steps"] = 0
-        self._file.flush()
+        with writing(self.path, self._target):  # nothing of a file that could not start
+            self._file = h5py.File(self._target, "w")
+            self._file.attrs.update(
+                {"format": FORMAT, "safety_c": self.c, "safety_eps": self.eps, **_clean(attrs)}
+            )
+            self._file.attrs["total_episodes"] = 0
+            self._file.attrs["total_steps"] = 0
+            self._file.flush()
         self.episodes = 0
         self.steps = 0
 
     def append(self, ep: Episode) -> None:
         ep.safety = safety_labels(ep.length, self.c, self.eps)
         check_episode(ep, f"{self.path}: episode_{self.episodes}")
-        group = self._file.create_group(_PARTIAL)
-        _write_episode(group, ep, self.episodes)
-        self._file.move(_PARTIAL, f"episode_{self.episodes}")
+        with writing(self.path):  # a full disk: one sentence; finished episodes stay readable
+            group = self._file.create_group(_PARTIAL)
+            _write_episode(group, ep, self.episodes)
+            self._file.move(_PARTIAL, f"episode_{self.episodes}")
+            self._file.attrs["total_episodes"] = self.episodes + 1
+            self._file.attrs["total_steps"] = self.steps + ep.length
+            self._file.flush()
         self.episodes += 1
         self.steps += ep.length
-        self._file.attrs["total_episodes"] = self.episodes
-        self._file.attrs["total_steps"] = self.steps
-        self._file.flush()
 
     def close(self, ok: bool = True) -> None:
         try:
-            self._file.close()
-        except Exception:
+            with writing(self.path):
+                self._file.close()
+        except SafexError:
             if ok:
                 raise
         if self._target != self.path:

@@ -146,18 +146,16 @@ def figure(
     )
     fig.tight_layout()
     written = []
-    for ext in ("png", "pdf"):
-        target = path.with_suffix(f".{ext}")
-        tmp = target.with_name(target.stem + f".tmp.{ext}")
-        try:
+    try:
+        for ext in ("png", "pdf"):
+            target = path.with_suffix(f".{ext}")
+            tmp = target.with_name(target.stem + f".tmp.{ext}")
             with writing(target, tmp):
                 fig.savefig(tmp, dpi=110)
                 os.replace(tmp, target)
-        except SafexError:
-            plt.close(fig)
-            raise
-        written.append(target)
-    plt.close(fig)
+            written.append(target)
+    finally:
+        plt.close(fig)
     return written
 
 
