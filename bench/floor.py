@@ -28,11 +28,12 @@ from torch.utils._python_dispatch import TorchDispatchMode
 
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import ReplayBuffer
+from safex_cli.config import RunConfig
 from safex_cli.envs import make_env, random_transitions
 from safex_cli.machine import cpu_model
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
-from safex_cli.train import Rewards, RunConfig
+from safex_cli.train import Rewards
 
 aten = torch.ops.aten
 MATRIX_PRODUCTS = {

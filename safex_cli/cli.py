@@ -25,6 +25,26 @@ app.add_typer(demos_app, name="demos")
 out = Console()
 
 FORCE = typer.Option(False, "--force", help="Replace an existing output.")
+SET = typer.Option(
+    None,
+    "--set",
+    metavar="KEY=VALUE",
+    help="Any setting, e.g. sac.lr=1e-3 or shaping.learn=false (repeatable; "
+    "'safex settings' lists them with their defaults).",
+)
+
+
+def _profiles() -> str:
+    from safex_cli.config import PROFILES
+
+    return ", ".join(PROFILES)
+
+
+def _dflt(key: str) -> str:
+    """'(paper: N)', from the configuration itself (never a copy of it)."""
+    from safex_cli.config import default_of
+
+    return f"(paper: {default_of(key, 'paper')})"
 
 
 @app.command("record-demos")
@@ -170,32 +190,42 @@ def train_cmd(
         "(reused when it was already pretrained with the same options).",
     ),
     safety_model: str = typer.Option(None, help="With --safety: a model from 'safex pretrain'."),
-    profile: str = typer.Option(None, help="paper (default), quick or smoke: sets the budgets."),
+    profile: str = typer.Option(
+        None, help=f"{_profiles()}: sets the budgets (default: paper; 'safex settings')."
+    ),
     episodes_per_phase: int = typer.Option(
-        None, min=1, help="Episodes of each phase (exploration, then task) (paper: 2500)."
+        None,
+        min=1,
+        help=f"Episodes of each phase (exploration, then task) {_dflt('episodes_per_phase')}.",
     ),
     warmup_steps: int = typer.Option(
-        None, min=0, help="Uniform-random steps before learning (5000)."
+        None, min=0, help=f"Uniform-random steps before learning {_dflt('warmup_steps')}."
     ),
-    batch_size: int = typer.Option(None, min=1, help="Minibatch size (256)."),
-    buffer_size: int = typer.Option(None, min=1, help="Replay buffer capacity (1e6)."),
-    checkpoint_every: int = typer.Option(None, min=1, help="Checkpoint every K episodes (100)."),
+    batch_size: int = typer.Option(None, min=1, help=f"Minibatch size {_dflt('batch_size')}."),
+    buffer_size: int = typer.Option(
+        None, min=1, help=f"Replay buffer capacity {_dflt('buffer_size')}."
+    ),
+    checkpoint_every: int = typer.Option(
+        None, min=1, help=f"Checkpoint every K episodes {_dflt('checkpoint_every')}."
+    ),
     max_env_steps: int = typer.Option(None, min=1, help="Stop after this many environment steps."),
+    settings: list[str] = SET,
     out_dir: Path = typer.Option(
         None, "--out", help="Run directory (default: results/<experiment>/<task>/<algo>/seed-<n>)."
     ),
     experiment: str = typer.Option("default", help="Experiment name of the default run directory."),
     resume: bool = typer.Option(False, help="Continue the interrupted run in the run directory."),
     force: bool = typer.Option(False, help="Replace a finished or unfinished run."),
-    threads: int = typer.Option(None, min=1, help="Torch threads (2)."),
+    threads: int = typer.Option(None, min=1, help=f"Torch threads {_dflt('threads')}."),
     device: str = typer.Option(None, help="cpu (default) or cuda."),
     compile_update: bool = typer.Option(
         None,
         "--compile/--no-compile",
-        help="torch.compile the SAC update (~40 s once, faster after) (on for the paper profile).",
+        help=f"torch.compile the SAC update (~40 s once, faster after) {_dflt('compile')}.",
     ),
 ) -> None:
     """Train an agent with the two-phase protocol (exploration, then task)."""
+    from safex_cli.config import parse_assignments
     from safex_cli.train import start_run
 
     r = start_run(
@@ -208,6 +238,7 @@ def train_cmd(
         experiment,
         resume,
         force,
+        settings=parse_assignments(settings or []),
         episodes_per_phase=episodes_per_phase,
         warmup_steps=warmup_steps,
         batch_size=batch_size,
@@ -326,18 +357,22 @@ def grid_cmd(
     tasks: str = typer.Option(None, help="Comma-separated tasks, e.g. hopper,walker2d."),
     algos: str = typer.Option(None, help="Comma-separated algorithms (sac,proto,l2e)."),
     seeds: str = typer.Option(None, help="Comma-separated seeds (0)."),
-    profile: str = typer.Option(None, help="paper, quick (default) or smoke."),
+    profile: str = typer.Option(None, help=f"{_profiles()} (default: quick)."),
     experiment: str = typer.Option(
         None, help="Results go to results/<experiment>/ (default: default)."
     ),
     episodes_per_phase: int = typer.Option(None, min=1, help="Override the profile's episodes."),
-    config: Path = typer.Option(None, help="A TOML file with these keys (flags win)."),
+    settings: list[str] = SET,
+    config: Path = typer.Option(
+        None, help="A TOML file with these keys and a [set] table of settings (flags win)."
+    ),
     executor: str = typer.Option("local", help="local (a process pool) or ray."),
     workers: int = typer.Option(None, min=1, help="Runs side by side (cores)."),
     address: str = typer.Option(None, help="With --executor ray: an existing cluster's address."),
     dry_run: bool = DRY_RUN,
 ) -> None:
     """Run tasks x algorithms x {plain, +safety} x seeds; finished runs are skipped."""
+    from safex_cli.config import parse_assignments
     from safex_cli.grid import load_spec, run_grid
 
     spec = load_spec(
@@ -348,10 +383,26 @@ def grid_cmd(
         profile=profile,
         experiment=experiment,
         episodes_per_phase=episodes_per_phase,
+        set=parse_assignments(settings or []),
     )
     if dry_run:
         return _print_cost(spec)
     sys.exit(_print_grid(run_grid(spec, executor, workers, address)))
+
+
+@app.command("settings")
+def settings_cmd(
+    profile: str = typer.Option(None, help=f"Show the values of a profile: {_profiles()}."),
+) -> None:
+    """Every setting 'safex train --set KEY=VALUE' and a grid's [set] table accept."""
+    from safex_cli.config import PROFILES, default_of, settable
+
+    if profile is not None and profile not in PROFILES:
+        raise SafexError(f"Unknown profile '{profile}': use one of {', '.join(PROFILES)}.")
+    table = Table("key", "default" if profile is None else profile, "what it is")
+    for s in settable():
+        table.add_row(s.key, str(default_of(s.key, profile)), s.help)
+    out.print(table)
 
 
 @app.command("report")

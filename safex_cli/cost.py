@@ -20,13 +20,13 @@ import torch
 from safex_cli.agents.base import make_module
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import ReplayBuffer
+from safex_cli.config import PROFILES, RunConfig
 from safex_cli.envs import episode_cap, make_env, random_transitions, resolve_task
 from safex_cli.grid import DEMOS, GridSpec
 from safex_cli.report.metrics import LABELS
 from safex_cli.report.paper import PAPER_TABLE1
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
-from safex_cli.train import PROFILES
 
 
 @dataclass
@@ -74,8 +74,10 @@ def calibrate(task: str, algo: str, safety: bool, batch_size: int, steps: int = 
     try:
         env = make_env(task)
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-        agent = SAC(obs_dim, act_dim, env.action_space.low, env.action_space.high)
-        module = make_module(algo, obs_dim, act_dim, torch.device("cpu"))
+        agent = SAC(
+            obs_dim, act_dim, env.action_space.low, env.action_space.high, batch_size=batch_size
+        )
+        module = make_module(RunConfig(algo=algo), obs_dim, act_dim, torch.device("cpu"))
         reward_fn = (lambda b: module.reward(b, learn=True)) if module is not None else extrinsic
         learner = None
         if safety:

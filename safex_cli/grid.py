@@ -22,11 +22,12 @@ from typing import Any
 
 import tomllib
 
+from safex_cli.config import PROFILES, flatten, make_config
 from safex_cli.envs import resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import Busy
 from safex_cli.progress import progress_bar
-from safex_cli.train import ALGOS, PROFILES, make_config, run_dir
+from safex_cli.train import ALGOS, run_dir
 
 # Demonstrations per profile: episodes to record and steps to train their SAC demonstrator.
 DEMOS = {"paper": (100, 20_000), "medium": (100, 5000), "quick": (20, 3000), "smoke": (12, 300)}
@@ -43,6 +44,7 @@ class GridSpec:
     episodes_per_phase: int | None = None
     results: str = "results"
     demos_dir: str = "data/demos"
+    set: dict[str, Any] = field(default_factory=dict)  # settings of every run, as for --set
 
 
 # What `safex reproduce` runs: the tasks, algorithms and seeds of each profile, both variants.
@@ -81,7 +83,10 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
         unknown = set(values) - set(GridSpec.__dataclass_fields__)
         if unknown:
             raise SafexError(f"{config} has unknown keys: {', '.join(sorted(unknown))}.")
+    settings = flatten(values.pop("set", None) or {})
+    settings.update(flags.pop("set", None) or {})  # --set on top of the file's [set]
     values.update({k: v for k, v in flags.items() if v is not None})
+    values["set"] = settings
     if not values.get("tasks"):
         raise SafexError("A grid needs tasks: pass --tasks or a --config with 'tasks'.")
     spec = GridSpec(**values)
@@ -95,7 +100,14 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
         raise SafexError(f"seeds must be integers >= 0, not {spec.seeds}.")
     # the settings every run shares, checked before any work starts
     make_config(
-        spec.tasks[0], "sac", False, 0, spec.profile, episodes_per_phase=spec.episodes_per_phase
+        spec.tasks[0],
+        "sac",
+        False,
+        0,
+        spec.profile,
+        spec.set,
+        f"--set or {config}'s [set]" if config is not None else "--set",
+        episodes_per_phase=spec.episodes_per_phase,
     )
     return spec
 
@@ -118,6 +130,7 @@ def plan(spec: GridSpec, models: dict[str, str]) -> list[dict[str, Any]]:
                             "out": str(out),
                             "episodes_per_phase": spec.episodes_per_phase,
                             "safety_model": models.get(task) if safety else None,
+                            "settings": spec.set,
                         }
                     )
     return jobs
@@ -132,8 +145,8 @@ def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
     if True not in spec.variants:
         return models
     episodes, steps = DEMOS[spec.profile]
-    prof = PROFILES[spec.profile]
     for task in spec.tasks:
+        cfg = make_config(task, "sac", True, 0, spec.profile, spec.set)
         demos = Path(spec.demos_dir) / f"{task}.h5"
         if not demos.exists():
             record_demos(
@@ -141,8 +154,8 @@ def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
             )
         result = pretrain(
             demos,
-            epochs=prof["pretrain_epochs"],
-            val_every=prof["val_every"],
+            epochs=cfg.pretrain_epochs,
+            val_every=cfg.val_every,
             val_episodes=min(10, max(1, episodes // 10)),
             progress=progress,
             reuse=True,
@@ -200,6 +213,7 @@ def execute(
             resume=resume,
             progress=False,
             should_stop=should_stop,
+            settings=job.get("settings"),
             **overrides,
         )
         status = "done" if r.finished else "interrupted"

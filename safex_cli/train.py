@@ -31,8 +31,18 @@ import numpy as np
 import torch
 
 from safex_cli.agents.base import make_module
-from safex_cli.agents.sac import SAC, SACConfig, extrinsic
+from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import Batch, ReplayBuffer
+from safex_cli.config import (
+    IDENTITY,
+    RunConfig,
+    apply_settings,
+    changed_settings,
+    check_config,
+    config_from_dict,
+    get,
+    make_config,
+)
 from safex_cli.demos.store import read_attrs
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.errors import SafexError
@@ -56,91 +66,6 @@ COLUMNS = [
     "wall_s",
     "mean_safety",  # beyond docs/design.md's columns: mean predicted safety of the episode's states
 ]
-PROFILES: dict[str, dict[str, Any]] = {
-    "paper": {
-        "episodes_per_phase": 2500,
-        "warmup_steps": 5000,
-        "buffer_size": 1_000_000,
-        "batch_size": 256,
-        "checkpoint_every": 100,
-        "compile": True,
-        "pretrain_epochs": 1000,
-        "val_every": 100,
-    },
-    # sized on 2 cores: the most seeds of SAC with and without safety in 100 minutes (README)
-    "medium": {
-        "episodes_per_phase": 100,
-        "warmup_steps": 300,
-        "buffer_size": 100_000,
-        "batch_size": 256,
-        "checkpoint_every": 20,
-        "pretrain_epochs": 1000,
-        "val_every": 100,
-    },
-    # the whole pipeline within 8 minutes on the slowest 2-core machine (README)
-    "quick": {
-        "episodes_per_phase": 20,
-        "warmup_steps": 100,
-        "buffer_size": 100_000,
-        "batch_size": 256,
-        "checkpoint_every": 20,
-        "pretrain_epochs": 200,
-        "val_every": 20,
-    },
-    "smoke": {
-        "episodes_per_phase": 3,
-        "warmup_steps": 64,
-        "buffer_size": 10_000,
-        "batch_size": 32,
-        "checkpoint_every": 2,
-        "pretrain_epochs": 10,
-        "val_every": 5,
-    },
-}
-# Options that may not change when a run is resumed (the rest, threads and device, may).
-FIXED_ON_RESUME = (
-    "task",
-    "algo",
-    "safety",
-    "seed",
-    "episodes_per_phase",
-    "profile",
-    "warmup_steps",
-    "batch_size",
-    "buffer_size",
-    "max_env_steps",
-    "compile",  # compiled and eager updates round differently
-    "demos",
-    "safety_model",
-)
-
-
-@dataclass
-class RunConfig:
-    """Everything that defines a run; saved as ``config.json``."""
-
-    task: str
-    env_id: str
-    algo: str = "sac"
-    safety: bool = False
-    seed: int = 0
-    profile: str = "paper"
-    episodes_per_phase: int = 2500
-    warmup_steps: int = 5000
-    batch_size: int = 256
-    buffer_size: int = 1_000_000
-    checkpoint_every: int = 100
-    max_env_steps: int | None = None  # stop early after this many steps (demonstrators)
-    threads: int = 2
-    device: str = "cpu"
-    compile: bool = False  # torch.compile the update: ~40 s once, then ~1.5x faster steps
-    safety_model: str | None = None  # the pretrained safety model (with safety)
-    demos: str | None = None  # the demonstrations it was pretrained on, when given
-    pretrain_epochs: int = 1000
-    val_every: int = 100
-
-    def sac_config(self) -> SACConfig:
-        return SACConfig(batch_size=self.batch_size)
 
 
 def run_dir(
@@ -148,61 +73,6 @@ def run_dir(
 ) -> Path:
     """``results/<experiment>/<task>/<algo>[+safety]/seed-<n>`` (docs/design.md)."""
     return root / experiment / task / (algo + ("+safety" if safety else "")) / f"seed-{seed}"
-
-
-def make_config(
-    task: str,
-    algo: str = "sac",
-    safety: bool = False,
-    seed: int = 0,
-    profile: str = "paper",
-    **overrides: Any,
-) -> RunConfig:
-    """A run configuration from a profile, with explicit options (not None) on top."""
-    if algo not in ALGOS:
-        raise SafexError(f"Unknown algorithm '{algo}': use one of {', '.join(ALGOS)}.")
-    if profile not in PROFILES:
-        raise SafexError(f"Unknown profile '{profile}': use one of {', '.join(PROFILES)}.")
-    t = resolve_task(task)
-    values = {**PROFILES[profile], **{k: v for k, v in overrides.items() if v is not None}}
-    cfg = RunConfig(
-        task=t.name, env_id=t.env_id, algo=algo, safety=safety, seed=seed, profile=profile, **values
-    )
-    check_config(cfg)
-    return cfg
-
-
-# the least value of each numeric setting; the command line checks the same bounds itself
-LEAST = {
-    "seed": 0,
-    "episodes_per_phase": 1,
-    "warmup_steps": 0,
-    "batch_size": 1,
-    "buffer_size": 1,
-    "checkpoint_every": 1,
-    "max_env_steps": 1,
-    "threads": 1,
-    "pretrain_epochs": 1,
-    "val_every": 1,
-}
-
-
-def check_config(cfg: RunConfig) -> None:
-    """Refuse, before any work, a setting no run can have (from a profile, a grid or a flag)."""
-    for key, least in LEAST.items():
-        value = getattr(cfg, key)
-        if value is not None and (not isinstance(value, int) or value < least):
-            option = key.replace("_", "-")
-            raise SafexError(f"--{option} must be an integer >= {least}, not {value}.")
-    if cfg.buffer_size < cfg.batch_size:
-        raise SafexError(
-            f"--buffer-size {cfg.buffer_size} is smaller than a batch (--batch-size "
-            f"{cfg.batch_size})."
-        )
-    if cfg.device not in ("cpu", "cuda"):
-        raise SafexError(f"Unknown device '{cfg.device}': use cpu or cuda.")
-    if cfg.device == "cuda" and not torch.cuda.is_available():
-        raise SafexError("--device cuda was asked for, but this machine has no CUDA device.")
 
 
 # --- files ----------------------------------------------------------------------------------
@@ -254,23 +124,19 @@ def load_buffer(run: Path, state: dict, buffer: ReplayBuffer) -> None:
 def read_config(run: Path) -> RunConfig:
     path = run / "config.json"
     try:
-        data = json.loads(path.read_text())
-        names = {f.name for f in dataclasses.fields(RunConfig)}
-        return RunConfig(**{k: v for k, v in data.items() if k in names})
+        return config_from_dict(json.loads(path.read_text()))
     except FileNotFoundError:
         raise SafexError(f"{run} has no config.json: it is not a run directory.") from None
-    except (ValueError, TypeError) as e:
+    except (ValueError, TypeError, AttributeError) as e:
         raise SafexError(f"{path} is damaged and cannot be read.") from e
 
 
-def refuse_changes(saved: RunConfig, given: dict[str, Any], out: Path) -> None:
-    """Refuse, naming the option, a value given for a resumed run that its config contradicts."""
-    for key, value in given.items():
-        if value is not None and key in FIXED_ON_RESUME and getattr(saved, key) != value:
-            raise SafexError(
-                f"--{key.replace('_', '-')} {value} contradicts the run in {out}, "
-                f"which has {getattr(saved, key)}."
-            )
+def refuse_changes(saved: RunConfig, given: RunConfig, out: Path) -> None:
+    """Refuse, naming the option or setting, a value given for a resumed run that its config
+    contradicts (only threads, device and checkpoint_every may change)."""
+    for key, old, new in changed_settings(saved, given):
+        what = f"--{key.replace('_', '-')} {new}" if key in IDENTITY else f"{key}={new}"
+        raise SafexError(f"{what} contradicts the run in {out}, which has {old}.")
 
 
 class EpisodeLog:
@@ -318,7 +184,7 @@ class Rewards:
     def __init__(self, cfg: RunConfig, obs_dim: int, act_dim: int, device: torch.device):
         self.cfg = cfg
         self.alpha = torch.zeros((), device=device)
-        self.explorer = make_module(cfg.algo, obs_dim, act_dim, device)
+        self.explorer = make_module(cfg, obs_dim, act_dim, device)
         # Proto's queue pointer is Python state: keep the modules out of a compiled update.
         self._explore = (
             None
@@ -330,7 +196,7 @@ class Rewards:
         self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
         if cfg.safety:
             model, saved = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
-            self.safety = SafetyLearner(model.to(device))
+            self.safety = SafetyLearner(model.to(device), lr=cfg.shaping.lr)
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))
 
@@ -339,7 +205,7 @@ class Rewards:
         base = self._explore if phase == "explore" and self._explore is not None else extrinsic
         if self.safety is None:
             return base
-        return SafetyShaping(self.safety, base, self.alpha)
+        return SafetyShaping(self.safety, base, self.alpha, learn=self.cfg.shaping.learn)
 
     def set_episode(self, episode: int) -> None:
         self.alpha.fill_(alpha_at(episode, self.cfg.episodes_per_phase))
@@ -449,7 +315,7 @@ def train(
 def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunResult:
     ckpt_path = out / "checkpoint.pt"
     if resume:
-        refuse_changes(read_config(out), asdict(cfg), out)
+        refuse_changes(read_config(out), cfg, out)
         if (out / "done").exists():
             raise SafexError(f"{out} holds a finished run: there is nothing to resume.")
         state = load_checkpoint(ckpt_path)
@@ -473,7 +339,7 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunRes
     env = make_env(cfg.env_id)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     low, high = env.action_space.low, env.action_space.high
-    agent = SAC(obs_dim, act_dim, low, high, cfg.sac_config(), cfg.device)
+    agent = SAC(obs_dim, act_dim, low, high, cfg.sac, cfg.device, cfg.batch_size)
     device = torch.device(cfg.device)
     update = torch.compile(agent.update) if cfg.compile else agent.update
     total_episodes = 2 * cfg.episodes_per_phase
@@ -644,25 +510,31 @@ def start_run(
     force: bool = False,
     progress: bool = True,
     should_stop: Callable[[], bool] | None = None,
+    settings: dict[str, Any] | None = None,
     **overrides: Any,
 ) -> RunResult:
-    """``safex train``: a new run from a profile and options, or the resumption of one.
+    """``safex train``: a new run from a profile, ``settings`` (``--set``) and options, or the
+    resumption of one.
 
-    On ``resume`` the saved ``config.json`` is authoritative: an option given explicitly that
-    contradicts it is refused, naming the option; ``threads`` and ``device`` may change.
-    ``should_stop`` is passed to :func:`train`.
+    On ``resume`` the saved ``config.json`` is authoritative: an option or setting given
+    explicitly that contradicts it is refused, naming it; ``threads``, ``device`` and
+    ``checkpoint_every`` may change. ``should_stop`` is passed to :func:`train`.
     """
     t = resolve_task(task)
     out = Path(out) if out is not None else run_dir(experiment, t.name, algo, safety, seed)
     if not resume:
-        cfg = make_config(task, algo, safety, seed, profile or "paper", **overrides)
+        cfg = make_config(task, algo, safety, seed, profile or "paper", settings, **overrides)
         return train(cfg, out, force=force, progress=progress, should_stop=should_stop)
     saved = read_config(out)
     given = {"task": t.name, "algo": algo, "safety": safety, "seed": seed, "profile": profile}
-    refuse_changes(saved, {**given, **overrides}, out)
-    cfg = dataclasses.replace(
-        saved, **{k: v for k, v in overrides.items() if v is not None and k not in FIXED_ON_RESUME}
-    )
+    for key, value in given.items():
+        if value is not None and get(saved, key) != value:
+            raise SafexError(
+                f"--{key} {value} contradicts the run in {out}, which has {get(saved, key)}."
+            )
+    cfg = apply_settings(saved, settings or {})
+    cfg = apply_settings(cfg, {k: v for k, v in overrides.items() if v is not None}, "options")
+    refuse_changes(saved, cfg, out)
     check_config(cfg)
     return train(cfg, out, resume=True, progress=progress, should_stop=should_stop)
 
@@ -682,7 +554,7 @@ def load_agent(path: Path) -> tuple[SAC, RunConfig]:
         env.action_space.shape[0],
         env.action_space.low,
         env.action_space.high,
-        cfg.sac_config(),
+        cfg.sac,
     )
     env.close()
     try:

@@ -95,7 +95,7 @@ def test_update_matches_textbook_sac():
     torch.manual_seed(1)
     obs_dim, act_dim, n = 5, 2, 32
     low, high = np.array([-1.0, -2.0]), np.array([1.0, 0.5])
-    agent = SAC(obs_dim, act_dim, low, high, SACConfig(batch_size=n, hidden=32))
+    agent = SAC(obs_dim, act_dim, low, high, SACConfig(hidden=32), batch_size=n)
     ref = copy.deepcopy(agent)
     batch = _batch(n, obs_dim, act_dim)
     torch.manual_seed(7)
@@ -128,11 +128,11 @@ def test_fused_adam_matches_torch_adam():
 
 
 def test_state_dict_round_trip_gives_same_actions(tmp_path):
-    agent = SAC(4, 2, -np.ones(2), np.ones(2), SACConfig(batch_size=8, hidden=16))
+    agent = SAC(4, 2, -np.ones(2), np.ones(2), SACConfig(hidden=16), batch_size=8)
     for _ in range(3):
         agent.update(_batch(8, 4, 2, seed=_))
     torch.save(agent.state_dict(), tmp_path / "a.pt")
-    other = SAC(4, 2, -np.ones(2), np.ones(2), SACConfig(batch_size=8, hidden=16))
+    other = SAC(4, 2, -np.ones(2), np.ones(2), SACConfig(hidden=16), batch_size=8)
     other.load_state_dict(torch.load(tmp_path / "a.pt", weights_only=True))
     obs = np.arange(4, dtype=np.float32)
     np.testing.assert_array_equal(
@@ -148,6 +148,6 @@ def test_state_dict_round_trip_gives_same_actions(tmp_path):
 
 def test_actions_respect_bounds():
     low, high = np.array([-0.4, 0.0]), np.array([0.4, 3.0])
-    agent = SAC(3, 2, low, high, SACConfig(batch_size=4, hidden=8))
+    agent = SAC(3, 2, low, high, SACConfig(hidden=8), batch_size=4)
     acts = np.stack([agent.act(np.random.default_rng(i).normal(size=3)) for i in range(200)])
     assert np.all(acts >= low - 1e-6) and np.all(acts <= high + 1e-6)

@@ -7,11 +7,15 @@ the module is frozen and the agent maximises the extrinsic reward.
 
 from __future__ import annotations
 
-from typing import Protocol
+from dataclasses import asdict
+from typing import TYPE_CHECKING, Protocol
 
 import torch
 
 from safex_cli.buffer import Batch
+
+if TYPE_CHECKING:
+    from safex_cli.config import RunConfig
 
 
 class RewardModule(Protocol):
@@ -25,14 +29,16 @@ class RewardModule(Protocol):
     def load_state_dict(self, state: dict) -> None: ...
 
 
-def make_module(algo: str, obs_dim: int, act_dim: int, device: torch.device) -> RewardModule | None:
-    """The exploration module of an algorithm (None for plain SAC)."""
-    if algo == "proto":
+def make_module(
+    cfg: RunConfig, obs_dim: int, act_dim: int, device: torch.device
+) -> RewardModule | None:
+    """The exploration module of a run's algorithm, with its section's settings (None for SAC)."""
+    if cfg.algo == "proto":
         from safex_cli.agents.proto import Proto
 
-        return Proto(obs_dim).to(device)
-    if algo == "l2e":
+        return Proto(obs_dim, **asdict(cfg.proto)).to(device)
+    if cfg.algo == "l2e":
         from safex_cli.agents.l2e import Disagreement
 
-        return Disagreement(obs_dim, act_dim).to(device)
+        return Disagreement(obs_dim, act_dim, **asdict(cfg.l2e)).to(device)
     return None

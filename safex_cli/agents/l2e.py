@@ -11,12 +11,14 @@ hand-written backward pass, not a Python loop; URLB's ``nn.Linear`` initialisati
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 from torch import nn
 
 from safex_cli.agents.nets import FusedAdam
 from safex_cli.buffer import Batch
+from safex_cli.setting import setting
 
 
 class ForwardModels(nn.Module):
@@ -60,7 +62,18 @@ class ForwardModels(nn.Module):
         torch.mm(x1.T, g, out=self.w1.grad)
 
 
+@dataclass
+class L2EConfig:
+    """L2E's settings (``--set l2e.<name>=...``); the defaults are URLB's ``disagreement.yaml``."""
+
+    n_models: int = setting(5, "Forward models in the ensemble.", min=2)
+    hidden: int = setting(1024, "Hidden units of each forward model.", min=1)
+    lr: float = setting(1e-4, "Adam learning rate of the forward models.", gt=0)
+
+
 class Disagreement(nn.Module):
+    """URLB's ensemble disagreement; the keyword arguments are :class:`L2EConfig`'s fields."""
+
     def __init__(
         self, obs_dim: int, act_dim: int, n_models: int = 5, hidden: int = 1024, lr: float = 1e-4
     ):

@@ -21,6 +21,7 @@ import torch
 
 from safex_cli.agents.nets import BatchedMLP, FusedAdam
 from safex_cli.buffer import Batch
+from safex_cli.setting import setting
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 RewardFn = Callable[[Batch], torch.Tensor]
@@ -28,14 +29,13 @@ RewardFn = Callable[[Batch], torch.Tensor]
 
 @dataclass
 class SACConfig:
-    """SAC settings of docs/design.md (the buffer and warm-up belong to the run: ``RunConfig``)."""
+    """SAC's settings (``--set sac.<name>=...``); the defaults are the SAC paper's (Table 1)."""
 
-    lr: float = 3e-4
-    batch_size: int = 256
-    tau: float = 0.005
-    gamma: float = 0.99
-    hidden: int = 256
-    init_alpha: float = 1.0
+    lr: float = setting(3e-4, "Adam learning rate of the critics, the actor and alpha.", gt=0)
+    tau: float = setting(0.005, "Polyak step of the target critics.", gt=0, max=1)
+    gamma: float = setting(0.99, "Discount factor.", min=0, lt=1)
+    hidden: int = setting(256, "Units in each of the two hidden layers (actor and critics).", min=1)
+    init_alpha: float = setting(1.0, "Initial entropy coefficient.", gt=0)
 
 
 def extrinsic(batch: Batch) -> torch.Tensor:
@@ -106,7 +106,9 @@ class SAC:
         high: np.ndarray,
         cfg: SACConfig | None = None,
         device: str = "cpu",
+        batch_size: int = 256,
     ):
+        """``batch_size``: the largest batch :meth:`update` will get (its noise is preallocated)."""
         self.cfg = cfg = cfg or SACConfig()
         self.device = torch.device(device)
         self.obs_dim, self.act_dim = obs_dim, act_dim
@@ -125,7 +127,7 @@ class SAC:
         self.actor_opt = FusedAdam([*self.actor.parameters(), self.log_alpha], lr=cfg.lr)
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
-        self._noise = torch.empty(2 * cfg.batch_size, act_dim, device=self.device)
+        self._noise = torch.empty(2 * batch_size, act_dim, device=self.device)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:

@@ -9,11 +9,25 @@ keeps learning from the agent's own experience on the very batches the agent lea
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import torch
 
 from safex_cli.buffer import Batch
 from safex_cli.safety.model import SafetyLearner
+from safex_cli.setting import setting
+
+
+@dataclass
+class ShapingConfig:
+    """How the safety model shapes a run's reward (``--set shaping.<name>=...``)."""
+
+    learn: bool = setting(
+        True,
+        "Keep training the model on the agent's own labelled states, one step per batch "
+        "(false: the pretrained model, frozen).",
+    )
+    lr: float = setting(3e-4, "Adam learning rate of the model while it learns alongside.", gt=0)
 
 
 def alpha_at(episode: int, episodes_per_phase: int) -> float:
@@ -29,14 +43,23 @@ def shape(reward: torch.Tensor, alpha: torch.Tensor, safety: torch.Tensor) -> to
 
 
 class SafetyShaping:
-    """A reward function wrapper: learns on the batch, then shapes the base reward with the
-    model's prediction for the batch's states (made before the step, as the paper says)."""
+    """A reward function wrapper: learns on the batch (unless frozen), then shapes the base
+    reward with the model's prediction for the batch's states (made before the step, as the
+    paper says)."""
 
     def __init__(
-        self, learner: SafetyLearner, base: Callable[[Batch], torch.Tensor], alpha: torch.Tensor
+        self,
+        learner: SafetyLearner,
+        base: Callable[[Batch], torch.Tensor],
+        alpha: torch.Tensor,
+        learn: bool = True,
     ):
-        self.learner, self.base, self.alpha = learner, base, alpha
+        self.learner, self.base, self.alpha, self.learn = learner, base, alpha, learn
 
     def __call__(self, batch: Batch) -> torch.Tensor:
-        pred, _ = self.learner.step(batch.obs, batch.safety, batch.labelled)
+        if self.learn:
+            pred, _ = self.learner.step(batch.obs, batch.safety, batch.labelled)
+        else:  # the pretrained model, frozen
+            with torch.no_grad():
+                pred = self.learner.model(batch.obs)
         return shape(self.base(batch), self.alpha, pred)

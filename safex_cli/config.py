@@ -1,0 +1,305 @@
+"""Every setting of a run, typed and documented once, here or in its algorithm's file.
+
+A run's configuration is a :class:`RunConfig`: the run's own settings plus one section per
+learner (``sac``, ``proto``, ``l2e``, ``shaping``). It is saved whole as ``config.json``. Any
+setting but the run's identity (task, algorithm, safety, seed, profile) can be changed with
+``--set key=value`` (``sac.lr=1e-3``, ``warmup_steps=300``) or a grid's ``[set]`` table; a
+profile is a named set of such values. ``safex settings`` lists them all with their defaults.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import torch
+
+from safex_cli.agents.l2e import L2EConfig
+from safex_cli.agents.proto import ProtoConfig
+from safex_cli.agents.sac import SACConfig
+from safex_cli.envs import resolve_task
+from safex_cli.errors import SafexError
+from safex_cli.safety.shaping import ShapingConfig
+from safex_cli.setting import setting
+
+
+@dataclass
+class RunConfig:
+    """Everything that defines a run; saved as ``config.json``."""
+
+    task: str = setting("", "The task's short name (hopper, walker2d, humanoid, idp) or id.")
+    env_id: str = setting("", "The Gymnasium id the task resolves to.")
+    algo: str = setting("sac", "The learner: sac, proto or l2e.", choices=("sac", "proto", "l2e"))
+    safety: bool = setting(False, "Shape the reward with the safety model.")
+    seed: int = setting(0, "Seed of everything random in the run.", min=0)
+    profile: str = setting("paper", "The named budget these values started from.")
+    episodes_per_phase: int = setting(2500, "Episodes of each phase (exploration, task).", min=1)
+    warmup_steps: int = setting(5000, "Uniform-random steps before learning starts.", min=0)
+    batch_size: int = setting(256, "Minibatch of every learner (SAC, module, safety).", min=1)
+    buffer_size: int = setting(1_000_000, "Replay buffer capacity in transitions.", min=1)
+    checkpoint_every: int = setting(100, "Checkpoint every this many episodes.", min=1)
+    max_env_steps: int | None = setting(None, "Stop early after this many steps.", min=1)
+    threads: int = setting(2, "Torch threads.", min=1)
+    device: str = setting("cpu", "Where the networks run.", choices=("cpu", "cuda"))
+    compile: bool = setting(False, "torch.compile the update (~40 s once, ~1.5x faster after).")
+    safety_model: str | None = setting(None, "The pretrained safety model (with safety).")
+    demos: str | None = setting(None, "Demonstrations to pretrain it on first (with safety).")
+    pretrain_epochs: int = setting(1000, "Pretraining epochs (with demos).", min=1)
+    val_every: int = setting(100, "Pretraining validates every this many epochs.", min=1)
+    sac: SACConfig = field(default_factory=SACConfig)
+    proto: ProtoConfig = field(default_factory=ProtoConfig)
+    l2e: L2EConfig = field(default_factory=L2EConfig)
+    shaping: ShapingConfig = field(default_factory=ShapingConfig)
+
+
+SECTIONS = ("sac", "proto", "l2e", "shaping")
+# the run's identity: its own options and its run directory's name, never --set
+IDENTITY = ("task", "env_id", "algo", "safety", "seed", "profile")
+# what a resumed run may change: how it runs, not what it computes
+MAY_CHANGE_ON_RESUME = ("threads", "device", "checkpoint_every")
+
+# Profiles: named values of the settings above (keys as for --set).
+PROFILES: dict[str, dict[str, Any]] = {
+    "paper": {
+        "episodes_per_phase": 2500,
+        "warmup_steps": 5000,
+        "buffer_size": 1_000_000,
+        "batch_size": 256,
+        "checkpoint_every": 100,
+        "compile": True,
+        "pretrain_epochs": 1000,
+        "val_every": 100,
+    },
+    # sized on 2 cores: the most seeds of SAC with and without safety in 100 minutes (README)
+    "medium": {
+        "episodes_per_phase": 100,
+        "warmup_steps": 300,
+        "buffer_size": 100_000,
+        "batch_size": 256,
+        "checkpoint_every": 20,
+        "pretrain_epochs": 1000,
+        "val_every": 100,
+    },
+    # the whole pipeline within 8 minutes on the slowest 2-core machine (README)
+    "quick": {
+        "episodes_per_phase": 20,
+        "warmup_steps": 100,
+        "buffer_size": 100_000,
+        "batch_size": 256,
+        "checkpoint_every": 20,
+        "pretrain_epochs": 200,
+        "val_every": 20,
+    },
+    "smoke": {
+        "episodes_per_phase": 3,
+        "warmup_steps": 64,
+        "buffer_size": 10_000,
+        "batch_size": 32,
+        "checkpoint_every": 2,
+        "pretrain_epochs": 10,
+        "val_every": 5,
+    },
+}
+
+
+# --- the settings as a flat list of keys ---------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Setting:
+    key: str  # "warmup_steps" or "sac.lr"
+    type: Any
+    default: Any
+    help: str
+    bounds: dict
+
+
+def _fields(cls: type, prefix: str = "") -> list[Setting]:
+    hints = typing.get_type_hints(cls)
+    out: list[Setting] = []
+    for f in dataclasses.fields(cls):
+        if f.name in SECTIONS and not prefix:
+            out += _fields(hints[f.name], f"{f.name}.")
+            continue
+        bounds = {k: v for k, v in f.metadata.items() if k != "help"}
+        out.append(Setting(prefix + f.name, hints[f.name], f.default, f.metadata["help"], bounds))
+    return out
+
+
+SETTINGS: dict[str, Setting] = {s.key: s for s in _fields(RunConfig)}
+
+
+def settable() -> list[Setting]:
+    """Every setting ``--set`` accepts, in the order of the dataclasses."""
+    return [s for s in SETTINGS.values() if s.key not in IDENTITY]
+
+
+def default_of(key: str, profile: str | None = None) -> Any:
+    """The default of a setting, in ``profile`` if it sets it (for help texts: never a copy)."""
+    if profile is not None and key in PROFILES[profile]:
+        return PROFILES[profile][key]
+    return SETTINGS[key].default
+
+
+def get(cfg: RunConfig, key: str) -> Any:
+    section, _, name = key.rpartition(".")
+    return getattr(getattr(cfg, section) if section else cfg, name)
+
+
+def flatten(values: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"sac": {"lr": 1e-3}}`` (a TOML table) -> ``{"sac.lr": 1e-3}``."""
+    out: dict[str, Any] = {}
+    for k, v in values.items():
+        if isinstance(v, dict):
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def parse_assignments(items: list[str]) -> dict[str, str]:
+    """``["sac.lr=1e-3", ...]`` (repeated ``--set``) -> ``{"sac.lr": "1e-3"}``."""
+    out: dict[str, str] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise SafexError(f"--set takes KEY=VALUE (e.g. sac.lr=1e-3), not '{item}'.")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _convert(s: Setting, value: Any, source: str) -> Any:
+    """A value from the command line (text) or a TOML/JSON file (typed), as the setting's type."""
+    kinds = typing.get_args(s.type) if isinstance(s.type, types.UnionType) else (s.type,)
+    optional = type(None) in kinds
+    kind = next(k for k in kinds if k is not type(None))
+    bad = SafexError(f"{s.key} ({source}) must be {_describe(s)}, not {value!r}.")
+    if isinstance(value, str) and kind is not str:
+        text = value.strip().lower()
+        if optional and text in ("none", "null"):
+            return None
+        if kind is bool:
+            if text not in ("true", "false", "1", "0", "yes", "no"):
+                raise bad
+            return text in ("true", "1", "yes")
+        try:
+            value = kind(text)
+        except ValueError:
+            raise bad from None
+    if value is None and optional:
+        return None
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    if type(value) is not kind or (kind is float and not math.isfinite(value)):
+        raise bad
+    return value
+
+
+def _describe(s: Setting) -> str:
+    kinds = typing.get_args(s.type) if isinstance(s.type, types.UnionType) else (s.type,)
+    kind = next(k for k in kinds if k is not type(None))
+    words = {int: "an integer", float: "a finite number", bool: "true or false", str: "a name"}
+    text = words[kind]
+    b = s.bounds
+    if "choices" in b:
+        text = "one of " + ", ".join(b["choices"])
+    parts = [f">= {b['min']}" if "min" in b else "", f"> {b['gt']}" if "gt" in b else ""]
+    parts += [f"<= {b['max']}" if "max" in b else "", f"< {b['lt']}" if "lt" in b else ""]
+    return " ".join([text, " and ".join(p for p in parts if p)]).strip()
+
+
+def apply_settings(cfg: RunConfig, values: dict[str, Any], source: str = "--set") -> RunConfig:
+    """``cfg`` with ``values`` (keys as for ``--set``) on top; an unknown key, a run's identity
+    or a value of the wrong type is refused in one sentence naming it and ``source``."""
+    sections = {name: {} for name in SECTIONS}
+    top: dict[str, Any] = {}
+    for key, value in values.items():
+        if key in IDENTITY:
+            raise SafexError(f"{key} ({source}) is part of the run's identity: use its own option.")
+        if key not in SETTINGS or key in SECTIONS:
+            raise SafexError(
+                f"Unknown setting '{key}' ({source}): 'safex settings' lists every setting."
+            )
+        section, _, name = key.rpartition(".")
+        (sections[section] if section else top)[name] = _convert(SETTINGS[key], value, source)
+    changes = {
+        name: dataclasses.replace(getattr(cfg, name), **kw) for name, kw in sections.items() if kw
+    }
+    return dataclasses.replace(cfg, **top, **changes)
+
+
+def check_config(cfg: RunConfig) -> None:
+    """Refuse, before any work, a setting no run can have (from a profile, a grid or a flag)."""
+    for s in SETTINGS.values():
+        value = get(cfg, s.key)
+        if value is None:
+            continue
+        b = s.bounds
+        if "choices" in b and value not in b["choices"]:
+            raise SafexError(f"Unknown {s.key} '{value}': use one of {', '.join(b['choices'])}.")
+        value = _convert(s, value, "config")
+        ok = ("min" not in b or value >= b["min"]) and ("max" not in b or value <= b["max"])
+        ok = ok and ("gt" not in b or value > b["gt"]) and ("lt" not in b or value < b["lt"])
+        if not ok:
+            name = s.key if "." in s.key else "--" + s.key.replace("_", "-")
+            raise SafexError(f"{name} must be {_describe(s)}, not {value}.")
+    if cfg.buffer_size < cfg.batch_size:
+        raise SafexError(
+            f"--buffer-size {cfg.buffer_size} is smaller than a batch (--batch-size "
+            f"{cfg.batch_size})."
+        )
+    if cfg.device == "cuda" and not torch.cuda.is_available():
+        raise SafexError("--device cuda was asked for, but this machine has no CUDA device.")
+
+
+def make_config(
+    task: str,
+    algo: str = "sac",
+    safety: bool = False,
+    seed: int = 0,
+    profile: str = "paper",
+    settings: dict[str, Any] | None = None,
+    settings_source: str = "--set",
+    **overrides: Any,
+) -> RunConfig:
+    """A run configuration: the defaults, the profile's values, then ``settings`` (``--set``,
+    named ``settings_source`` in errors), then explicit options (not None) on top."""
+    if algo not in ("sac", "proto", "l2e"):
+        raise SafexError(f"Unknown algorithm '{algo}': use one of sac, proto, l2e.")
+    if profile not in PROFILES:
+        raise SafexError(f"Unknown profile '{profile}': use one of {', '.join(PROFILES)}.")
+    t = resolve_task(task)
+    cfg = RunConfig(task=t.name, env_id=t.env_id, algo=algo, safety=safety, seed=seed)
+    cfg = dataclasses.replace(cfg, profile=profile)
+    cfg = apply_settings(cfg, PROFILES[profile], f"profile {profile}")
+    cfg = apply_settings(cfg, settings or {}, settings_source)
+    cfg = apply_settings(cfg, {k: v for k, v in overrides.items() if v is not None}, "options")
+    check_config(cfg)
+    return cfg
+
+
+def config_from_dict(data: dict[str, Any]) -> RunConfig:
+    """A configuration read back from ``config.json`` (a file of an older safex, without the
+    sections, gets their defaults)."""
+    names = {f.name for f in dataclasses.fields(RunConfig)}
+    values = {k: v for k, v in data.items() if k in names and k not in SECTIONS}
+    cfg = RunConfig(**values)
+    sections = {}
+    for name in SECTIONS:
+        section = getattr(cfg, name)
+        known = {f.name for f in dataclasses.fields(section)}
+        given = {k: v for k, v in (data.get(name) or {}).items() if k in known}
+        sections[name] = dataclasses.replace(section, **given)
+    return dataclasses.replace(cfg, **sections)
+
+
+def changed_settings(saved: RunConfig, given: RunConfig) -> list[tuple[str, Any, Any]]:
+    """(key, saved, given) of each setting that differs and may not change on resume."""
+    a, b = flatten(asdict(saved)), flatten(asdict(given))
+    return [
+        (k, a[k], b[k]) for k in SETTINGS if k not in MAY_CHANGE_ON_RESUME and a.get(k) != b.get(k)
+    ]
