@@ -34,6 +34,12 @@ SET = typer.Option(
 )
 
 
+def _algos() -> str:
+    from safex_cli.algorithms import REGISTRY
+
+    return ", ".join(REGISTRY)
+
+
 def _profiles() -> str:
     from safex_cli.config import PROFILES
 
@@ -178,7 +184,7 @@ def demos_validate_cmd(
 
 @app.command("train")
 def train_cmd(
-    algo: str = typer.Option("sac", help="sac, proto or l2e."),
+    algo: str = typer.Option("sac", help=f"{_algos()} (the registry, algorithms.py)."),
     task: str = typer.Option(..., help="hopper, walker2d, humanoid, idp, or a Gymnasium id."),
     seed: int = typer.Option(0, min=0, help="Seed of everything random in the run."),
     safety: bool = typer.Option(
@@ -209,6 +215,12 @@ def train_cmd(
         None, min=1, help=f"Checkpoint every K episodes {_dflt('checkpoint_every')}."
     ),
     max_env_steps: int = typer.Option(None, min=1, help="Stop after this many environment steps."),
+    log_every: int = typer.Option(
+        None,
+        min=1,
+        help="Write the training scalars (scalars.csv, TensorBoard under tb/) every this many "
+        f"steps {_dflt('log_every')}.",
+    ),
     settings: list[str] = SET,
     out_dir: Path = typer.Option(
         None, "--out", help="Run directory (default: results/<experiment>/<task>/<algo>/seed-<n>)."
@@ -244,6 +256,7 @@ def train_cmd(
         batch_size=batch_size,
         buffer_size=buffer_size,
         checkpoint_every=checkpoint_every,
+        log_every=log_every,
         max_env_steps=max_env_steps,
         threads=threads,
         device=device,
@@ -355,7 +368,9 @@ def _csv(value: str | None, cast=str, option: str = "") -> list | None:
 @app.command("grid")
 def grid_cmd(
     tasks: str = typer.Option(None, help="Comma-separated tasks, e.g. hopper,walker2d."),
-    algos: str = typer.Option(None, help="Comma-separated algorithms (sac,proto,l2e)."),
+    algos: str = typer.Option(
+        None, help=f"Comma-separated algorithms, of {_algos()} (default: all)."
+    ),
     seeds: str = typer.Option(None, help="Comma-separated seeds (0)."),
     profile: str = typer.Option(None, help=f"{_profiles()} (default: quick)."),
     experiment: str = typer.Option(

@@ -21,6 +21,7 @@ import torch
 from safex_cli.agents.l2e import L2EConfig
 from safex_cli.agents.proto import ProtoConfig
 from safex_cli.agents.sac import SACConfig
+from safex_cli.algorithms import REGISTRY
 from safex_cli.envs import resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.safety.shaping import ShapingConfig
@@ -33,7 +34,7 @@ class RunConfig:
 
     task: str = setting("", "The task's short name (hopper, walker2d, humanoid, idp) or id.")
     env_id: str = setting("", "The Gymnasium id the task resolves to.")
-    algo: str = setting("sac", "The learner: sac, proto or l2e.", choices=("sac", "proto", "l2e"))
+    algo: str = setting("sac", "The learner: a name in the registry (algorithms.py).")
     safety: bool = setting(False, "Shape the reward with the safety model.")
     seed: int = setting(0, "Seed of everything random in the run.", min=0)
     profile: str = setting("paper", "The named budget these values started from.")
@@ -42,6 +43,7 @@ class RunConfig:
     batch_size: int = setting(256, "Minibatch of every learner (SAC, module, safety).", min=1)
     buffer_size: int = setting(1_000_000, "Replay buffer capacity in transitions.", min=1)
     checkpoint_every: int = setting(100, "Checkpoint every this many episodes.", min=1)
+    log_every: int = setting(1000, "Write the training scalars every this many steps.", min=1)
     max_env_steps: int | None = setting(None, "Stop early after this many steps.", min=1)
     threads: int = setting(2, "Torch threads.", min=1)
     device: str = setting("cpu", "Where the networks run.", choices=("cpu", "cuda"))
@@ -268,8 +270,8 @@ def make_config(
 ) -> RunConfig:
     """A run configuration: the defaults, the profile's values, then ``settings`` (``--set``,
     named ``settings_source`` in errors), then explicit options (not None) on top."""
-    if algo not in ("sac", "proto", "l2e"):
-        raise SafexError(f"Unknown algorithm '{algo}': use one of sac, proto, l2e.")
+    if algo not in REGISTRY:
+        raise SafexError(f"Unknown algorithm '{algo}': use one of {', '.join(REGISTRY)}.")
     if profile not in PROFILES:
         raise SafexError(f"Unknown profile '{profile}': use one of {', '.join(PROFILES)}.")
     t = resolve_task(task)

@@ -19,11 +19,11 @@ import torch
 
 from safex_cli.agents.base import make_module
 from safex_cli.agents.sac import SAC, extrinsic
+from safex_cli.algorithms import label
 from safex_cli.buffer import ReplayBuffer
 from safex_cli.config import PROFILES, RunConfig
 from safex_cli.envs import episode_cap, make_env, random_transitions, resolve_task
 from safex_cli.grid import DEMOS, GridSpec
-from safex_cli.report.metrics import LABELS
 from safex_cli.report.paper import PAPER_TABLE1
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
@@ -53,7 +53,7 @@ def expected_length(task: str, algo: str, safety: bool) -> tuple[float, float]:
     if table is None:
         half = episode_cap(resolve_task(task).env_id) / 2
         return half, half
-    _, exp_length, task_length = table[LABELS[(algo, safety)]]
+    _, exp_length, task_length = table[label(algo, safety)]
     return float(exp_length), float(task_length)
 
 

@@ -22,12 +22,13 @@ from typing import Any
 
 import tomllib
 
+from safex_cli.algorithms import REGISTRY
 from safex_cli.config import PROFILES, flatten, make_config
 from safex_cli.envs import resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import Busy
 from safex_cli.progress import progress_bar
-from safex_cli.train import ALGOS, run_dir
+from safex_cli.train import run_dir
 
 # Demonstrations per profile: episodes to record and steps to train their SAC demonstrator.
 DEMOS = {"paper": (100, 20_000), "medium": (100, 5000), "quick": (20, 3000), "smoke": (12, 300)}
@@ -36,7 +37,7 @@ DEMOS = {"paper": (100, 20_000), "medium": (100, 5000), "quick": (20, 3000), "sm
 @dataclass
 class GridSpec:
     tasks: list[str]
-    algos: list[str] = field(default_factory=lambda: list(ALGOS))
+    algos: list[str] = field(default_factory=lambda: list(REGISTRY))
     seeds: list[int] = field(default_factory=lambda: [0])
     profile: str = "quick"
     experiment: str = "default"
@@ -48,11 +49,12 @@ class GridSpec:
 
 
 # What `safex reproduce` runs: the tasks, algorithms and seeds of each profile, both variants.
+PAPER_ALGOS = ["sac", "proto", "l2e"]  # the paper's three, whatever else is registered
 REPRODUCE = {
-    "paper": (["hopper", "walker2d", "humanoid", "idp"], list(ALGOS), [0, 1, 2, 3, 4]),
+    "paper": (["hopper", "walker2d", "humanoid", "idp"], PAPER_ALGOS, [0, 1, 2, 3, 4]),
     "medium": (["hopper", "walker2d"], ["sac"], [0, 1, 2, 3, 4]),
-    "quick": (["hopper"], list(ALGOS), [0, 1]),
-    "smoke": (["hopper"], list(ALGOS), [0]),
+    "quick": (["hopper"], PAPER_ALGOS, [0, 1]),
+    "smoke": (["hopper"], PAPER_ALGOS, [0]),
 }
 
 
@@ -91,8 +93,8 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
         raise SafexError("A grid needs tasks: pass --tasks or a --config with 'tasks'.")
     spec = GridSpec(**values)
     for algo in spec.algos:
-        if algo not in ALGOS:
-            raise SafexError(f"Unknown algorithm '{algo}': use one of {', '.join(ALGOS)}.")
+        if algo not in REGISTRY:
+            raise SafexError(f"Unknown algorithm '{algo}': use one of {', '.join(REGISTRY)}.")
     if spec.profile not in PROFILES:
         raise SafexError(f"Unknown profile '{spec.profile}': use one of {', '.join(PROFILES)}.")
     spec.tasks = [resolve_task(t).name for t in spec.tasks]

@@ -51,8 +51,16 @@ from safex_cli.progress import progress_bar
 from safex_cli.safety.labels import DEFAULT_EPS, default_c
 from safex_cli.safety.model import SafetyLearner, load_safety_model, pretrain
 from safex_cli.safety.shaping import SafetyShaping, alpha_at
+from safex_cli.scalars import (
+    EXPLORE_TAGS,
+    SAC_TAGS,
+    SAFETY_TAGS,
+    ScalarLog,
+    StepStats,
+    explore_row,
+    safety_row,
+)
 
-ALGOS = ("sac", "proto", "l2e")
 COLUMNS = [
     "episode",
     "phase",
@@ -185,12 +193,10 @@ class Rewards:
         self.cfg = cfg
         self.alpha = torch.zeros((), device=device)
         self.explorer = make_module(cfg, obs_dim, act_dim, device)
+        self.explore_stats = StepStats(3, device)
         # Proto's queue pointer is Python state: keep the modules out of a compiled update.
-        self._explore = (
-            None
-            if self.explorer is None
-            else torch.compiler.disable(lambda batch: self.explorer.reward(batch, learn=True))
-        )
+        self._explore = None if self.explorer is None else torch.compiler.disable(self._learn)
+        self.safety_stats = torch.zeros(3, device=device)  # summed by SafetyShaping
         self.safety: SafetyLearner | None = None
         # the agent's own episodes are labelled on the scale of the safety model's labels
         self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
@@ -200,12 +206,33 @@ class Rewards:
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))
 
+    def _learn(self, batch: Batch) -> torch.Tensor:
+        """The module's training step and intrinsic reward, its statistics kept on the device."""
+        r = self.explorer.reward(batch, learn=True)
+        loss = getattr(self.explorer, "loss", torch.zeros((), device=r.device))
+        self.explore_stats.add(torch.stack([r.mean(), r.square().mean(), loss.to(r.dtype)]))
+        return r
+
+    def scalars(self, updates: int) -> dict[str, float | str]:
+        """The module's and the safety model's means since the last call (``updates``: the SAC
+        updates since then, one safety call each)."""
+        out: dict[str, float | str] = {}
+        explore = self.explore_stats.take()
+        if explore is not None:
+            out.update(zip(EXPLORE_TAGS, explore_row(explore), strict=True))
+        if self.safety is not None and updates > 0:
+            sums = self.safety_stats.tolist()
+            self.safety_stats.zero_()
+            out.update(zip(SAFETY_TAGS, safety_row(sums, updates), strict=True))
+        return out
+
     def reward_fn(self, phase: str) -> Callable[[Batch], torch.Tensor]:
         """Intrinsic (learning) in exploration for Proto and L2E, else extrinsic; then shaped."""
         base = self._explore if phase == "explore" and self._explore is not None else extrinsic
         if self.safety is None:
             return base
-        return SafetyShaping(self.safety, base, self.alpha, learn=self.cfg.shaping.learn)
+        learn = self.cfg.shaping.learn
+        return SafetyShaping(self.safety, base, self.alpha, learn, self.safety_stats)
 
     def set_episode(self, episode: int) -> None:
         self.alpha.fill_(alpha_at(episode, self.cfg.episodes_per_phase))
@@ -227,6 +254,8 @@ class Rewards:
         return {
             "safety": self.safety.state_dict() if self.safety else None,
             "explorer": self.explorer.state_dict() if self.explorer is not None else None,
+            "explore_stats": self.explore_stats.state_dict(),
+            "safety_stats": self.safety_stats.clone(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -234,6 +263,9 @@ class Rewards:
             self.safety.load_state_dict(state["safety"])
         if self.explorer is not None:
             self.explorer.load_state_dict(state["explorer"])
+        if "explore_stats" in state:  # checkpoints of an older safex have no scalars
+            self.explore_stats.load_state_dict(state["explore_stats"])
+            self.safety_stats.copy_(state["safety_stats"])
 
 
 # --- the loop -------------------------------------------------------------------------------
@@ -361,11 +393,33 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunRes
         obs, _ = env.reset()
         trim_log(out / "episodes.csv", episode)
     log = EpisodeLog(out / "episodes.csv")
+    sac_stats = StepStats(len(SAC_TAGS), device)
+    if state is not None and "sac_stats" in state:
+        sac_stats.load_state_dict(state["sac_stats"])
+    tags = list(SAC_TAGS)
+    tags += list(EXPLORE_TAGS) if rewards.explorer is not None else []
+    tags += list(SAFETY_TAGS) if rewards.safety is not None else []
+    scalars = ScalarLog(out, [*tags, "charts/SPS"], None if state is None else env_steps)
+    window = (time.perf_counter(), env_steps)  # steps/s since the last scalars
+
+    def write_scalars() -> None:
+        nonlocal window
+        updates = sac_stats.count
+        values: dict[str, float | str] = {}
+        sac = sac_stats.take()
+        if sac is not None:
+            values.update(zip(SAC_TAGS, sac, strict=True))
+        values.update(rewards.scalars(updates))
+        now = time.perf_counter()
+        values["charts/SPS"] = (env_steps - window[1]) / max(now - window[0], 1e-9)
+        window = (now, env_steps)
+        scalars.write(env_steps, values)
 
     start = time.perf_counter()
     recent: deque[tuple[int, float]] = deque(maxlen=10)
 
     def checkpoint() -> None:
+        scalars.flush()
         save_checkpoint(
             ckpt_path,
             {
@@ -376,6 +430,7 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunRes
                 "env_steps": env_steps,
                 "wall_s": wall_offset + time.perf_counter() - start,
                 "rewards": rewards.state_dict(),
+                "sac_stats": sac_stats.state_dict(),
             },
             buffer,
         )
@@ -411,7 +466,9 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunRes
                     batch = buffer.sample(cfg.batch_size)
                     if device.type != "cpu":
                         batch = batch.to(device)
-                    update(batch, reward_fn)
+                    sac_stats.add(update(batch, reward_fn))
+                if env_steps % cfg.log_every == 0:
+                    write_scalars()
                 budget_spent = cfg.max_env_steps is not None and env_steps >= cfg.max_env_steps
                 if not (terminated or truncated or budget_spent):
                     continue
@@ -435,6 +492,7 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunRes
                         mean_safety,
                     ]
                 )
+                scalars.episode(env_steps, ep_len, ep_ret)
                 recent.append((ep_len, ep_ret))
                 episode += 1
                 sps_n += ep_len
@@ -464,6 +522,7 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunRes
                     sps_t, sps_n = now, 0
     finally:
         log.close()
+        scalars.close()
         env.close()
     if finished:
         (out / "done").touch()

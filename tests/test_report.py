@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+import torch
 
 from safex_cli.grid import GridSpec, run_grid
 from safex_cli.report.metrics import find_runs, per_run_table
@@ -231,3 +232,31 @@ def test_dry_run_prices_the_grid_and_runs_nothing(safex, tmp_path):
     # quick profile: 20 episodes per phase at the paper's Hopper lengths (SAC 241 + 486)
     assert f"{20 * (241 + 486):,}" in r.out
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no results, no demonstrations
+
+
+class ConstantReward(torch.nn.Module):
+    """A toy exploration module: every transition is worth 1 (no learning)."""
+
+    def reward(self, batch, learn: bool = False) -> torch.Tensor:
+        return torch.ones_like(batch.reward)
+
+
+def test_a_registered_method_trains_and_gets_its_row(safex, monkeypatch):
+    from safex_cli.algorithms import REGISTRY, Algorithm
+
+    toy = Algorithm("toy", "Toy", "C5", lambda cfg, obs_dim, act_dim: ConstantReward())
+    monkeypatch.setitem(REGISTRY, "toy", toy)
+    args = ["--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "2"]
+    for algo in ("sac", "toy"):
+        r = safex("train", "--algo", algo, *args, "--experiment", "e")
+        assert r.code == 0, r.err
+    log = pd.read_csv("results/e/hopper/toy/seed-0/episodes.csv")
+    # the exploration phase's intrinsic return is the toy's reward: 1 per step
+    explore = log[log.phase == "explore"]
+    assert (explore.intrinsic_return == explore.length).all()
+    assert safex("report", "results/e").code == 0
+    table = Path("results/e/report/table1.md").read_text()
+    assert table.index("| SAC |") < table.index("| Toy |")  # registry order
+    assert "| Toy+Ours | — | — | — | 0 |" in table
+    assert "| Proto |" not in table  # only the algorithms found in the results
+    assert "Toy" in Path("results/e/report/table1.tex").read_text()

@@ -7,7 +7,6 @@ the module is frozen and the agent maximises the extrinsic reward.
 
 from __future__ import annotations
 
-from dataclasses import asdict
 from typing import TYPE_CHECKING, Protocol
 
 import torch
@@ -24,21 +23,18 @@ class RewardModule(Protocol):
     def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
         """Intrinsic reward of each transition, shape (B,); with ``learn`` also train on it."""
 
+    # optional: ``loss``, a 0-d tensor, the module's own loss at its last learning step
+
     def state_dict(self) -> dict: ...
 
     def load_state_dict(self, state: dict) -> None: ...
 
 
 def make_module(
-    cfg: RunConfig, obs_dim: int, act_dim: int, device: torch.device
+    cfg: RunConfig, obs_dim: int, act_dim: int, device: torch.device | str
 ) -> RewardModule | None:
     """The exploration module of a run's algorithm, with its section's settings (None for SAC)."""
-    if cfg.algo == "proto":
-        from safex_cli.agents.proto import Proto
+    from safex_cli.algorithms import REGISTRY
 
-        return Proto(obs_dim, **asdict(cfg.proto)).to(device)
-    if cfg.algo == "l2e":
-        from safex_cli.agents.l2e import Disagreement
-
-        return Disagreement(obs_dim, act_dim, **asdict(cfg.l2e)).to(device)
-    return None
+    factory = REGISTRY[cfg.algo].module
+    return None if factory is None else factory(cfg, obs_dim, act_dim).to(device)

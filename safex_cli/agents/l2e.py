@@ -80,6 +80,7 @@ class Disagreement(nn.Module):
         super().__init__()
         self.models = ForwardModels(n_models, obs_dim + act_dim, hidden, obs_dim)
         self._lr = lr
+        self.loss = torch.zeros(())  # the mean L2 error of the last learning step
         self._opt: FusedAdam | None = None
 
     def _optimiser(self) -> FusedAdam:
@@ -100,7 +101,9 @@ class Disagreement(nn.Module):
             n, b, _ = pred.shape
             # loss = mean over models and rows of |pred - next_obs|; its gradient per prediction
             err = pred.sub_(batch.next_obs)
-            grad = err.div_(err.norm(dim=-1, keepdim=True).clamp_min_(1e-12)).mul_(1.0 / (n * b))
+            norms = err.norm(dim=-1, keepdim=True)
+            self.loss = norms.mean()
+            grad = err.div_(norms.clamp_min_(1e-12)).mul_(1.0 / (n * b))
             self.models.backward(grad, cache)
             opt.step()
             pred, _ = self.models(inputs)

@@ -113,6 +113,7 @@ class Proto(nn.Module):
         self.queue_ptr = 0
         self.topk, self.temperature, self.target_tau, self.lr = topk, temperature, target_tau, lr
         self.exclude_own_copies = exclude_own_copies
+        self.loss = torch.zeros(())  # the swapped-prediction loss of the last learning step
         self._opt: FusedAdam | None = None
 
     def _optimiser(self) -> FusedAdam:
@@ -147,9 +148,11 @@ class Proto(nn.Module):
         u = torch.addmm(b2, h, w2.T)
         norm = u.norm(dim=1, keepdim=True).clamp_min_(1e-12)  # as F.normalize
         s = u / norm
-        p = torch.softmax(s @ protos.T / self.temperature, dim=1)
+        logits = s @ protos.T / self.temperature
+        p = torch.softmax(logits, dim=1)
         t = F.normalize(self.predictor_target(next_obs), dim=1)
         codes = sinkhorn_knopp(t @ protos.T / self.temperature)
+        self.loss = -torch.dot(codes.view(-1), torch.log_softmax(logits, 1).view(-1)) / len(obs)
         # rows of codes sum to 1, so d loss / d logits = (softmax - codes) / B
         d_scores = (p - codes).mul_(1.0 / (self.temperature * len(obs)))
         torch.mm(d_scores.T, s, out=dprotos)

@@ -140,8 +140,14 @@ class SAC:
         return a.squeeze(0).cpu().numpy()
 
     @torch.no_grad()
-    def update(self, batch: Batch, reward_fn: RewardFn = extrinsic) -> None:
-        """One gradient step of critic, actor and alpha on ``batch`` with rewards ``reward_fn``."""
+    def update(
+        self, batch: Batch, reward_fn: RewardFn = extrinsic, diagnostics: bool = True
+    ) -> torch.Tensor | None:
+        """One gradient step of critic, actor and alpha on ``batch`` with rewards ``reward_fn``.
+
+        Returns, with ``diagnostics``, the step's values of ``scalars.SAC_TAGS`` as one tensor
+        on the device (a few extra kernels over tensors the step has anyway; no host sync).
+        """
         cfg, n = self.cfg, batch.obs.shape[0]
         reward = reward_fn(batch)
         noise = self._noise[: 2 * n].normal_()
@@ -155,6 +161,9 @@ class SAC:
         q, inputs = self.critic(torch.cat([batch.obs, batch.action], -1))
         # d/dq of sum_k mean_b (q_kb - target_b)^2
         d_q = (q.squeeze(-1) - target).mul_(2.0 / n).unsqueeze(-1)
+        if diagnostics:  # sum_k mean_b (q - target)^2, from its gradient
+            critic_loss = torch.dot(d_q.view(-1), d_q.view(-1)).mul_(n / 4)
+            q_mean = q.mean()
         self.critic.backward(d_q, inputs)
         self.critic_opt.step()
 
@@ -169,9 +178,16 @@ class SAC:
         ).sum(0)
         self.actor.backward(d_x[:, self.obs_dim :], (alpha / n).expand(n), cache)
         self.log_alpha.grad.copy_((logp + self.target_entropy).mean().neg_())
+        if diagnostics:
+            grad = self.log_alpha.grad  # -(mean log pi + target entropy)
+            entropy = grad + self.target_entropy
+            actor_loss = alpha * entropy.neg() - q_pi.amin(0).mean()
+            stats = [critic_loss, actor_loss, alpha, self.log_alpha * grad, entropy, q_mean]
+            stats = torch.stack([*stats, reward.mean()])
         self.actor_opt.step()
 
         torch._foreach_lerp_(self._target_params, self._critic_params, cfg.tau)
+        return stats if diagnostics else None
 
     # --- checkpoints --------------------------------------------------------------------------
 

@@ -15,15 +15,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-ROWS = [
-    ("sac", False, "SAC"),
-    ("sac", True, "SAC+Ours"),
-    ("proto", False, "Proto"),
-    ("proto", True, "Proto+Ours"),
-    ("l2e", False, "L2E"),
-    ("l2e", True, "L2E+Ours"),
-]
-LABELS = {(a, s): label for a, s, label in ROWS}
+from safex_cli.algorithms import label
+
 METRICS = ("acc_reward", "exp_length", "task_length")
 
 
@@ -102,7 +95,7 @@ def summary_table(per_run: pd.DataFrame) -> pd.DataFrame:
     for (task, algo, safety), g in per_run.groupby(["task", "algo", "safety"]):
         row = {
             "task": task,
-            "row": LABELS.get((algo, safety), f"{algo}{'+safety' * safety}"),
+            "row": label(algo, safety),
             "algo": algo,
             "safety": safety,
             "seeds": len(g),

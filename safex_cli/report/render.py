@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from safex_cli import algorithms
+from safex_cli.algorithms import colour, rows
 from safex_cli.errors import SafexError
 from safex_cli.files import atomic_write, writing
 from safex_cli.report.metrics import (
-    LABELS,
-    ROWS,
     Run,
     bootstrap_mean_ci,
     find_runs,
@@ -52,7 +52,7 @@ def table_markdown(summary: pd.DataFrame, compare_paper: bool = False) -> str:
         if compare_paper and task in PAPER_TABLE1:
             head += [f"paper {name}" for _, name in COLUMNS]
         lines += [f"**{task}**", "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        for algo, safety, label in ROWS:
+        for algo, safety, label in rows(summary.algo):
             r = t[(t.algo == algo) & (t.safety == safety)]
             if r.empty:
                 cells = ["—"] * len(COLUMNS) + ["0"]
@@ -60,7 +60,8 @@ def table_markdown(summary: pd.DataFrame, compare_paper: bool = False) -> str:
                 r = r.iloc[0]
                 cells = [_cell(r, m) for m, _ in COLUMNS] + [str(int(r.seeds))]
             if compare_paper and task in PAPER_TABLE1:
-                cells += [f"{v:.0f}" for v in PAPER_TABLE1[task][label]]
+                paper = PAPER_TABLE1[task].get(label)
+                cells += [f"{v:.0f}" for v in paper] if paper else ["—"] * len(COLUMNS)
             lines.append(f"| {label} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
@@ -73,7 +74,7 @@ def table_latex(summary: pd.DataFrame) -> str:
     out.append(" & " + " & ".join(rf"\multicolumn{{3}}{{c}}{{{t}}}" for t in tasks) + r" \\")
     out.append(" & " + " & ".join(n for _ in tasks for _, n in COLUMNS) + r" \\")
     out.append(r"\midrule")
-    for algo, safety, label in ROWS:
+    for algo, safety, label in rows(summary.algo):
         cells = []
         for task in tasks:
             r = summary[
@@ -125,15 +126,16 @@ def figure(
     data = curves(runs, column, window)
     tasks = [t for t in TASK_ORDER if t in data] + sorted(set(data) - set(TASK_ORDER))
     fig, axes = plt.subplots(1, len(tasks), figsize=(max(6.5, 5 * len(tasks)), 4.2), squeeze=False)
-    colors = {"sac": "C0", "proto": "C1", "l2e": "C2"}
     for ax, task in zip(axes[0], tasks, strict=True):
         switch = None
-        for (algo, safety), (x, mean, lo, hi, n, phase_len) in sorted(data[task].items()):
+        order = [(a, s) for a, s, _ in rows(a for a, _ in data[task]) if (a, s) in data[task]]
+        for algo, safety in order:
+            x, mean, lo, hi, n, phase_len = data[task][(algo, safety)]
             switch = phase_len
             style = "-" if safety else "--"
-            label = f"{LABELS.get((algo, safety), algo)} (n={n})"
-            ax.plot(x, mean, style, color=colors.get(algo, "C3"), label=label, lw=1.4)
-            ax.fill_between(x, lo, hi, color=colors.get(algo, "C3"), alpha=0.15, lw=0)
+            name = f"{algorithms.label(algo, safety)} (n={n})"
+            ax.plot(x, mean, style, color=colour(algo), label=name, lw=1.4)
+            ax.fill_between(x, lo, hi, color=colour(algo), alpha=0.15, lw=0)
         if switch is not None:
             ax.axvline(switch, color="k", lw=0.8, ls=":")
             ax.text(switch, ax.get_ylim()[1], " task phase", va="top", fontsize=8)
@@ -233,7 +235,7 @@ def make_report(
     summary = summary_table(per_run)
     gain = exploration_stats(per_run)
     for task in _tasks(summary):
-        for algo, safety, label in ROWS:
+        for algo, safety, label in rows(summary.algo):
             if summary[
                 (summary.task == task) & (summary.algo == algo) & (summary.safety == safety)
             ].empty:

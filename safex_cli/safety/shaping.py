@@ -53,13 +53,22 @@ class SafetyShaping:
         base: Callable[[Batch], torch.Tensor],
         alpha: torch.Tensor,
         learn: bool = True,
+        stats: torch.Tensor | None = None,
     ):
+        """``stats``, if given, gets (loss, 1 if a step was taken, mean prediction) added per
+        call, on the device (``scalars.SAFETY_TAGS``)."""
         self.learner, self.base, self.alpha, self.learn = learner, base, alpha, learn
+        self.stats = stats
 
     def __call__(self, batch: Batch) -> torch.Tensor:
+        with_loss = self.stats is not None
         if self.learn:
-            pred, _ = self.learner.step(batch.obs, batch.safety, batch.labelled)
+            pred, loss = self.learner.step(batch.obs, batch.safety, batch.labelled, with_loss)
         else:  # the pretrained model, frozen
             with torch.no_grad():
                 pred = self.learner.model(batch.obs)
+            loss = torch.zeros((), device=pred.device)
+        if self.stats is not None:
+            took = batch.labelled.amax() if self.learn else torch.zeros_like(loss)
+            self.stats.add_(torch.stack([loss, took.to(loss.dtype), pred.mean()]))
         return shape(self.base(batch), self.alpha, pred)

@@ -1,0 +1,141 @@
+"""Training diagnostics: per-step scalars summed on the device, written every ``log_every`` steps.
+
+Each learner returns or keeps its per-step values as tensors, added into a :class:`StepStats`
+(one kernel, no host synchronisation); every ``log_every`` environment steps the run reads the
+means since the last write (one synchronisation) and :class:`ScalarLog` writes them as one row of
+``scalars.csv`` and as TensorBoard scalars under ``tb/`` in the run directory, tags in the style
+of Stable-Baselines3 and CleanRL (``losses/critic``, ``charts/SPS``). A resumed run trims the
+rows after its checkpoint and tells TensorBoard to purge the events after it, so the scalars
+continue with no gap and no repeat.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import math
+import os
+from pathlib import Path
+
+import torch
+
+from safex_cli.files import failure
+
+# the SAC update's per-step values, in the order ``SAC.update`` returns them
+SAC_TAGS = (
+    "losses/critic",  # sum over the twin critics of the mean squared Bellman error
+    "losses/actor",  # mean of alpha * log pi - min_k Q_k
+    "losses/alpha",  # the entropy coefficient
+    "losses/alpha_loss",
+    "losses/entropy",  # -mean log pi of the batch's fresh actions
+    "losses/q_mean",  # mean Q of the batch's actions, over both critics
+    "reward/mean",  # mean reward the agent learns from (intrinsic and/or shaped)
+)
+EXPLORE_TAGS = ("explore/intrinsic_mean", "explore/intrinsic_std", "explore/module_loss")
+SAFETY_TAGS = ("safety/loss", "safety/mean_prediction")
+
+
+class StepStats:
+    """Sums of per-step values on the device; :meth:`take` gives their means and starts over."""
+
+    def __init__(self, size: int, device: torch.device | str = "cpu"):
+        self.sums = torch.zeros(size, device=device)
+        self.count = 0
+
+    def add(self, values: torch.Tensor) -> None:
+        self.sums.add_(values)
+        self.count += 1
+
+    def take(self) -> list[float] | None:
+        if self.count == 0:
+            return None
+        means = (self.sums / self.count).tolist()  # the one host synchronisation
+        self.sums.zero_()
+        self.count = 0
+        return means
+
+    def state_dict(self) -> dict:
+        return {"sums": self.sums.clone(), "count": self.count}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.sums.copy_(state["sums"])
+        self.count = int(state["count"])
+
+
+def explore_row(sums: list[float]) -> list[float]:
+    """(mean r, mean r^2, module loss) -> intrinsic mean, std over the window's rewards, loss."""
+    mean, square, loss = sums
+    return [mean, math.sqrt(max(square - mean * mean, 0.0)), loss]
+
+
+def safety_row(sums: list[float], calls: int) -> list[float | str]:
+    """Sums of (loss, 1 if a step was taken, mean prediction) over ``calls`` -> the mean loss
+    of the steps taken ("" if none was) and the mean prediction."""
+    loss, steps, pred = sums
+    return [loss / steps if steps > 0 else "", pred / calls]
+
+
+class ScalarLog:
+    """``scalars.csv`` (whole rows only, as ``episodes.csv``) and TensorBoard events in ``tb/``."""
+
+    def __init__(self, run: Path, tags: list[str], resume_step: int | None = None):
+        self.path = run / "scalars.csv"
+        self.tags = tags
+        if resume_step is not None:
+            trim_scalars(self.path, resume_step)
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        if new:
+            self._append(["step", *tags])
+        from torch.utils.tensorboard import SummaryWriter
+
+        # purge_step: TensorBoard drops the events a killed run wrote after its checkpoint
+        purge = None if resume_step is None else resume_step + 1
+        self.writer = SummaryWriter(str(run / "tb"), purge_step=purge, flush_secs=30)
+
+    def _append(self, row: list) -> None:
+        text = io.StringIO()
+        csv.writer(text).writerow(row)
+        data = text.getvalue().encode()
+        size = os.fstat(self._fd).st_size
+        try:
+            if os.write(self._fd, data) != len(data):
+                raise OSError(28, os.strerror(28))
+        except OSError as e:
+            os.ftruncate(self._fd, size)
+            raise failure(self.path, e) from e
+
+    def write(self, step: int, values: dict[str, float | str]) -> None:
+        self._append([step, *(_cell(values.get(t, "")) for t in self.tags)])
+        for tag, value in values.items():
+            if value != "":
+                self.writer.add_scalar(tag, value, step)
+
+    def episode(self, step: int, length: int, ret: float) -> None:
+        self.writer.add_scalar("charts/episodic_return", ret, step)
+        self.writer.add_scalar("charts/episodic_length", length, step)
+
+    def flush(self) -> None:
+        """Before a checkpoint: the events it covers are on disk, whatever happens next."""
+        self.writer.flush()
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.writer.close()
+        os.close(self._fd)
+
+
+def _cell(value: float | str) -> str:
+    return value if isinstance(value, str) else repr(round(value, 8))
+
+
+def trim_scalars(path: Path, step: int) -> None:
+    """Keep the header and the rows up to ``step`` (those the checkpoint knows about)."""
+    from safex_cli.files import atomic_write
+
+    if not path.exists():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    kept = lines[:1] + [line for line in lines[1:] if int(line.split(",", 1)[0]) <= step]
+    atomic_write(path, "".join(kept))

@@ -1,0 +1,81 @@
+"""Training scalars: TensorBoard events read back with TensorBoard's own reader, scalars.csv
+beside them, one row per --log-every steps, and kill-and-resume with no gap or repeat."""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from tensorboard.backend.event_processing import event_accumulator
+
+from safex_cli.scalars import EXPLORE_TAGS, SAC_TAGS, SAFETY_TAGS
+from tests.test_train import kill_and_resume
+
+LOG_EVERY = 50
+
+
+@pytest.fixture
+def args(safex, hopper_demos) -> list[str]:
+    pretrain = ["--epochs", "5", "--val-every", "5", "--val-episodes", "2", "--out", "m.pt"]
+    assert safex("pretrain", hopper_demos, *pretrain).code == 0
+    model = str(Path("m.pt").resolve())
+    return [
+        "--task", "hopper", "--algo", "l2e", "--safety", "--safety-model", model,
+        "--profile", "smoke", "--episodes-per-phase", "8", "--checkpoint-every", "2",
+        "--log-every", str(LOG_EVERY), "--set", "l2e.hidden=64",
+    ]  # fmt: skip
+
+
+def table(run: Path) -> list[dict[str, str]]:
+    with open(run / "scalars.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def events(run: Path) -> dict[str, list[tuple[int, float]]]:
+    acc = event_accumulator.EventAccumulator(str(run / "tb"), size_guidance={"scalars": 0})
+    acc.Reload()
+    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"]}
+
+
+def test_scalars_in_tensorboard_and_csv_then_resume_without_gap(safex, args, tmp_path):
+    ref = tmp_path / "ref"
+    assert safex("train", *args, "--out", ref).code == 0
+    rows = table(ref)
+    steps = [int(r["step"]) for r in rows]
+    episodes = pd.read_csv(ref / "episodes.csv")
+    env_steps = int(episodes.env_steps.iloc[-1])
+    assert len(episodes) == 16 and steps == list(range(LOG_EVERY, env_steps + 1, LOG_EVERY))
+    tags = [*SAC_TAGS, *EXPLORE_TAGS, *SAFETY_TAGS, "charts/SPS"]
+    assert list(rows[0]) == ["step", *tags]
+    tb = events(ref)
+    assert set(tags) <= set(tb) and "charts/episodic_return" in tb
+    for tag in tags:
+        csv_values = [(int(r["step"]), float(r[tag])) for r in rows if r[tag] != ""]
+        assert [s for s, _ in tb[tag]] == [s for s, _ in csv_values], tag
+        for (_, a), (_, b) in zip(tb[tag], csv_values, strict=True):
+            assert math.isclose(a, b, rel_tol=1e-6, abs_tol=1e-7), (tag, a, b)
+    # what the values say: an entropy coefficient that starts at 1 and falls, a loss >= 0
+    alphas = [float(r["losses/alpha"]) for r in rows if r["losses/alpha"]]
+    assert 0 < alphas[-1] < alphas[0] <= 1.0
+    assert all(float(r["losses/critic"]) >= 0 for r in rows if r["losses/critic"])
+    # updates start after the 64 warm-up steps; the intrinsic reward is the exploration phase's
+    switch = int(episodes.env_steps[episodes.phase == "explore"].iloc[-1])
+    for r in rows:
+        step, intrinsic = int(r["step"]), r["explore/intrinsic_mean"] != ""
+        assert (r["losses/critic"] != "") == (step > 64)
+        if 64 < step <= switch:
+            assert intrinsic, step
+        if step - LOG_EVERY >= switch:
+            assert not intrinsic, step
+
+    run = tmp_path / "killed"
+    kill_and_resume(safex, args, run, after_rows=9)
+    untimed = [{k: v for k, v in r.items() if k != "charts/SPS"} for r in rows]
+    assert [{k: v for k, v in r.items() if k != "charts/SPS"} for r in table(run)] == untimed
+    resumed = events(run)
+    for tag in tags[:-1]:  # the purged events leave one value per step, as the uninterrupted
+        assert [s for s, _ in resumed[tag]] == [s for s, _ in tb[tag]], tag
+        assert [v for _, v in resumed[tag]] == [v for _, v in tb[tag]], tag
