@@ -426,11 +426,16 @@ def report_cmd(
     out_dir: Path = typer.Option(None, "--out", help="Where to write (default: <results>/report)."),
     compare_paper: bool = typer.Option(False, help="Put the paper's Table 1 beside ours."),
     window: int = typer.Option(10, min=1, help="Smoothing window of the figures, in episodes."),
+    scalar: list[str] = typer.Option(
+        None,
+        metavar="TAG",
+        help="Add a figure of a training scalar of scalars.csv, e.g. losses/critic (repeatable).",
+    ),
 ) -> None:
     """Table 1 (md, tex, csv), the exploration-length change, Figures 2-3, and report.md."""
     from safex_cli.report.render import make_report
 
-    report = make_report(results, out_dir, compare_paper, window)
+    report = make_report(results, out_dir, compare_paper, window, scalar or [])
     for note in report.notes:
         Console(stderr=True).print(f"note: {note}", highlight=False)
     for name, path in report.files.items():

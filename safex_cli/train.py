@@ -34,7 +34,6 @@ from safex_cli.agents.base import make_module
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import Batch, ReplayBuffer
 from safex_cli.config import (
-    IDENTITY,
     RunConfig,
     apply_settings,
     changed_settings,
@@ -143,7 +142,7 @@ def refuse_changes(saved: RunConfig, given: RunConfig, out: Path) -> None:
     """Refuse, naming the option or setting, a value given for a resumed run that its config
     contradicts (only threads, device and checkpoint_every may change)."""
     for key, old, new in changed_settings(saved, given):
-        what = f"--{key.replace('_', '-')} {new}" if key in IDENTITY else f"{key}={new}"
+        what = f"{key}={new}" if "." in key else f"--{key.replace('_', '-')} {new}"
         raise SafexError(f"{what} contradicts the run in {out}, which has {old}.")
 
 

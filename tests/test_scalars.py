@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import math
+import shutil
 from pathlib import Path
 
 import pandas as pd
@@ -12,6 +13,7 @@ import pytest
 from tensorboard.backend.event_processing import event_accumulator
 
 from safex_cli.scalars import EXPLORE_TAGS, SAC_TAGS, SAFETY_TAGS
+from tests.conftest import one_sentence_error
 from tests.test_train import kill_and_resume
 
 LOG_EVERY = 50
@@ -79,3 +81,14 @@ def test_scalars_in_tensorboard_and_csv_then_resume_without_gap(safex, args, tmp
     for tag in tags[:-1]:  # the purged events leave one value per step, as the uninterrupted
         assert [s for s, _ in resumed[tag]] == [s for s, _ in tb[tag]], tag
         assert [v for _, v in resumed[tag]] == [v for _, v in tb[tag]], tag
+
+    # safex report draws any of them; an unknown tag is refused before anything is written
+    results = tmp_path / "results"
+    shutil.copytree(ref, results / "hopper" / "l2e+safety" / "seed-0")
+    one_sentence_error(safex("report", results, "--scalar", "losses/nope"), "losses/nope")
+    assert not (results / "report").exists()
+    r = safex("report", results, "--scalar", "losses/critic", "--scalar", "safety/loss")
+    assert r.code == 0, r.err
+    for name in ("scalar-losses-critic.png", "scalar-safety-loss.png"):
+        assert (results / "report" / name).read_bytes()[:4] == b"\x89PNG"
+    assert "scalar-safety-loss.png" in (results / "report" / "report.md").read_text()

@@ -147,6 +147,65 @@ def figure(
         fontsize=10,
     )
     fig.tight_layout()
+    return _save(fig, path)
+
+
+def scalar_curves(runs: list[Run], tag: str) -> dict:
+    """{task: {(algo, safety): (steps, mean, lo, hi, n_seeds)}} of a training scalar, over the
+    steps every seed of the row logged it at."""
+    groups: dict = {}
+    for r in runs:
+        path = r.path / "scalars.csv"
+        if not path.exists():
+            continue
+        table = pd.read_csv(path)
+        if tag in table:
+            series = table.set_index("step")[tag].dropna()
+            groups.setdefault((r.task, r.algo, r.safety), []).append(series)
+    out: dict = {}
+    for (task, algo, safety), series in groups.items():
+        data = pd.concat(series, axis=1, join="inner")
+        if data.empty:
+            continue
+        values = data.to_numpy(dtype=float).T  # (seeds, steps)
+        lo, hi = bootstrap_mean_ci(values)
+        out.setdefault(task, {})[(algo, safety)] = (
+            data.index.to_numpy(),
+            values.mean(0),
+            lo,
+            hi,
+            len(series),
+        )
+    return out
+
+
+def scalar_figure(data: dict, tag: str, path: Path) -> list[Path]:
+    """A training scalar's curves (:func:`scalar_curves`) against environment steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = [t for t in TASK_ORDER if t in data] + sorted(set(data) - set(TASK_ORDER))
+    fig, axes = plt.subplots(1, len(tasks), figsize=(max(6.5, 5 * len(tasks)), 4.2), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        order = [(a, s) for a, s, _ in rows(a for a, _ in data[task]) if (a, s) in data[task]]
+        for algo, safety in order:
+            x, mean, lo, hi, n = data[task][(algo, safety)]
+            name = f"{algorithms.label(algo, safety)} (n={n})"
+            ax.plot(x, mean, "-" if safety else "--", color=colour(algo), label=name, lw=1.4)
+            ax.fill_between(x, lo, hi, color=colour(algo), alpha=0.15, lw=0)
+        ax.set(title=task, xlabel="environment step", ylabel=tag)
+        ax.legend(fontsize=7)
+    fig.suptitle(f"{tag}: mean over seeds, shaded: 95% bootstrap interval", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig, path: Path) -> list[Path]:
+    """The figure as PNG and PDF, each under a temporary name first; closed whatever happens."""
+    import matplotlib.pyplot as plt
+
     written = []
     try:
         for ext in ("png", "pdf"):
@@ -220,15 +279,27 @@ class Report:
 
 
 def make_report(
-    results: Path, out: Path | None = None, compare_paper: bool = False, window: int = 10
+    results: Path,
+    out: Path | None = None,
+    compare_paper: bool = False,
+    window: int = 10,
+    scalars: list[str] | None = None,
 ) -> Report:
-    """Render everything for the runs under ``results``."""
+    """Render everything for the runs under ``results``; plus a figure of each training scalar
+    in ``scalars`` (tags of ``scalars.csv``)."""
     results = Path(results)
     if not results.is_dir():
         raise SafexError(f"{results} is not a folder of runs.")
     runs, notes = find_runs(results)
     if not runs:
         raise SafexError(f"{results} holds no finished run (config.json, episodes.csv, done).")
+    scalar_data = {tag: scalar_curves(runs, tag) for tag in scalars or []}
+    for tag, data in scalar_data.items():
+        if not data:
+            raise SafexError(
+                f"No run under {results} has the training scalar '{tag}' in its scalars.csv "
+                "(tags such as losses/critic, losses/alpha, explore/intrinsic_mean)."
+            )
     out = Path(out) if out is not None else results / "report"
     out.mkdir(parents=True, exist_ok=True)
     per_run = per_run_table(runs)
@@ -271,6 +342,9 @@ def make_report(
         window,
     )
     files.update(figure2=fig2[0], figure3=fig3[0])
+    for tag, data in scalar_data.items():
+        name = "scalar-" + tag.replace("/", "-")
+        files[name] = scalar_figure(data, tag, out / name)[0]
     gain_lines = stats_lines(gain, compare_paper)
     report = [
         f"# safex report: {results}",
@@ -293,6 +367,7 @@ def make_report(
         "",
         "![Figure 3](figure3.png)",
         "",
+        *[f"![{tag}](scalar-{tag.replace('/', '-')}.png)\n" for tag in scalars or []],
     ]
     if notes:
         report += ["## Runs left out", "", *[f"- {n}" for n in notes], ""]
