@@ -42,3 +42,17 @@ def test_floor_bench_prints_a_row_per_module():
             line for line in out.splitlines() if line.startswith(module) and "target" in line
         )
         assert row.count("ms") == 4, row  # SAC step, measured, two floors
+
+
+def test_scalars_bench_prints_the_cost_of_each_learner():
+    out = subprocess.run(
+        [sys.executable, "bench/scalars.py", "--rounds", "1", "--calls", "2", "--only", "sac,l2e"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert "CPU:" in out
+    for name in ("sac", "l2e"):
+        row = next(line for line in out.splitlines() if line.startswith(name))
+        assert row.count("ms") == 4 and "%" in row, row  # off, on, cost, SB3's step

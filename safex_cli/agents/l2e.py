@@ -81,6 +81,7 @@ class Disagreement(nn.Module):
         self.models = ForwardModels(n_models, obs_dim + act_dim, hidden, obs_dim)
         self._lr = lr
         self.loss = torch.zeros(())  # the mean L2 error of the last learning step
+        self.track_loss = True  # off only to measure what computing it costs (bench/)
         self._opt: FusedAdam | None = None
 
     def _optimiser(self) -> FusedAdam:
@@ -102,7 +103,8 @@ class Disagreement(nn.Module):
             # loss = mean over models and rows of |pred - next_obs|; its gradient per prediction
             err = pred.sub_(batch.next_obs)
             norms = err.norm(dim=-1, keepdim=True)
-            self.loss = norms.mean()
+            if self.track_loss:
+                self.loss = norms.mean()
             grad = err.div_(norms.clamp_min_(1e-12)).mul_(1.0 / (n * b))
             self.models.backward(grad, cache)
             opt.step()

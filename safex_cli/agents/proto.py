@@ -114,6 +114,7 @@ class Proto(nn.Module):
         self.topk, self.temperature, self.target_tau, self.lr = topk, temperature, target_tau, lr
         self.exclude_own_copies = exclude_own_copies
         self.loss = torch.zeros(())  # the swapped-prediction loss of the last learning step
+        self.track_loss = True  # off only to measure what computing it costs (bench/)
         self._opt: FusedAdam | None = None
 
     def _optimiser(self) -> FusedAdam:
@@ -152,7 +153,9 @@ class Proto(nn.Module):
         p = torch.softmax(logits, dim=1)
         t = F.normalize(self.predictor_target(next_obs), dim=1)
         codes = sinkhorn_knopp(t @ protos.T / self.temperature)
-        self.loss = -torch.dot(codes.view(-1), torch.log_softmax(logits, 1).view(-1)) / len(obs)
+        if self.track_loss:
+            log_p = torch.log_softmax(logits, 1)
+            self.loss = -torch.dot(codes.view(-1), log_p.view(-1)) / len(obs)
         # rows of codes sum to 1, so d loss / d logits = (softmax - codes) / B
         d_scores = (p - codes).mul_(1.0 / (self.temperature * len(obs)))
         torch.mm(d_scores.T, s, out=dprotos)

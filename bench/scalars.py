@@ -1,0 +1,146 @@
+"""What the training scalars cost per training step: diagnostics on (as ``safex train`` runs)
+against off, for SAC, Proto, L2E and SAC with the safety model. The target: at most +2%.
+
+A training step is one environment step (action, MuJoCo step, buffer write) and one update at
+batch 256 on real Hopper-v5 transitions. "On" is what train.py does: the update returns its
+values and they are added on the device, the exploration module's reward statistics and loss
+are kept, the safety shaping sums its loss and prediction, and every 1000 steps the means are
+read (one host synchronisation) and written. "Off" is the same step with none of it. Both are
+interleaved over many short rounds and the least disturbed round of each counts, as in
+``floor.py``; Stable-Baselines3's SAC step is timed in the same rounds as the reference.
+
+    python bench/scalars.py [--rounds 30] [--calls 50] [--only sac,proto,l2e,safety] [--compile]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import time
+from collections.abc import Callable
+
+import torch
+
+from safex_cli.agents.sac import SAC, extrinsic
+from safex_cli.buffer import ReplayBuffer
+from safex_cli.config import RunConfig
+from safex_cli.envs import make_env, random_transitions
+from safex_cli.machine import cpu_model
+from safex_cli.safety.model import SafetyLearner, SafetyModel
+from safex_cli.safety.shaping import SafetyShaping
+from safex_cli.scalars import SAC_TAGS, StepStats
+from safex_cli.train import Rewards
+
+TARGET = 0.02
+LOG_EVERY = 1000
+
+
+def per_call_ms(fn: Callable[[], object], calls: int) -> float:
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        fn()
+    return (time.perf_counter() - t0) / calls * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rounds", type=int, default=30)
+    ap.add_argument("--calls", type=int, default=50)
+    ap.add_argument("--only", default="sac,proto,l2e,safety")
+    ap.add_argument("--compile", action="store_true", help="torch.compile the updates")
+    args = ap.parse_args()
+    names = args.only.split(",")
+    torch.set_num_threads(1)  # one run per core, as a grid runs them
+    torch.set_flush_denormal(True)
+    torch.manual_seed(0)
+
+    env = make_env("hopper")
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    low, high = env.action_space.low, env.action_space.high
+    buffer = ReplayBuffer(20_000, obs_dim, act_dim)
+    for *transition, ended in random_transitions(env, 5000):
+        buffer.add(*transition)
+        if ended:
+            buffer.finish_episode()
+    obs, _ = env.reset(seed=1)
+    batches = itertools.cycle([buffer.sample(256) for _ in range(20)])
+
+    def env_step() -> None:
+        nonlocal obs
+        act = env.action_space.sample()
+        nxt, r, term, trunc, _ = env.step(act)
+        buffer.add(obs, act, r, nxt, term)
+        if term or trunc:
+            buffer.finish_episode()
+            nxt, _ = env.reset()
+        obs = nxt
+
+    def variant(name: str, on: bool) -> Callable[[], None]:
+        """One training step of ``name`` with the diagnostics on or off."""
+        agent = SAC(obs_dim, act_dim, low, high)
+        update = torch.compile(agent.update) if args.compile else agent.update
+        stats, count = StepStats(len(SAC_TAGS)), itertools.count(1)
+        reward_fn: Callable = extrinsic
+        read: Callable[[], object] = stats.take
+        if name in ("proto", "l2e"):
+            rewards = Rewards(RunConfig("hopper", "Hopper-v5", algo=name), obs_dim, act_dim, "cpu")
+            rewards.explorer.track_loss = on
+            module = rewards.explorer
+            off = torch.compiler.disable(lambda b: module.reward(b, learn=True))
+            reward_fn = rewards.reward_fn("explore") if on else off
+
+            def read() -> None:
+                stats.take()
+                rewards.scalars(LOG_EVERY)
+
+        if name == "safety":
+            sums = torch.zeros(3)
+            learner = SafetyLearner(SafetyModel(obs_dim))
+            reward_fn = SafetyShaping(
+                learner, extrinsic, torch.tensor(0.5), True, sums if on else None
+            )
+
+        def step() -> None:
+            env_step()
+            out = update(next(batches), reward_fn, diagnostics=on)
+            if on:
+                stats.add(out)
+                if next(count) % LOG_EVERY == 0:
+                    read()
+
+        return step
+
+    def sb3_step() -> Callable[[], None]:
+        from stable_baselines3 import SAC as SB3SAC
+
+        model = SB3SAC("MlpPolicy", make_env("hopper"), batch_size=256, learning_starts=0)
+        model.learn(300)  # its buffer and logger set up
+
+        def step() -> None:  # the same environment step, then SB3's gradient step
+            env_step()
+            model.train(gradient_steps=1, batch_size=256)
+
+        return step
+
+    print(f"CPU: {cpu_model()}, 1 thread, {'compiled' if args.compile else 'eager'} updates")
+    print(f"{'':8s}{'off':>10s}{'on':>10s}{'cost':>9s}   (target <= +{TARGET:.0%})")
+    sb3 = sb3_step()
+    for name in names:
+        timed = {"off": variant(name, False), "on": variant(name, True), "sb3": sb3}
+        for fn in timed.values():  # warm up (and compile)
+            for _ in range(30):
+                fn()
+        ms: dict[str, list[float]] = {k: [] for k in timed}
+        for _ in range(args.rounds):
+            for k, fn in timed.items():
+                ms[k].append(per_call_ms(fn, args.calls))
+        t = {k: min(v) for k, v in ms.items()}
+        cost = t["on"] / t["off"] - 1
+        print(
+            f"{name:8s}{t['off']:8.2f}ms{t['on']:8.2f}ms{cost:+8.1%}   "
+            f"(SB3's SAC step: {t['sb3']:.2f} ms; safex's with scalars {t['on'] / t['sb3']:.2f}x)"
+        )
+
+
+if __name__ == "__main__":
+    main()
