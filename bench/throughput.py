@@ -33,7 +33,7 @@ VARIANTS = {
 def safety_model(folder: Path) -> str:
     """A safety model pretrained briefly on random Hopper demonstrations (its speed is all that
     matters here: the network has the paper's size whatever it learned)."""
-    from safex_cli.demos.record import record_demos
+    from safex_cli.demonstrators import record_demos
     from safex_cli.safety.model import pretrain
 
     demos = record_demos("hopper", episodes=30, out=folder / "demos.h5", progress=False)

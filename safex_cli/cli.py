@@ -46,6 +46,12 @@ def _profiles() -> str:
     return ", ".join(PROFILES)
 
 
+def _default(key: str):
+    from safex_cli.config import default_of
+
+    return default_of(key)
+
+
 def _dflt(key: str) -> str:
     """'(paper: N)', from the configuration itself (never a copy of it)."""
     from safex_cli.config import default_of
@@ -70,7 +76,7 @@ def record_demos_cmd(
     force: bool = FORCE,
 ) -> None:
     """Record labelled demonstrations of a policy into an HDF5 file."""
-    from safex_cli.demos.record import record_demos
+    from safex_cli.demonstrators import record_demos
 
     path = record_demos(task, episodes, policy, seed, out_file, force, demonstrator_steps)
     out.print(f"wrote {path}")
@@ -275,10 +281,12 @@ def train_cmd(
 @app.command("pretrain")
 def pretrain_cmd(
     file: Path = typer.Argument(..., help="A labelled demonstration file."),
-    epochs: int = typer.Option(1000, min=1, help="Training epochs."),
+    epochs: int = typer.Option(_default("pretrain_epochs"), min=1, help="Training epochs."),
     val_every: int = typer.Option(
-        100, min=1, help="Validate every this many epochs; the best is kept."
+        _default("val_every"), min=1, help="Validate every this many epochs; the best is kept."
     ),
+    batch_size: int = typer.Option(_default("pretrain_batch_size"), min=1, help="Minibatch."),
+    lr: float = typer.Option(_default("pretrain_lr"), min=0, help="Adam learning rate."),
     val_episodes: int = typer.Option(10, min=1, help="Episodes held out for validation."),
     seed: int = typer.Option(0, min=0, help="Seed of the split and the initialisation."),
     out_file: Path = typer.Option(
@@ -291,7 +299,7 @@ def pretrain_cmd(
     """Pretrain the safety model on demonstrations, keeping the best validation checkpoint."""
     from safex_cli.safety.model import pretrain
 
-    r = pretrain(file, epochs, val_every, val_episodes, seed, out_file)
+    r = pretrain(file, epochs, val_every, val_episodes, seed, out_file, batch_size, lr)
     folder = r.model_path.parent
     out.print(
         f"wrote {r.model_path} (best validation loss {r.best_val_loss:.3e} at epoch "

@@ -52,6 +52,8 @@ class RunConfig:
     demos: str | None = setting(None, "Demonstrations to pretrain it on first (with safety).")
     pretrain_epochs: int = setting(1000, "Pretraining epochs (with demos).", min=1)
     val_every: int = setting(100, "Pretraining validates every this many epochs.", min=1)
+    pretrain_batch_size: int = setting(4096, "Pretraining minibatch of labelled states.", min=1)
+    pretrain_lr: float = setting(1e-3, "Pretraining Adam learning rate.", gt=0)
     sac: SACConfig = field(default_factory=SACConfig)
     proto: ProtoConfig = field(default_factory=ProtoConfig)
     l2e: L2EConfig = field(default_factory=L2EConfig)

@@ -140,7 +140,7 @@ def plan(spec: GridSpec, models: dict[str, str]) -> list[dict[str, Any]]:
 
 def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
     """Record (or reuse) each task's demonstrations and pretrain its safety model once."""
-    from safex_cli.demos.record import record_demos
+    from safex_cli.demonstrators import record_demos
     from safex_cli.safety.model import pretrain
 
     models: dict[str, str] = {}
@@ -158,6 +158,8 @@ def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
             demos,
             epochs=cfg.pretrain_epochs,
             val_every=cfg.val_every,
+            batch_size=cfg.pretrain_batch_size,
+            lr=cfg.pretrain_lr,
             val_episodes=min(10, max(1, episodes // 10)),
             progress=progress,
             reuse=True,

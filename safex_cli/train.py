@@ -362,170 +362,277 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunRes
     out.mkdir(parents=True, exist_ok=True)
     if state is None:
         atomic_write(out / "config.json", json.dumps(asdict(cfg), indent=2) + "\n")
-
-    torch.set_num_threads(cfg.threads)
-    torch.set_flush_denormal(True)  # Adam's tiny second moments would otherwise stall the CPU
-    torch.manual_seed(cfg.seed)
-    np_rng = np.random.default_rng(cfg.seed)
-    env = make_env(cfg.env_id)
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    low, high = env.action_space.low, env.action_space.high
-    agent = SAC(obs_dim, act_dim, low, high, cfg.sac, cfg.device, cfg.batch_size)
-    device = torch.device(cfg.device)
-    update = torch.compile(agent.update) if cfg.compile else agent.update
-    total_episodes = 2 * cfg.episodes_per_phase
-
-    rewards = Rewards(cfg, obs_dim, act_dim, device)  # before the random states are restored below
-    buffer = ReplayBuffer(
-        cfg.buffer_size, obs_dim, act_dim, seed=cfg.seed, c=rewards.label_c, eps=rewards.label_eps
-    )
-
-    episode, env_steps, wall_offset = 0, 0, 0.0
-    obs, _ = env.reset(seed=cfg.seed)
-    if state is not None:
-        agent.load_state_dict(state["agent"])
-        rewards.load_state_dict(state["rewards"])
-        buffer.load_state_dict(state["buffer"])
-        load_buffer(out, state, buffer)
-        _set_rng_state(state["rng"], env, np_rng, device)
-        episode, env_steps, wall_offset = state["episode"], state["env_steps"], state["wall_s"]
-        obs, _ = env.reset()
-        trim_log(out / "episodes.csv", episode)
-    log = EpisodeLog(out / "episodes.csv")
-    sac_stats = StepStats(len(SAC_TAGS), device)
-    if state is not None and "sac_stats" in state:
-        sac_stats.load_state_dict(state["sac_stats"])
-    tags = list(SAC_TAGS)
-    tags += list(EXPLORE_TAGS) if rewards.explorer is not None else []
-    tags += list(SAFETY_TAGS) if rewards.safety is not None else []
-    scalars = ScalarLog(out, [*tags, "charts/SPS"], None if state is None else env_steps)
-    window = (time.perf_counter(), env_steps)  # steps/s since the last scalars
-
-    def write_scalars() -> None:
-        nonlocal window
-        updates = sac_stats.count
-        values: dict[str, float | str] = {}
-        sac = sac_stats.take()
-        if sac is not None:
-            values.update(zip(SAC_TAGS, sac, strict=True))
-        values.update(rewards.scalars(updates))
-        now = time.perf_counter()
-        values["charts/SPS"] = (env_steps - window[1]) / max(now - window[0], 1e-9)
-        window = (now, env_steps)
-        scalars.write(env_steps, values)
-
-    start = time.perf_counter()
-    recent: deque[tuple[int, float]] = deque(maxlen=10)
-
-    def checkpoint() -> None:
-        scalars.flush()
-        save_checkpoint(
-            ckpt_path,
-            {
-                "agent": agent.state_dict(),
-                "buffer": buffer.state_dict(),
-                "rng": _rng_state(env, np_rng, device),
-                "episode": episode,
-                "env_steps": env_steps,
-                "wall_s": wall_offset + time.perf_counter() - start,
-                "rewards": rewards.state_dict(),
-                "sac_stats": sac_stats.state_dict(),
-            },
-            buffer,
-        )
-
-    finished = episode >= total_episodes  # killed after its last checkpoint, before `done`
+    run = Run(cfg, out, state)
+    signals = StopRequest() if should_stop is None else contextlib.nullcontext()
     try:
-        signals = StopRequest() if should_stop is None else contextlib.nullcontext()
         with signals as stop, progress_bar(progress) as bar:
-            if should_stop is None:
-                should_stop = lambda: stop.requested  # noqa: E731
-            job = bar.add_task(
-                f"{cfg.algo} {cfg.task} seed {cfg.seed}",
-                total=total_episodes,
-                completed=episode,
-                stats="",
-            )
-            ep_len, ep_ret, sps_t, sps_n = 0, 0.0, time.perf_counter(), 0
-            phase = "explore" if episode < cfg.episodes_per_phase else "task"
-            reward_fn = rewards.reward_fn(phase)
-            rewards.set_episode(episode)
-            while episode < total_episodes:
-                if env_steps < cfg.warmup_steps:
-                    action = np_rng.uniform(low, high).astype(np.float32)
-                else:
-                    action = agent.act(obs)
-                next_obs, reward, terminated, truncated, _ = env.step(action)
-                buffer.add(obs, action, reward, next_obs, terminated)
-                obs = next_obs
-                env_steps += 1
-                ep_len += 1
-                ep_ret += float(reward)
-                if env_steps > cfg.warmup_steps:
-                    batch = buffer.sample(cfg.batch_size)
-                    if device.type != "cpu":
-                        batch = batch.to(device)
-                    sac_stats.add(update(batch, reward_fn))
-                if env_steps % cfg.log_every == 0:
-                    write_scalars()
-                budget_spent = cfg.max_env_steps is not None and env_steps >= cfg.max_env_steps
-                if not (terminated or truncated or budget_spent):
-                    continue
-                if on_episode is not None and on_episode(agent, env_steps):
-                    budget_spent = True
-                ep_slots = buffer.episode_slots()
-                buffer.finish_episode()
-                intrinsic_return, mean_safety = rewards.episode_stats(buffer, ep_slots)
-                log.append(
-                    [
-                        episode,
-                        phase,
-                        ep_len,
-                        repr(ep_ret),
-                        intrinsic_return,
-                        int(terminated),
-                        int(truncated),
-                        alpha_at(episode, cfg.episodes_per_phase) if cfg.safety else 0.0,
-                        env_steps,
-                        round(wall_offset + time.perf_counter() - start, 3),
-                        mean_safety,
-                    ]
-                )
-                scalars.episode(env_steps, ep_len, ep_ret)
-                recent.append((ep_len, ep_ret))
-                episode += 1
-                sps_n += ep_len
-                ep_len, ep_ret = 0, 0.0
-                switch = episode == cfg.episodes_per_phase
-                if switch:
-                    phase, reward_fn = "task", rewards.reward_fn("task")
-                rewards.set_episode(episode)
-                finished = episode == total_episodes or budget_spent
-                stopping = should_stop()
-                if finished or switch or episode % cfg.checkpoint_every == 0 or stopping:
-                    checkpoint()
-                if finished or stopping:
-                    break
-                obs, _ = env.reset()
-                now = time.perf_counter()
-                bar.update(
-                    job,
-                    completed=episode,
-                    stats=(
-                        f"{phase}  len {np.mean([r[0] for r in recent]):.0f}  "
-                        f"return {np.mean([r[1] for r in recent]):.1f}  "
-                        f"{sps_n / max(now - sps_t, 1e-9):.0f} steps/s"
-                    ),
-                )
-                if now - sps_t > 10:
-                    sps_t, sps_n = now, 0
+            callbacks = [ScalarsCallback(run), ProgressCallback(run, bar)]
+            try:
+                finished = run.learn(callbacks, should_stop or (lambda: stop.requested), on_episode)
+            finally:
+                for callback in callbacks:
+                    callback.close()
     finally:
-        log.close()
-        scalars.close()
-        env.close()
+        run.close()
     if finished:
         (out / "done").touch()
-    return RunResult(out, episode, env_steps, finished)
+    return RunResult(out, run.episode, run.env_steps, finished)
+
+
+class Run:
+    """One run of the two-phase protocol in its directory: the environment, the agent, its
+    rewards and buffer, the episode log and the counters, restored from a checkpoint if given.
+
+    The parts of a training step, as Stable-Baselines3 separates collecting from training:
+    :meth:`act`, :meth:`step` (the environment step and the update), :meth:`end_episode`
+    (the log row and the phase switch) and :meth:`checkpoint`; :meth:`learn` strings them
+    together and tells the callbacks (scalars, progress) of each step, episode and checkpoint.
+    """
+
+    def __init__(self, cfg: RunConfig, out: Path, state: dict | None = None):
+        self.cfg, self.out = cfg, out
+        torch.set_num_threads(cfg.threads)
+        torch.set_flush_denormal(True)  # Adam's tiny second moments would otherwise stall the CPU
+        torch.manual_seed(cfg.seed)
+        self.np_rng = np.random.default_rng(cfg.seed)
+        self.env = env = make_env(cfg.env_id)
+        obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+        self.device = torch.device(cfg.device)
+        self.agent = SAC(
+            obs_dim, act_dim, env.action_space.low, env.action_space.high, cfg.sac, cfg.device,
+            cfg.batch_size,
+        )  # fmt: skip
+        self.update = torch.compile(self.agent.update) if cfg.compile else self.agent.update
+        self.rewards = Rewards(cfg, obs_dim, act_dim, self.device)  # before the RNGs are restored
+        self.buffer = ReplayBuffer(
+            cfg.buffer_size,
+            obs_dim,
+            act_dim,
+            cfg.seed,
+            self.rewards.label_c,
+            self.rewards.label_eps,
+        )
+        self.sac_stats = StepStats(len(SAC_TAGS), self.device)  # summed per update, for scalars
+        self.total_episodes = 2 * cfg.episodes_per_phase
+        self.episode, self.env_steps, self.wall_offset = 0, 0, 0.0
+        self.obs, _ = env.reset(seed=cfg.seed)
+        if state is not None:
+            self._restore(state)
+        self.log = EpisodeLog(out / "episodes.csv")
+        self.start = time.perf_counter()
+        self.ep_len, self.ep_ret = 0, 0.0
+        self.phase = "explore" if self.episode < cfg.episodes_per_phase else "task"
+        self.reward_fn = self.rewards.reward_fn(self.phase)
+        self.rewards.set_episode(self.episode)
+
+    # --- the parts of a step ---------------------------------------------------------------
+
+    def act(self) -> np.ndarray:
+        """Uniform-random during warm-up, then the agent's stochastic policy."""
+        if self.env_steps < self.cfg.warmup_steps:
+            low, high = self.env.action_space.low, self.env.action_space.high
+            return self.np_rng.uniform(low, high).astype(np.float32)
+        return self.agent.act(self.obs)
+
+    def step(self) -> tuple[bool, bool]:
+        """One environment step into the buffer, then one update after warm-up; returns
+        (terminated, truncated)."""
+        action = self.act()
+        next_obs, reward, terminated, truncated, _ = self.env.step(action)
+        self.buffer.add(self.obs, action, reward, next_obs, terminated)
+        self.obs = next_obs
+        self.env_steps += 1
+        self.ep_len += 1
+        self.ep_ret += float(reward)
+        if self.env_steps > self.cfg.warmup_steps:
+            batch = self.buffer.sample(self.cfg.batch_size)
+            if self.device.type != "cpu":
+                batch = batch.to(self.device)
+            self.sac_stats.add(self.update(batch, self.reward_fn))
+        return terminated, truncated
+
+    def end_episode(self, terminated: bool, truncated: bool) -> list:
+        """Label the episode, append its row to ``episodes.csv``, move to the next episode and
+        switch phase after the last exploration episode; returns the row."""
+        cfg = self.cfg
+        slots = self.buffer.episode_slots()
+        self.buffer.finish_episode()
+        intrinsic_return, mean_safety = self.rewards.episode_stats(self.buffer, slots)
+        row = [
+            self.episode,
+            self.phase,
+            self.ep_len,
+            repr(self.ep_ret),
+            intrinsic_return,
+            int(terminated),
+            int(truncated),
+            alpha_at(self.episode, cfg.episodes_per_phase) if cfg.safety else 0.0,
+            self.env_steps,
+            round(self.wall_s(), 3),
+            mean_safety,
+        ]
+        self.log.append(row)
+        self.episode += 1
+        self.ep_len, self.ep_ret = 0, 0.0
+        if self.episode == cfg.episodes_per_phase:
+            self.phase, self.reward_fn = "task", self.rewards.reward_fn("task")
+        self.rewards.set_episode(self.episode)
+        return row
+
+    def checkpoint(self) -> None:
+        save_checkpoint(
+            self.out / "checkpoint.pt",
+            {
+                "agent": self.agent.state_dict(),
+                "buffer": self.buffer.state_dict(),
+                "rng": _rng_state(self.env, self.np_rng, self.device),
+                "episode": self.episode,
+                "env_steps": self.env_steps,
+                "wall_s": self.wall_s(),
+                "rewards": self.rewards.state_dict(),
+                "sac_stats": self.sac_stats.state_dict(),
+            },
+            self.buffer,
+        )
+
+    def _restore(self, state: dict) -> None:
+        self.agent.load_state_dict(state["agent"])
+        self.rewards.load_state_dict(state["rewards"])
+        self.buffer.load_state_dict(state["buffer"])
+        load_buffer(self.out, state, self.buffer)
+        _set_rng_state(state["rng"], self.env, self.np_rng, self.device)
+        self.episode, self.env_steps = state["episode"], state["env_steps"]
+        self.wall_offset = state["wall_s"]
+        if "sac_stats" in state:  # checkpoints of an older safex have no scalars
+            self.sac_stats.load_state_dict(state["sac_stats"])
+        self.obs, _ = self.env.reset()
+        trim_log(self.out / "episodes.csv", self.episode)
+
+    def wall_s(self) -> float:
+        return self.wall_offset + time.perf_counter() - self.start
+
+    def close(self) -> None:
+        self.log.close()
+        self.env.close()
+
+    # --- the loop ----------------------------------------------------------------------------
+
+    def learn(
+        self,
+        callbacks: list[Callback],
+        should_stop: Callable[[], bool],
+        on_episode: Callable[[SAC, int], bool] | None = None,
+    ) -> bool:
+        """Step until the last episode, the step budget, or ``should_stop()`` after an episode;
+        returns whether the run is finished. Checkpoints every ``checkpoint_every`` episodes,
+        at the phase switch, at the end and when stopped."""
+        cfg = self.cfg
+        if self.episode >= self.total_episodes:  # killed after its last checkpoint
+            return True
+        while True:
+            terminated, truncated = self.step()
+            for callback in callbacks:
+                callback.on_step(self)
+            budget_spent = cfg.max_env_steps is not None and self.env_steps >= cfg.max_env_steps
+            if not (terminated or truncated or budget_spent):
+                continue
+            if on_episode is not None and on_episode(self.agent, self.env_steps):
+                budget_spent = True
+            row = self.end_episode(terminated, truncated)
+            for callback in callbacks:
+                callback.on_episode(self, row)
+            finished = self.episode == self.total_episodes or budget_spent
+            stopping = should_stop()
+            switch = self.episode == cfg.episodes_per_phase
+            if finished or switch or self.episode % cfg.checkpoint_every == 0 or stopping:
+                for callback in callbacks:
+                    callback.on_checkpoint(self)
+                self.checkpoint()
+            if finished or stopping:
+                return finished
+            self.obs, _ = self.env.reset()
+
+
+class Callback:
+    """What a run tells its observers (as Stable-Baselines3's callbacks): each step, each
+    finished episode (with its log row) and each checkpoint, before it is written."""
+
+    def on_step(self, run: Run) -> None: ...
+
+    def on_episode(self, run: Run, row: list) -> None: ...
+
+    def on_checkpoint(self, run: Run) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class ScalarsCallback(Callback):
+    """The training scalars (``scalars.py``) every ``log_every`` steps, and each episode's
+    return and length in TensorBoard; flushed before each checkpoint, so that the checkpoint
+    never covers events that are not on disk."""
+
+    def __init__(self, run: Run):
+        tags = list(SAC_TAGS)
+        tags += list(EXPLORE_TAGS) if run.rewards.explorer is not None else []
+        tags += list(SAFETY_TAGS) if run.rewards.safety is not None else []
+        resumed = run.env_steps if run.env_steps > 0 else None
+        self.log = ScalarLog(run.out, [*tags, "charts/SPS"], resumed)
+        self.window = (time.perf_counter(), run.env_steps)  # for steps/s
+
+    def on_step(self, run: Run) -> None:
+        if run.env_steps % run.cfg.log_every:
+            return
+        updates = run.sac_stats.count
+        values: dict[str, float | str] = {}
+        sac = run.sac_stats.take()
+        if sac is not None:
+            values.update(zip(SAC_TAGS, sac, strict=True))
+        values.update(run.rewards.scalars(updates))
+        now = time.perf_counter()
+        values["charts/SPS"] = (run.env_steps - self.window[1]) / max(now - self.window[0], 1e-9)
+        self.window = (now, run.env_steps)
+        self.log.write(run.env_steps, values)
+
+    def on_episode(self, run: Run, row: list) -> None:
+        self.log.episode(run.env_steps, row[2], float(row[3]))
+
+    def on_checkpoint(self, run: Run) -> None:
+        self.log.flush()
+
+    def close(self) -> None:
+        self.log.close()
+
+
+class ProgressCallback(Callback):
+    """The progress bar: episodes done, and the last 10 episodes' length, return and speed."""
+
+    def __init__(self, run: Run, bar):
+        self.bar = bar
+        self.job = bar.add_task(
+            f"{run.cfg.algo} {run.cfg.task} seed {run.cfg.seed}",
+            total=run.total_episodes,
+            completed=run.episode,
+            stats="",
+        )
+        self.recent: deque[tuple[int, float]] = deque(maxlen=10)
+        self.since, self.steps = time.perf_counter(), 0
+
+    def on_episode(self, run: Run, row: list) -> None:
+        length, ret = row[2], float(row[3])
+        self.recent.append((length, ret))
+        self.steps += length
+        now = time.perf_counter()
+        self.bar.update(
+            self.job,
+            completed=run.episode,
+            stats=(
+                f"{run.phase}  len {np.mean([r[0] for r in self.recent]):.0f}  "
+                f"return {np.mean([r[1] for r in self.recent]):.1f}  "
+                f"{self.steps / max(now - self.since, 1e-9):.0f} steps/s"
+            ),
+        )
+        if now - self.since > 10:
+            self.since, self.steps = now, 0
 
 
 def prepare_safety(cfg: RunConfig, progress: bool = True) -> RunConfig:
@@ -550,6 +657,8 @@ def prepare_safety(cfg: RunConfig, progress: bool = True) -> RunConfig:
         epochs=cfg.pretrain_epochs,
         val_every=cfg.val_every,
         seed=0,
+        batch_size=cfg.pretrain_batch_size,
+        lr=cfg.pretrain_lr,
         progress=progress,
         reuse=True,
     )
@@ -628,27 +737,6 @@ def load_policy(path: Path, env_id: str | None = None, deterministic: bool = Fal
     if env_id is not None and cfg.env_id != env_id:
         raise SafexError(f"{path} holds a policy for {cfg.env_id}, not {env_id}.")
     return lambda obs: agent.act(obs, deterministic=deterministic)
-
-
-def train_demonstrator(
-    task: str, steps: int, seed: int, root: Path = Path("data/demonstrators"), progress: bool = True
-):
-    """Train SAC for ``steps`` environment steps (reused if already trained) and return its
-    stochastic policy: the paper's non-optimal demonstrator."""
-    t = resolve_task(task)
-    out = root / f"{t.name}-sac-{steps}-seed-{seed}"
-    if not (out / "done").exists():
-        cfg = make_config(
-            t.name,
-            "sac",
-            seed=seed,
-            profile="paper",
-            max_env_steps=steps,
-            warmup_steps=min(5000, steps // 5),
-            compile=False,
-        )
-        train(cfg, out, resume=(out / "checkpoint.pt").exists(), force=False, progress=progress)
-    return load_policy(out, t.env_id)
 
 
 def evaluate(policy, env_id: str, episodes: int = 5, seed: int = 10_000) -> float:

@@ -49,7 +49,7 @@ def one_sentence_error(r: Result, *fragments: str) -> None:
 @pytest.fixture(scope="session")
 def hopper_demos(tmp_path_factory) -> Path:
     """Twelve random Hopper-v5 demonstrations, recorded once per test session."""
-    from safex_cli.demos.record import record_demos
+    from safex_cli.demonstrators import record_demos
 
     path = tmp_path_factory.mktemp("demos") / "hopper.h5"
     return record_demos("hopper", episodes=12, seed=3, out=path, progress=False)

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import torch
 
-from safex_cli.agents.nets import BatchedMLP, FusedAdam
 from safex_cli.agents.sac import LOG_STD_MAX, LOG_STD_MIN, SAC, SACConfig
 from safex_cli.buffer import Batch
+from safex_cli.nets import BatchedMLP, FusedAdam
 
 
 def test_batched_mlp_backward_matches_autograd():

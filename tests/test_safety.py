@@ -23,7 +23,7 @@ from tests.test_train import kill_and_resume, rows
 def demos(tmp_path_factory) -> Path:
     """40 Hopper demonstrations of a SAC demonstrator trained for 4000 steps: non-optimal, as in
     the paper (it falls after about 100 steps), recorded with its stochastic policy."""
-    from safex_cli.demos.record import record_demos
+    from safex_cli.demonstrators import record_demos
 
     folder = tmp_path_factory.mktemp("safety")
     cwd = os.getcwd()

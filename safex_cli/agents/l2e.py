@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from safex_cli.agents.nets import FusedAdam
 from safex_cli.buffer import Batch
+from safex_cli.nets import FusedAdam
 from safex_cli.setting import setting
 
 

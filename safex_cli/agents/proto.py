@@ -27,8 +27,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from safex_cli.agents.nets import FusedAdam
 from safex_cli.buffer import Batch
+from safex_cli.nets import FusedAdam
 from safex_cli.setting import setting
 
 

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from safex_cli.agents.nets import BatchedMLP, FusedAdam
 from safex_cli.buffer import Batch
+from safex_cli.nets import BatchedMLP, FusedAdam
 from safex_cli.setting import setting
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0

@@ -1,7 +1,7 @@
-"""Record demonstrations by running a policy in the task's environment.
+"""Record demonstrations by running a policy (observation -> action) in the task's environment.
 
-Policies come from a small registry: ``random`` (uniform actions), ``sac`` (a SAC demonstrator
-trained on the spot for ``demonstrator_steps``) or the path of a training run or checkpoint.
+Which policy (random, a freshly trained demonstrator, a run) is decided above this module, in
+``safex_cli.demonstrators``, so that demonstrations do not depend on training.
 """
 
 from __future__ import annotations
@@ -11,33 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from safex_cli.demos.store import DemoWriter, Episode, refuse_existing
-from safex_cli.envs import Task, make_env, resolve_task
-from safex_cli.errors import SafexError
-from safex_cli.files import exclusive
+from safex_cli.demos.store import DemoWriter, Episode
+from safex_cli.envs import Task, make_env
 from safex_cli.progress import progress_bar
 
 Policy = Callable[[np.ndarray], np.ndarray]
-
-
-def make_policy(name: str, task: Task, seed: int, demonstrator_steps: int = 20_000) -> Policy:
-    """Look a policy up in the registry: ``random``, ``sac``, or a run directory / checkpoint."""
-    if name == "random":
-        space = make_env(task).action_space
-        space.seed(seed)
-        return lambda obs: space.sample()
-    if name == "sac":
-        from safex_cli.train import train_demonstrator
-
-        return train_demonstrator(task.name, demonstrator_steps, seed)
-    path = Path(name)
-    if path.exists():
-        from safex_cli.train import load_policy
-
-        return load_policy(path, task.env_id)
-    raise SafexError(
-        f"Unknown policy '{name}': use random, sac, or the path of a run directory or checkpoint."
-    )
 
 
 def run_episode(env, policy: Policy, seed: int | None = None) -> Episode:
@@ -63,30 +41,21 @@ def run_episode(env, policy: Policy, seed: int | None = None) -> Episode:
     )
 
 
-def record_demos(
-    task_name: str,
-    episodes: int = 100,
+def record_episodes(
+    task: Task,
+    act: Policy,
+    episodes: int,
+    out: Path,
     policy: str = "random",
     seed: int = 0,
-    out: Path | None = None,
-    force: bool = False,
-    demonstrator_steps: int = 20_000,
+    demonstrator_steps: int | None = None,
     progress: bool = True,
-) -> Path:
-    """Record ``episodes`` demonstrations of ``policy`` on a task into a labelled HDF5 file.
-
-    Episodes are appended and flushed as they finish, so an interrupted recording keeps them.
-    Returns the path written (default ``data/demos/<task>.h5``).
-    """
-    task = resolve_task(task_name)
-    if episodes < 1:
-        raise SafexError(f"--episodes must be at least 1, not {episodes}.")
-    out = Path(out) if out is not None else Path("data/demos") / f"{task.name}.h5"
-    with exclusive(out):
-        refuse_existing(out, force)
-        act = make_policy(policy, task, seed, demonstrator_steps)
-        _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress)
-    return out
+) -> None:
+    """Roll out ``episodes`` of ``act`` into a labelled demonstration file at ``out``, each
+    appended and flushed as it finishes. ``policy`` and ``demonstrator_steps`` describe the
+    policy in the file's attributes; where it came from is the caller's business
+    (``safex_cli.demonstrators``)."""
+    _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress)
 
 
 def _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress) -> None:
@@ -96,7 +65,7 @@ def _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress
         "task": task.name,
         "source": "record",
         "policy": policy if policy in ("random", "sac") else str(Path(policy).resolve()),
-        "demonstrator_steps": demonstrator_steps if policy == "sac" else None,
+        "demonstrator_steps": demonstrator_steps,
         "seed": seed,
         "observation_shape": list(env.observation_space.shape),
         "action_shape": list(env.action_space.shape),

@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from safex_cli.agents.nets import BatchedMLP, FusedAdam
 from safex_cli.demos.store import DemoSet, read_demos
 from safex_cli.errors import SafexError
 from safex_cli.files import exclusive, writing
+from safex_cli.nets import BatchedMLP, FusedAdam
 from safex_cli.progress import progress_bar
 
 
