@@ -25,6 +25,12 @@ app.add_typer(demos_app, name="demos")
 out = Console()
 
 FORCE = typer.Option(False, "--force", help="Replace an existing output.")
+STORAGE = typer.Option(
+    None,
+    help="Keep the runs in this folder or pyarrow.fs URI (s3://bucket/prefix, gs://...), not "
+    "in results/: a cluster with no shared disk. Each run works in a local folder, copies itself "
+    "there after every checkpoint, and resumes from there on any node.",
+)
 SET = typer.Option(
     None,
     "--set",
@@ -234,6 +240,7 @@ def train_cmd(
     experiment: str = typer.Option("default", help="Experiment name of the default run directory."),
     resume: bool = typer.Option(False, help="Continue the interrupted run in the run directory."),
     force: bool = typer.Option(False, help="Replace a finished or unfinished run."),
+    storage: str = STORAGE,
     threads: int = typer.Option(None, min=1, help=f"Torch threads {_dflt('threads')}."),
     device: str = typer.Option(None, help="cpu (default) or cuda."),
     compile_update: bool = typer.Option(
@@ -257,6 +264,7 @@ def train_cmd(
         resume,
         force,
         settings=parse_assignments(settings or []),
+        storage=storage,
         episodes_per_phase=episodes_per_phase,
         warmup_steps=warmup_steps,
         batch_size=batch_size,
@@ -392,6 +400,10 @@ def grid_cmd(
     executor: str = typer.Option("local", help="local (a process pool) or ray."),
     workers: int = typer.Option(None, min=1, help="Runs side by side (cores)."),
     address: str = typer.Option(None, help="With --executor ray: an existing cluster's address."),
+    storage: str = STORAGE,
+    retries: int = typer.Option(
+        2, min=0, help="With --executor ray: times a run whose worker died is tried again."
+    ),
     dry_run: bool = DRY_RUN,
 ) -> None:
     """Run tasks x algorithms x {plain, +safety} x seeds; finished runs are skipped."""
@@ -407,10 +419,11 @@ def grid_cmd(
         experiment=experiment,
         episodes_per_phase=episodes_per_phase,
         set=parse_assignments(settings or []),
+        storage=storage,
     )
     if dry_run:
         return _print_cost(spec)
-    sys.exit(_print_grid(run_grid(spec, executor, workers, address)))
+    sys.exit(_print_grid(run_grid(spec, executor, workers, address, retries=retries)))
 
 
 @app.command("settings")
@@ -430,7 +443,9 @@ def settings_cmd(
 
 @app.command("report")
 def report_cmd(
-    results: Path = typer.Argument(..., help="A results folder, e.g. results/quick."),
+    results: str = typer.Argument(
+        ..., help="A results folder (results/quick) or a --storage URI (s3://bucket/prefix)."
+    ),
     out_dir: Path = typer.Option(None, "--out", help="Where to write (default: <results>/report)."),
     compare_paper: bool = typer.Option(False, help="Put the paper's Table 1 beside ours."),
     window: int = typer.Option(10, min=1, help="Smoothing window of the figures, in episodes."),

@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import tempfile
 import traceback
 from collections.abc import Callable
 from concurrent.futures import CancelledError, ProcessPoolExecutor, as_completed
@@ -46,6 +47,7 @@ class GridSpec:
     results: str = "results"
     demos_dir: str = "data/demos"
     set: dict[str, Any] = field(default_factory=dict)  # settings of every run, as for --set
+    storage: str | None = None  # runs live there (storage.py); workers work in scratch_dir()
 
 
 # What `safex reproduce` runs: the tasks, algorithms and seeds of each profile, both variants.
@@ -114,28 +116,50 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
     return spec
 
 
+def scratch_dir() -> Path:
+    """Where a worker keeps the runs it works on when they live in storage (``SAFEX_SCRATCH``,
+    else the temporary folder): the same path on every node, so a run's config.json holds the
+    same paths wherever it resumes."""
+    return Path(os.environ.get("SAFEX_SCRATCH") or Path(tempfile.gettempdir()) / "safex-scratch")
+
+
 def plan(spec: GridSpec, models: dict[str, str]) -> list[dict[str, Any]]:
     """One job per run: the arguments of ``train.start_run`` and the run directory."""
     jobs = []
+    root = scratch_dir() if spec.storage else Path(spec.results)
     for task in spec.tasks:
         for algo in spec.algos:
             for safety in spec.variants:
                 for seed in spec.seeds:
-                    out = run_dir(spec.experiment, task, algo, safety, seed, Path(spec.results))
-                    jobs.append(
-                        {
-                            "task": task,
-                            "algo": algo,
-                            "safety": safety,
-                            "seed": seed,
-                            "profile": spec.profile,
-                            "out": str(out),
-                            "episodes_per_phase": spec.episodes_per_phase,
-                            "safety_model": models.get(task) if safety else None,
-                            "settings": spec.set,
-                        }
-                    )
+                    out = run_dir(spec.experiment, task, algo, safety, seed, root)
+                    model = models.get(task) if safety else None
+                    job = {
+                        "task": task,
+                        "algo": algo,
+                        "safety": safety,
+                        "seed": seed,
+                        "profile": spec.profile,
+                        "experiment": spec.experiment,
+                        "out": str(out),
+                        "episodes_per_phase": spec.episodes_per_phase,
+                        "safety_model": model,
+                        "settings": spec.set,
+                        "storage": spec.storage,
+                    }
+                    if spec.storage and model:  # each worker fetches the model from storage
+                        key = f"_models/{spec.experiment}/{task}/safety.pt"
+                        job.update(safety_model=str(scratch_dir() / key), model_key=key)
+                    jobs.append(job)
     return jobs
+
+
+def upload_models(spec: GridSpec, models: dict[str, str]) -> None:
+    """With storage, the pretrained models go there, for workers that have no copy."""
+    from safex_cli.storage import Storage
+
+    store = Storage(spec.storage)
+    for task, path in models.items():
+        store.put(Path(path), f"_models/{spec.experiment}/{task}/safety.pt")
 
 
 def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
@@ -195,11 +219,21 @@ def execute(
     out = Path(job["out"])
     summary = {**job, "status": "", "reason": "", "episodes": 0}
     try:
-        if (out / "done").exists():
+        store, key = None, None
+        if job.get("storage"):
+            from safex_cli.storage import Storage
+
+            store = Storage(job["storage"])
+            t = job["task"]
+            key = run_dir(job["experiment"], t, job["algo"], job["safety"], job["seed"], Path())
+            key = key.as_posix()
+        if store.exists(f"{key}/done") if store else (out / "done").exists():
             return {**summary, "status": "skipped"}
         if should_stop is not None and should_stop():
             return {**summary, "status": "not started"}
-        resume = (out / "checkpoint.pt").exists()
+        if store is not None and job.get("model_key"):
+            store.get(job["model_key"], Path(job["safety_model"]))
+        resume = store.exists(f"{key}/checkpoint.pt") if store else (out / "checkpoint.pt").exists()
         overrides = {
             "threads": threads,
             "episodes_per_phase": job["episodes_per_phase"],
@@ -214,10 +248,12 @@ def execute(
             job["seed"],
             None if resume else job["profile"],
             out,
+            experiment=job.get("experiment", "default"),
             resume=resume,
             progress=False,
             should_stop=should_stop,
             settings=job.get("settings"),
+            storage=job.get("storage"),
             **overrides,
         )
         status = "done" if r.finished else "interrupted"
@@ -244,18 +280,24 @@ def run_grid(
     workers: int | None = None,
     address: str | None = None,
     progress: bool = True,
+    retries: int = 2,
 ) -> list[dict[str, Any]]:
-    """Prepare the tasks, then run every job of the grid; returns one summary per run."""
+    """Prepare the tasks, then run every job of the grid; returns one summary per run.
+
+    On Ray, a run whose worker dies (killed, its node lost) is tried again up to ``retries``
+    times, resuming from its last checkpoint (with ``spec.storage``, from storage's copy)."""
     if executor not in ("local", "ray"):
         raise SafexError(f"Unknown executor '{executor}': use local or ray.")
     if workers is not None and workers < 1:
         raise SafexError(f"--workers must be at least 1, not {workers}.")
     workers = workers or _default_workers()
     models = prepare_tasks(spec, progress)
+    if spec.storage:
+        upload_models(spec, models)
     jobs = plan(spec, models)
     threads = max(1, _default_workers() // workers)  # workers x threads = cores: no fighting
     if executor == "ray":
-        return _run_ray(jobs, workers, threads, address, progress)
+        return _run_ray(jobs, workers, threads, address, progress, retries)
     results = []
     ctx = get_context("spawn")
     stop = ctx.Event()
@@ -318,7 +360,7 @@ def _stats(results: list[dict]) -> str:
     return "  ".join(f"{k} {v}" for k, v in counts.items() if v)
 
 
-def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bool):
+def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bool, retries: int):
     try:
         import ray
     except ImportError:
@@ -330,7 +372,8 @@ def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bo
         else:  # a local Ray started by this command
             ray.init(num_cpus=workers * threads, include_dashboard=False, log_to_driver=False)
     flag = ray.remote(num_cpus=0)(StopFlag).remote()
-    remote = ray.remote(num_cpus=threads, max_retries=0)(_execute_on_ray)
+    # retried only when the worker process dies: execute() itself never raises
+    remote = ray.remote(num_cpus=threads, max_retries=retries)(_execute_on_ray)
     try:
         refs = {remote.remote(job, threads, flag): job for job in jobs}
         results = []
@@ -343,8 +386,9 @@ def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bo
                 for ref in ready:
                     try:
                         results.append(ray.get(ref))
-                    except Exception as e:  # the worker itself died
-                        results.append({**refs[ref], "status": "failed", "reason": str(e)})
+                    except Exception as e:  # the worker died, and went on dying when retried
+                        reason = f"its worker died {retries + 1} times ({type(e).__name__})"
+                        results.append({**refs[ref], "status": "failed", "reason": reason})
                 bar.update(task, advance=len(ready), stats=_stats(results))
     finally:
         if started_here:

@@ -329,6 +329,7 @@ def train(
     progress: bool = True,
     on_episode: Callable[[SAC, int], bool] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    sync: Callable[[], None] | None = None,
 ) -> RunResult:
     """Run (or continue) the two-phase protocol of ``cfg`` in the run directory ``out``.
 
@@ -337,13 +338,15 @@ def train(
     ends the run there (it is then finished, as with ``max_env_steps``). ``should_stop()``, if
     given, is asked after each episode instead of catching SIGINT and SIGTERM (a grid's worker
     learns from its grid when to stop); True checkpoints and stops the run, unfinished.
-    The run directory is locked for the whole run: a second process on it is refused.
+    ``sync()``, if given, is called after each checkpoint and once ``done`` is written (a run
+    with ``--storage`` copies its directory there). The run directory is locked for the whole
+    run: a second process on it is refused.
     """
     with exclusive(Path(out)):
-        return _train(cfg, Path(out), resume, force, progress, on_episode, should_stop)
+        return _train(cfg, Path(out), resume, force, progress, on_episode, should_stop, sync)
 
 
-def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunResult:
+def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync) -> RunResult:
     ckpt_path = out / "checkpoint.pt"
     if resume:
         refuse_changes(read_config(out), cfg, out)
@@ -367,6 +370,8 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunRes
     try:
         with signals as stop, progress_bar(progress) as bar:
             callbacks = [ScalarsCallback(run), ProgressCallback(run, bar)]
+            if sync is not None:
+                callbacks.append(SyncCallback(sync))
             try:
                 finished = run.learn(callbacks, should_stop or (lambda: stop.requested), on_episode)
             finally:
@@ -376,6 +381,8 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop) -> RunRes
         run.close()
     if finished:
         (out / "done").touch()
+        if sync is not None:
+            sync()
     return RunResult(out, run.episode, run.env_steps, finished)
 
 
@@ -548,6 +555,8 @@ class Run:
                 for callback in callbacks:
                     callback.on_checkpoint(self)
                 self.checkpoint()
+                for callback in callbacks:
+                    callback.after_checkpoint(self)
             if finished or stopping:
                 return finished
             self.obs, _ = self.env.reset()
@@ -563,7 +572,19 @@ class Callback:
 
     def on_checkpoint(self, run: Run) -> None: ...
 
+    def after_checkpoint(self, run: Run) -> None: ...
+
     def close(self) -> None: ...
+
+
+class SyncCallback(Callback):
+    """After each checkpoint, the run directory goes to storage (``storage.py``)."""
+
+    def __init__(self, sync: Callable[[], None]):
+        self.sync = sync
+
+    def after_checkpoint(self, run: Run) -> None:
+        self.sync()
 
 
 class ScalarsCallback(Callback):
@@ -678,6 +699,7 @@ def start_run(
     progress: bool = True,
     should_stop: Callable[[], bool] | None = None,
     settings: dict[str, Any] | None = None,
+    storage: str | None = None,
     **overrides: Any,
 ) -> RunResult:
     """``safex train``: a new run from a profile, ``settings`` (``--set``) and options, or the
@@ -686,12 +708,22 @@ def start_run(
     On ``resume`` the saved ``config.json`` is authoritative: an option or setting given
     explicitly that contradicts it is refused, naming it; ``threads``, ``device`` and
     ``checkpoint_every`` may change. ``should_stop`` is passed to :func:`train`.
+
+    With ``storage`` (a path or URI, ``storage.py``) the run lives there as
+    ``<experiment>/<task>/<algo>[+safety]/seed-<n>`` and ``out`` is only its local working
+    folder: a run in storage is resumed from storage's copy, and the directory is copied back
+    after every checkpoint and at the end.
     """
     t = resolve_task(task)
     out = Path(out) if out is not None else run_dir(experiment, t.name, algo, safety, seed)
+    sync = None
+    if storage is not None:
+        sync = _storage_sync(
+            storage, run_dir(experiment, t.name, algo, safety, seed, Path()), out, resume, force
+        )
     if not resume:
         cfg = make_config(task, algo, safety, seed, profile or "paper", settings, **overrides)
-        return train(cfg, out, force=force, progress=progress, should_stop=should_stop)
+        return train(cfg, out, force=force, progress=progress, should_stop=should_stop, sync=sync)
     saved = read_config(out)
     given = {"task": t.name, "algo": algo, "safety": safety, "seed": seed, "profile": profile}
     for key, value in given.items():
@@ -703,7 +735,29 @@ def start_run(
     cfg = apply_settings(cfg, {k: v for k, v in overrides.items() if v is not None}, "options")
     refuse_changes(saved, cfg, out)
     check_config(cfg)
-    return train(cfg, out, resume=True, progress=progress, should_stop=should_stop)
+    return train(cfg, out, resume=True, progress=progress, should_stop=should_stop, sync=sync)
+
+
+def _storage_sync(uri: str, rel: Path, out: Path, resume: bool, force: bool) -> Callable[[], None]:
+    """Bring the run's copy in storage to ``out`` (refusing as a local run would), and return
+    what copies ``out`` back."""
+    from safex_cli.storage import Storage
+
+    store, key = Storage(uri), rel.as_posix()
+    where = f"{uri.rstrip('/')}/{key}"
+    if force:
+        store.delete_run(key)
+    elif store.exists(f"{key}/done"):
+        raise SafexError(f"{where} holds a finished run: pass --force to replace it.")
+    elif store.exists(f"{key}/checkpoint.pt"):
+        if not resume:
+            raise SafexError(f"{where} holds an unfinished run: pass --resume or --force.")
+        store.pull_run(key, out)
+    elif resume:
+        raise SafexError(f"{where} has no checkpoint to resume from.")
+    elif out.exists():  # a working copy storage does not know of: storage is the run's truth
+        shutil.rmtree(out)
+    return lambda: store.push_run(out, key)
 
 
 # --- trained policies: loading, demonstrators, evaluation -----------------------------------

@@ -284,9 +284,15 @@ def make_report(
     compare_paper: bool = False,
     window: int = 10,
     scalars: list[str] | None = None,
+    name: str | None = None,
 ) -> Report:
     """Render everything for the runs under ``results``; plus a figure of each training scalar
-    in ``scalars`` (tags of ``scalars.csv``)."""
+    in ``scalars`` (tags of ``scalars.csv``). ``results`` may be a storage URI: its runs' logs
+    are fetched first, and the report goes to ``out`` (default ``./report``)."""
+    from safex_cli.storage import is_uri
+
+    if is_uri(str(results)):
+        return _report_from_storage(str(results), out, compare_paper, window, scalars)
     results = Path(results)
     if not results.is_dir():
         raise SafexError(f"{results} is not a folder of runs.")
@@ -347,7 +353,7 @@ def make_report(
         files[name] = scalar_figure(data, tag, out / name)[0]
     gain_lines = stats_lines(gain, compare_paper)
     report = [
-        f"# safex report: {results}",
+        f"# safex report: {name or results}",
         "",
         "Metrics (docs/design.md): Acc Reward = highest task-phase episode return; Exp. Length ="
         " mean exploration-phase episode length; Task Length = mean task-phase episode "
@@ -373,3 +379,15 @@ def make_report(
         report += ["## Runs left out", "", *[f"- {n}" for n in notes], ""]
     _write(files["report"], "\n".join(report))
     return Report(files, notes)
+
+
+def _report_from_storage(uri, out, compare_paper, window, scalars) -> Report:
+    import tempfile
+
+    from safex_cli.storage import Storage
+
+    store = Storage(uri)
+    with tempfile.TemporaryDirectory() as tmp:
+        if store.pull_logs(Path(tmp)) == 0:
+            raise SafexError(f"{uri} holds no run (config.json, episodes.csv, done).")
+        return make_report(Path(tmp), Path(out or "report"), compare_paper, window, scalars, uri)
