@@ -322,7 +322,8 @@ def _print_grid(results: list[dict]) -> int:
 
     for r in results:
         reason = f": {r['reason']}" if r.get("reason") else ""
-        print(f"{r['status']:11s} {r['out']} ({r.get('episodes', 0)} episodes){reason}")
+        where = r.get("where") or r["out"]
+        print(f"{r['status']:11s} {where} ({r.get('episodes', 0)} episodes){reason}")
     counts = {s: sum(r["status"] == s for r in results) for s in STATUSES}
     print(", ".join(f"{v} {k}" for k, v in counts.items() if v or k in ("done", "failed")))
     if counts["interrupted"] or counts["not started"]:

@@ -146,6 +146,9 @@ def plan(spec: GridSpec, models: dict[str, str]) -> list[dict[str, Any]]:
                         "settings": spec.set,
                         "storage": spec.storage,
                     }
+                    if spec.storage:  # where the run is, for the grid's summary
+                        key = run_dir(spec.experiment, task, algo, safety, seed, Path())
+                        job["where"] = f"{spec.storage.rstrip('/')}/{key.as_posix()}"
                     if spec.storage and model:  # each worker fetches the model from storage
                         key = f"_models/{spec.experiment}/{task}/safety.pt"
                         job.update(safety_model=str(scratch_dir() / key), model_key=key)
