@@ -5,17 +5,19 @@ A training step is one environment step (action, MuJoCo step, buffer write) and 
 batch 256 on real Hopper-v5 transitions. "On" is what train.py does: the update returns its
 values and they are added on the device, the exploration module's reward statistics and loss
 are kept, the safety shaping sums its loss and prediction, and every 1000 steps the means are
-read (one host synchronisation) and written. "Off" is the same step with none of it. Both are
-interleaved over many short rounds and the least disturbed round of each counts, as in
-``floor.py``; Stable-Baselines3's SAC step is timed in the same rounds as the reference.
+read (one host synchronisation) and written. "Off" is the same step with none of it. A step
+of each is timed in pairs (on and off, in alternating order), many times, and the median of the
+differences counts: this machine's timing drifts by more than the cost measured. SB3's SAC
+step is timed in the same loop as the reference.
 
-    python bench/scalars.py [--rounds 30] [--calls 50] [--only sac,proto,l2e,safety] [--compile]
+    python bench/scalars.py [--pairs 1500] [--only sac,proto,l2e,safety] [--compile]
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import statistics
 import time
 from collections.abc import Callable
 
@@ -28,24 +30,16 @@ from safex_cli.envs import make_env, random_transitions
 from safex_cli.machine import cpu_model
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
-from safex_cli.scalars import SAC_TAGS, StepStats
+from safex_cli.scalars import SAC_SUMS, StepStats
 from safex_cli.train import Rewards
 
 TARGET = 0.02
 LOG_EVERY = 1000
 
 
-def per_call_ms(fn: Callable[[], object], calls: int) -> float:
-    t0 = time.perf_counter()
-    for _ in range(calls):
-        fn()
-    return (time.perf_counter() - t0) / calls * 1e3
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--rounds", type=int, default=30)
-    ap.add_argument("--calls", type=int, default=50)
+    ap.add_argument("--pairs", type=int, default=1500)
     ap.add_argument("--only", default="sac,proto,l2e,safety")
     ap.add_argument("--compile", action="store_true", help="torch.compile the updates")
     args = ap.parse_args()
@@ -79,7 +73,7 @@ def main() -> None:
         """One training step of ``name`` with the diagnostics on or off."""
         agent = SAC(obs_dim, act_dim, low, high)
         update = torch.compile(agent.update) if args.compile else agent.update
-        stats, count = StepStats(len(SAC_TAGS)), itertools.count(1)
+        stats, count = StepStats(SAC_SUMS), itertools.count(1)
         reward_fn: Callable = extrinsic
         read: Callable[[], object] = stats.take
         if name in ("proto", "l2e"):
@@ -94,7 +88,7 @@ def main() -> None:
                 rewards.scalars(LOG_EVERY)
 
         if name == "safety":
-            sums = torch.zeros(3)
+            sums = torch.zeros(2)
             learner = SafetyLearner(SafetyModel(obs_dim))
             reward_fn = SafetyShaping(
                 learner, extrinsic, torch.tensor(0.5), True, sums if on else None
@@ -126,19 +120,30 @@ def main() -> None:
     print(f"{'':8s}{'off':>10s}{'on':>10s}{'cost':>9s}   (target <= +{TARGET:.0%})")
     sb3 = sb3_step()
     for name in names:
-        timed = {"off": variant(name, False), "on": variant(name, True), "sb3": sb3}
-        for fn in timed.values():  # warm up (and compile)
-            for _ in range(30):
-                fn()
-        ms: dict[str, list[float]] = {k: [] for k in timed}
-        for _ in range(args.rounds):
-            for k, fn in timed.items():
-                ms[k].append(per_call_ms(fn, args.calls))
-        t = {k: min(v) for k, v in ms.items()}
-        cost = t["on"] / t["off"] - 1
+        off, on = variant(name, False), variant(name, True)
+        for _ in range(30):  # warm up (and compile)
+            off(), on(), sb3()
+        # paired single steps, in alternating order: the machine's slow spells hit both alike
+        diffs, steps, sb3_ms = [], [], []
+        for k in range(args.pairs):
+            first, second = (off, on) if k % 2 else (on, off)
+            t0 = time.perf_counter()
+            first()
+            t1 = time.perf_counter()
+            second()
+            t2 = time.perf_counter()
+            t_on, t_off = (t1 - t0, t2 - t1) if first is on else (t2 - t1, t1 - t0)
+            diffs.append(t_on - t_off)
+            steps.append(t_off)
+            if k % 10 == 0:
+                t3 = time.perf_counter()
+                sb3()
+                sb3_ms.append(time.perf_counter() - t3)
+        step, extra = statistics.median(steps) * 1e3, statistics.median(diffs) * 1e3
+        ref = statistics.median(sb3_ms) * 1e3
         print(
-            f"{name:8s}{t['off']:8.2f}ms{t['on']:8.2f}ms{cost:+8.1%}   "
-            f"(SB3's SAC step: {t['sb3']:.2f} ms; safex's with scalars {t['on'] / t['sb3']:.2f}x)"
+            f"{name:8s}{step:8.2f}ms{step + extra:8.2f}ms{extra / step:+8.1%}   "
+            f"(SB3's SAC step: {ref:.2f} ms; safex's with scalars {(step + extra) / ref:.2f}x)"
         )
 
 

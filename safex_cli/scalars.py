@@ -32,6 +32,7 @@ SAC_TAGS = (
     "losses/q_mean",  # mean Q of the batch's actions, over both critics
     "reward/mean",  # mean reward the agent learns from (intrinsic and/or shaped)
 )
+SAC_SUMS = 8  # what SAC.update returns per step (sac_means)
 EXPLORE_TAGS = ("explore/intrinsic_mean", "explore/intrinsic_std", "explore/module_loss")
 SAFETY_TAGS = ("safety/loss", "safety/mean_prediction")
 
@@ -41,10 +42,12 @@ class StepStats:
 
     def __init__(self, size: int, device: torch.device | str = "cpu"):
         self.sums = torch.zeros(size, device=device)
+        self._slots = list(self.sums.unbind())  # views: one foreach add updates them all
         self.count = 0
 
-    def add(self, values: torch.Tensor) -> None:
-        self.sums.add_(values)
+    def add(self, values: list[torch.Tensor]) -> None:
+        """Add one step's values (0-d tensors, one per slot): a single kernel launch."""
+        torch._foreach_add_(self._slots, values)
         self.count += 1
 
     def take(self) -> list[float] | None:
@@ -63,17 +66,32 @@ class StepStats:
         self.count = int(state["count"])
 
 
-def explore_row(sums: list[float]) -> list[float]:
-    """(mean r, mean r^2, module loss) -> intrinsic mean, std over the window's rewards, loss."""
-    mean, square, loss = sums
+def sac_means(m: list[float], batch: int, target_entropy: float) -> list[float]:
+    """``SAC.update``'s per-step sums, averaged over the steps, -> the values of ``SAC_TAGS``.
+
+    The update keeps one kernel per value and leaves the linear parts to this: with ``n`` the
+    batch, H the target entropy and ``g = -(mean log pi + H)`` (alpha's gradient), the sums are
+    ``|d_q|^2 = (4/n^2) sum (q - target)^2``, ``-(1/n) sum min_k Q``, alpha, ``alpha g``,
+    ``log(alpha) g`` (alpha's loss), ``g``, ``sum Q`` over both critics and the batch's reward sum.
+    """
+    d_q_sq, neg_min_q, alpha, alpha_g, alpha_loss, g, q_sum, r_sum = m
+    n = batch
+    critic = d_q_sq * n / 4  # sum over the twin critics of the mean squared error
+    actor = -alpha_g - target_entropy * alpha + neg_min_q  # mean(alpha log pi - min_k Q)
+    return [critic, actor, alpha, alpha_loss, g + target_entropy, q_sum / (2 * n), r_sum / n]
+
+
+def explore_row(m: list[float], batch: int) -> list[float]:
+    """(sum r, sum r^2, module loss) per step -> intrinsic mean and std over the window, loss."""
+    mean, square, loss = m[0] / batch, m[1] / batch, m[2]
     return [mean, math.sqrt(max(square - mean * mean, 0.0)), loss]
 
 
-def safety_row(sums: list[float], calls: int) -> list[float | str]:
-    """Sums of (loss, 1 if a step was taken, mean prediction) over ``calls`` -> the mean loss
-    of the steps taken ("" if none was) and the mean prediction."""
-    loss, steps, pred = sums
-    return [loss / steps if steps > 0 else "", pred / calls]
+def safety_row(sums: list[float], calls: int, batch: int, learns: bool) -> list[float | str]:
+    """Sums of (loss, summed prediction) over ``calls`` -> the mean loss ("" for a frozen
+    model; a batch with no labelled state counts 0) and the mean prediction."""
+    loss, pred = sums
+    return [loss / calls if learns else "", pred / (calls * batch)]
 
 
 class ScalarLog:

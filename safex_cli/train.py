@@ -52,11 +52,13 @@ from safex_cli.safety.model import SafetyLearner, load_safety_model, pretrain
 from safex_cli.safety.shaping import SafetyShaping, alpha_at
 from safex_cli.scalars import (
     EXPLORE_TAGS,
+    SAC_SUMS,
     SAC_TAGS,
     SAFETY_TAGS,
     ScalarLog,
     StepStats,
     explore_row,
+    sac_means,
     safety_row,
 )
 
@@ -193,9 +195,10 @@ class Rewards:
         self.alpha = torch.zeros((), device=device)
         self.explorer = make_module(cfg, obs_dim, act_dim, device)
         self.explore_stats = StepStats(3, device)
+        self.batch = cfg.batch_size
         # Proto's queue pointer is Python state: keep the modules out of a compiled update.
         self._explore = None if self.explorer is None else torch.compiler.disable(self._learn)
-        self.safety_stats = torch.zeros(3, device=device)  # summed by SafetyShaping
+        self.safety_stats = torch.zeros(2, device=device)  # summed by SafetyShaping
         self.safety: SafetyLearner | None = None
         # the agent's own episodes are labelled on the scale of the safety model's labels
         self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
@@ -208,8 +211,9 @@ class Rewards:
     def _learn(self, batch: Batch) -> torch.Tensor:
         """The module's training step and intrinsic reward, its statistics kept on the device."""
         r = self.explorer.reward(batch, learn=True)
-        loss = getattr(self.explorer, "loss", torch.zeros((), device=r.device))
-        self.explore_stats.add(torch.stack([r.mean(), r.square().mean(), loss.to(r.dtype)]))
+        loss = getattr(self.explorer, "loss", None)
+        loss = torch.zeros((), device=r.device) if loss is None else loss
+        self.explore_stats.add([r.sum(), torch.dot(r, r), loss])
         return r
 
     def scalars(self, updates: int) -> dict[str, float | str]:
@@ -218,11 +222,12 @@ class Rewards:
         out: dict[str, float | str] = {}
         explore = self.explore_stats.take()
         if explore is not None:
-            out.update(zip(EXPLORE_TAGS, explore_row(explore), strict=True))
+            out.update(zip(EXPLORE_TAGS, explore_row(explore, self.batch), strict=True))
         if self.safety is not None and updates > 0:
             sums = self.safety_stats.tolist()
             self.safety_stats.zero_()
-            out.update(zip(SAFETY_TAGS, safety_row(sums, updates), strict=True))
+            row = safety_row(sums, updates, self.batch, self.cfg.shaping.learn)
+            out.update(zip(SAFETY_TAGS, row, strict=True))
         return out
 
     def reward_fn(self, phase: str) -> Callable[[Batch], torch.Tensor]:
@@ -419,7 +424,7 @@ class Run:
             self.rewards.label_c,
             self.rewards.label_eps,
         )
-        self.sac_stats = StepStats(len(SAC_TAGS), self.device)  # summed per update, for scalars
+        self.sac_stats = StepStats(SAC_SUMS, self.device)  # summed per update, for scalars
         self.total_episodes = 2 * cfg.episodes_per_phase
         self.episode, self.env_steps, self.wall_offset = 0, 0, 0.0
         self.obs, _ = env.reset(seed=cfg.seed)
@@ -607,7 +612,8 @@ class ScalarsCallback(Callback):
         values: dict[str, float | str] = {}
         sac = run.sac_stats.take()
         if sac is not None:
-            values.update(zip(SAC_TAGS, sac, strict=True))
+            means = sac_means(sac, run.cfg.batch_size, run.agent.target_entropy)
+            values.update(zip(SAC_TAGS, means, strict=True))
         values.update(run.rewards.scalars(updates))
         now = time.perf_counter()
         values["charts/SPS"] = (run.env_steps - self.window[1]) / max(now - self.window[0], 1e-9)

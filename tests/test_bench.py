@@ -46,7 +46,7 @@ def test_floor_bench_prints_a_row_per_module():
 
 def test_scalars_bench_prints_the_cost_of_each_learner():
     out = subprocess.run(
-        [sys.executable, "bench/scalars.py", "--rounds", "1", "--calls", "2", "--only", "sac,l2e"],
+        [sys.executable, "bench/scalars.py", "--pairs", "4", "--only", "sac,l2e"],
         cwd=ROOT,
         capture_output=True,
         text=True,

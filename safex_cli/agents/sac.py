@@ -142,11 +142,12 @@ class SAC:
     @torch.no_grad()
     def update(
         self, batch: Batch, reward_fn: RewardFn = extrinsic, diagnostics: bool = True
-    ) -> torch.Tensor | None:
+    ) -> list[torch.Tensor] | None:
         """One gradient step of critic, actor and alpha on ``batch`` with rewards ``reward_fn``.
 
-        Returns, with ``diagnostics``, the step's values of ``scalars.SAC_TAGS`` as one tensor
-        on the device (a few extra kernels over tensors the step has anyway; no host sync).
+        Returns, with ``diagnostics``, the sums ``scalars.sac_means`` turns into the values of
+        ``scalars.SAC_TAGS``, as 0-d tensors on the device: one kernel each over tensors the
+        step has anyway, no host synchronisation.
         """
         cfg, n = self.cfg, batch.obs.shape[0]
         reward = reward_fn(batch)
@@ -161,9 +162,9 @@ class SAC:
         q, inputs = self.critic(torch.cat([batch.obs, batch.action], -1))
         # d/dq of sum_k mean_b (q_kb - target_b)^2
         d_q = (q.squeeze(-1) - target).mul_(2.0 / n).unsqueeze(-1)
-        if diagnostics:  # sum_k mean_b (q - target)^2, from its gradient
-            critic_loss = torch.dot(d_q.view(-1), d_q.view(-1)).mul_(n / 4)
-            q_mean = q.mean()
+        if diagnostics:  # sums only: scalars.sac_means scales them (few kernels per step)
+            d_q_sq = torch.dot(d_q.view(-1), d_q.view(-1))  # (4/n) sum_k mean_b (q - target)^2
+            q_sum = q.sum()
         self.critic.backward(d_q, inputs)
         self.critic_opt.step()
 
@@ -173,6 +174,8 @@ class SAC:
         q_pi, inputs = self.critic(x)
         q_pi = q_pi.squeeze(-1)
         d_qpi = torch.stack([q_pi[0] <= q_pi[1], q_pi[0] > q_pi[1]]).to(x.dtype).mul_(-1.0 / n)
+        if diagnostics:  # -(1/n) sum_b min_k Q_k(s, pi(s)): d_qpi is the mask of the min
+            min_q = torch.dot(d_qpi.view(-1), q_pi.reshape(-1))
         d_x = self.critic.backward(
             d_qpi.unsqueeze(-1), inputs, weight_grads=False, input_grad=True
         ).sum(0)
@@ -180,10 +183,8 @@ class SAC:
         self.log_alpha.grad.copy_((logp + self.target_entropy).mean().neg_())
         if diagnostics:
             grad = self.log_alpha.grad  # -(mean log pi + target entropy)
-            entropy = grad + self.target_entropy
-            actor_loss = alpha * entropy.neg() - q_pi.amin(0).mean()
-            stats = [critic_loss, actor_loss, alpha, self.log_alpha * grad, entropy, q_mean]
-            stats = torch.stack([*stats, reward.mean()])
+            stats = [d_q_sq, min_q, alpha, alpha * grad, self.log_alpha * grad, grad, q_sum]
+            stats.append(reward.sum())
         self.actor_opt.step()
 
         torch._foreach_lerp_(self._target_params, self._critic_params, cfg.tau)

@@ -73,7 +73,7 @@ class SafetyLearner:
             skip = (total == 0).float()  # no labelled state: no step (Adam would coast on)
             denom = total.clamp_min(1.0)
             grad = (err * weight).mul_(2.0).div_(denom)
-            loss = (err.square() * weight).sum() / denom if with_loss else None
+            loss = torch.dot(err, grad) * 0.5 if with_loss else None  # sum(w err^2) / denom
         self.model.mlp.backward(grad.view(1, -1, 1), inputs)
         self.opt.step(skip)
         return pred, loss

@@ -55,20 +55,21 @@ class SafetyShaping:
         learn: bool = True,
         stats: torch.Tensor | None = None,
     ):
-        """``stats``, if given, gets (loss, 1 if a step was taken, mean prediction) added per
-        call, on the device (``scalars.SAFETY_TAGS``)."""
+        """``stats``, if given, gets (loss, summed prediction) added per call, on the device
+        (``scalars.safety_row``)."""
         self.learner, self.base, self.alpha, self.learn = learner, base, alpha, learn
         self.stats = stats
+        self._slots = None if stats is None else list(stats.unbind())  # views into stats
 
     def __call__(self, batch: Batch) -> torch.Tensor:
         with_loss = self.stats is not None
         if self.learn:
             pred, loss = self.learner.step(batch.obs, batch.safety, batch.labelled, with_loss)
+            if self.stats is not None:
+                torch._foreach_add_(self._slots, [loss, pred.sum()])
         else:  # the pretrained model, frozen
             with torch.no_grad():
                 pred = self.learner.model(batch.obs)
-            loss = torch.zeros((), device=pred.device)
-        if self.stats is not None:
-            took = batch.labelled.amax() if self.learn else torch.zeros_like(loss)
-            self.stats.add_(torch.stack([loss, took.to(loss.dtype), pred.mean()]))
+            if self.stats is not None:
+                self.stats[1:].add_(pred.sum())
         return shape(self.base(batch), self.alpha, pred)
