@@ -40,6 +40,7 @@ LOG_EVERY = 1000
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--pairs", type=int, default=1500)
+    ap.add_argument("--warmup", type=int, default=30, help="untimed steps of each first")
     ap.add_argument("--only", default="sac,proto,l2e,safety")
     ap.add_argument("--compile", action="store_true", help="torch.compile the updates")
     args = ap.parse_args()
@@ -108,7 +109,7 @@ def main() -> None:
         from stable_baselines3 import SAC as SB3SAC
 
         model = SB3SAC("MlpPolicy", make_env("hopper"), batch_size=256, learning_starts=0)
-        model.learn(300)  # its buffer and logger set up
+        model.learn(257)  # its buffer holds a batch, its logger is set up
 
         def step() -> None:  # the same environment step, then SB3's gradient step
             env_step()
@@ -121,7 +122,7 @@ def main() -> None:
     sb3 = sb3_step()
     for name in names:
         off, on = variant(name, False), variant(name, True)
-        for _ in range(30):  # warm up (and compile)
+        for _ in range(args.warmup):  # warm up (and compile)
             off(), on(), sb3()
         # paired single steps, in alternating order: the machine's slow spells hit both alike
         diffs, steps, sb3_ms = [], [], []

@@ -1,4 +1,4 @@
-"""Every setting of a run, typed and documented once, here or in its algorithm's file.
+"""Every setting of a run, typed and documented once, here.
 
 A run's configuration is a :class:`RunConfig`: the run's own settings plus one section per
 learner (``sac``, ``proto``, ``l2e``, ``shaping``). It is saved whole as ``config.json``. Any
@@ -16,16 +16,61 @@ import typing
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-import torch
-
-from safex_cli.agents.l2e import L2EConfig
-from safex_cli.agents.proto import ProtoConfig
-from safex_cli.agents.sac import SACConfig
 from safex_cli.algorithms import REGISTRY
-from safex_cli.envs import resolve_task
 from safex_cli.errors import SafexError
-from safex_cli.safety.shaping import ShapingConfig
 from safex_cli.setting import setting
+
+# The learners' sections. They live here, not in the learners' files, so that reading the
+# configuration (the command line's help, `safex settings`) does not load torch.
+
+
+@dataclass
+class SACConfig:
+    """SAC's settings (``--set sac.<name>=...``); the defaults are the SAC paper's (Table 1)."""
+
+    lr: float = setting(3e-4, "Adam learning rate of the critics, the actor and alpha.", gt=0)
+    tau: float = setting(0.005, "Polyak step of the target critics.", gt=0, max=1)
+    gamma: float = setting(0.99, "Discount factor.", min=0, lt=1)
+    hidden: int = setting(256, "Units in each of the two hidden layers (actor and critics).", min=1)
+    init_alpha: float = setting(1.0, "Initial entropy coefficient.", gt=0)
+
+
+@dataclass
+class ProtoConfig:
+    """Proto's settings (``--set proto.<name>=...``); the defaults are URLB's ``proto.yaml``."""
+
+    pred_dim: int = setting(128, "Size of the predictor's embedding.", min=1)
+    proj_hidden: int = setting(512, "Hidden units of the projector.", min=1)
+    num_protos: int = setting(512, "Number of prototypes.", min=1)
+    queue_size: int = setting(2048, "Embeddings kept for the kNN reward.", min=1)
+    topk: int = setting(3, "k of the kNN reward.", min=1)
+    temperature: float = setting(0.1, "Softmax temperature of the prototype assignment.", gt=0)
+    target_tau: float = setting(0.05, "EMA step of the target predictor.", gt=0, max=1)
+    lr: float = setting(1e-4, "Adam learning rate of predictor, projector and prototypes.", gt=0)
+    exclude_own_copies: bool = setting(
+        True, "Leave a state's own freshly queued copy out of its kNN (safex's remedy)."
+    )
+
+
+@dataclass
+class L2EConfig:
+    """L2E's settings (``--set l2e.<name>=...``); the defaults are URLB's ``disagreement.yaml``."""
+
+    n_models: int = setting(5, "Forward models in the ensemble.", min=2)
+    hidden: int = setting(1024, "Hidden units of each forward model.", min=1)
+    lr: float = setting(1e-4, "Adam learning rate of the forward models.", gt=0)
+
+
+@dataclass
+class ShapingConfig:
+    """How the safety model shapes a run's reward (``--set shaping.<name>=...``)."""
+
+    learn: bool = setting(
+        True,
+        "Keep training the model on the agent's own labelled states, one step per batch "
+        "(false: the pretrained model, frozen).",
+    )
+    lr: float = setting(3e-4, "Adam learning rate of the model while it learns alongside.", gt=0)
 
 
 @dataclass
@@ -256,7 +301,7 @@ def check_config(cfg: RunConfig) -> None:
             f"--buffer-size {cfg.buffer_size} is smaller than a batch (--batch-size "
             f"{cfg.batch_size})."
         )
-    if cfg.device == "cuda" and not torch.cuda.is_available():
+    if cfg.device == "cuda" and not _cuda():
         raise SafexError("--device cuda was asked for, but this machine has no CUDA device.")
 
 
@@ -276,6 +321,8 @@ def make_config(
         raise SafexError(f"Unknown algorithm '{algo}': use one of {', '.join(REGISTRY)}.")
     if profile not in PROFILES:
         raise SafexError(f"Unknown profile '{profile}': use one of {', '.join(PROFILES)}.")
+    from safex_cli.envs import resolve_task
+
     t = resolve_task(task)
     cfg = RunConfig(task=t.name, env_id=t.env_id, algo=algo, safety=safety, seed=seed)
     cfg = dataclasses.replace(cfg, profile=profile)
@@ -307,3 +354,15 @@ def changed_settings(saved: RunConfig, given: RunConfig) -> list[tuple[str, Any,
     return [
         (k, a[k], b[k]) for k in SETTINGS if k not in MAY_CHANGE_ON_RESUME and a.get(k) != b.get(k)
     ]
+
+
+def _cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
+
+
+def _cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()

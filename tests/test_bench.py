@@ -46,7 +46,7 @@ def test_floor_bench_prints_a_row_per_module():
 
 def test_scalars_bench_prints_the_cost_of_each_learner():
     out = subprocess.run(
-        [sys.executable, "bench/scalars.py", "--pairs", "4", "--only", "sac,l2e"],
+        [sys.executable, "bench/scalars.py", "--pairs", "4", "--warmup", "2", "--only", "sac,l2e"],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -55,4 +55,4 @@ def test_scalars_bench_prints_the_cost_of_each_learner():
     assert "CPU:" in out
     for name in ("sac", "l2e"):
         row = next(line for line in out.splitlines() if line.startswith(name))
-        assert row.count("ms") == 4 and "%" in row, row  # off, on, cost, SB3's step
+        assert row.count("ms") == 3 and "%" in row, row  # off, on, SB3's step; the cost

@@ -11,14 +11,12 @@ hand-written backward pass, not a Python loop; URLB's ``nn.Linear`` initialisati
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import torch
 from torch import nn
 
 from safex_cli.buffer import Batch
 from safex_cli.nets import FusedAdam
-from safex_cli.setting import setting
 
 
 class ForwardModels(nn.Module):
@@ -60,15 +58,6 @@ class ForwardModels(nn.Module):
         torch.bmm(grad_out, self.w2, out=self._per_model(g))
         torch.ops.aten.threshold_backward.grad_input(g, h, 0.0, grad_input=g)  # ReLU, in place
         torch.mm(x1.T, g, out=self.w1.grad)
-
-
-@dataclass
-class L2EConfig:
-    """L2E's settings (``--set l2e.<name>=...``); the defaults are URLB's ``disagreement.yaml``."""
-
-    n_models: int = setting(5, "Forward models in the ensemble.", min=2)
-    hidden: int = setting(1024, "Hidden units of each forward model.", min=1)
-    lr: float = setting(1e-4, "Adam learning rate of the forward models.", gt=0)
 
 
 class Disagreement(nn.Module):

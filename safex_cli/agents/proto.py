@@ -21,7 +21,6 @@ counts rather than novelty (about a fifth of the rewards on real Hopper states;
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -29,7 +28,6 @@ from torch import nn
 
 from safex_cli.buffer import Batch
 from safex_cli.nets import FusedAdam
-from safex_cli.setting import setting
 
 
 def weight_init(m: nn.Module) -> None:
@@ -66,23 +64,6 @@ def kth_largest(x: torch.Tensor, k: int, chunk: int = 64) -> torch.Tensor:
     best = chunks.amax(2).topk(k, dim=1, sorted=False).indices  # (B, k)
     candidates = chunks.gather(1, best.unsqueeze(-1).expand(b, k, chunk)).view(b, k * chunk)
     return candidates.topk(k, dim=1, sorted=False).values.amin(1)
-
-
-@dataclass
-class ProtoConfig:
-    """Proto's settings (``--set proto.<name>=...``); the defaults are URLB's ``proto.yaml``."""
-
-    pred_dim: int = setting(128, "Size of the predictor's embedding.", min=1)
-    proj_hidden: int = setting(512, "Hidden units of the projector.", min=1)
-    num_protos: int = setting(512, "Number of prototypes.", min=1)
-    queue_size: int = setting(2048, "Embeddings kept for the kNN reward.", min=1)
-    topk: int = setting(3, "k of the kNN reward.", min=1)
-    temperature: float = setting(0.1, "Softmax temperature of the prototype assignment.", gt=0)
-    target_tau: float = setting(0.05, "EMA step of the target predictor.", gt=0, max=1)
-    lr: float = setting(1e-4, "Adam learning rate of predictor, projector and prototypes.", gt=0)
-    exclude_own_copies: bool = setting(
-        True, "Leave a state's own freshly queued copy out of its kNN (safex's remedy)."
-    )
 
 
 class Proto(nn.Module):

@@ -14,28 +14,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from safex_cli.buffer import Batch
+from safex_cli.config import SACConfig
 from safex_cli.nets import BatchedMLP, FusedAdam
-from safex_cli.setting import setting
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 RewardFn = Callable[[Batch], torch.Tensor]
-
-
-@dataclass
-class SACConfig:
-    """SAC's settings (``--set sac.<name>=...``); the defaults are the SAC paper's (Table 1)."""
-
-    lr: float = setting(3e-4, "Adam learning rate of the critics, the actor and alpha.", gt=0)
-    tau: float = setting(0.005, "Polyak step of the target critics.", gt=0, max=1)
-    gamma: float = setting(0.99, "Discount factor.", min=0, lt=1)
-    hidden: int = setting(256, "Units in each of the two hidden layers (actor and critics).", min=1)
-    init_alpha: float = setting(1.0, "Initial entropy coefficient.", gt=0)
 
 
 def extrinsic(batch: Batch) -> torch.Tensor:

@@ -9,25 +9,11 @@ keeps learning from the agent's own experience on the very batches the agent lea
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import torch
 
 from safex_cli.buffer import Batch
 from safex_cli.safety.model import SafetyLearner
-from safex_cli.setting import setting
-
-
-@dataclass
-class ShapingConfig:
-    """How the safety model shapes a run's reward (``--set shaping.<name>=...``)."""
-
-    learn: bool = setting(
-        True,
-        "Keep training the model on the agent's own labelled states, one step per batch "
-        "(false: the pretrained model, frozen).",
-    )
-    lr: float = setting(3e-4, "Adam learning rate of the model while it learns alongside.", gt=0)
 
 
 def alpha_at(episode: int, episodes_per_phase: int) -> float:
