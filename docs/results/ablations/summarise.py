@@ -30,6 +30,14 @@ ABLATIONS = {  # name: (what the safety runs read differently, their demonstrati
 }
 
 
+def mean_prediction(name: str) -> float:
+    """Mean predicted safety of the exploration phase's states, over the safety runs (what
+    multiplies the reward: r * (1 + alpha * safety))."""
+    logs = sorted((ROOT / "results/ablations" / name / "hopper/sac+safety").glob("seed-*"))
+    values = [pd.read_csv(p / "episodes.csv") for p in logs]
+    return float(np.mean([v[v.phase == "explore"].mean_safety.mean() for v in values]))
+
+
 def safety_lengths(name: str) -> np.ndarray:
     runs = pd.read_csv(HERE / name / "runs.csv")
     return runs[runs.safety].sort_values("seed").exp_length.to_numpy()
@@ -50,7 +58,7 @@ def main() -> None:
     for name, (what, demos) in ABLATIONS.items():
         stats_file = HERE / name / "exploration_stats.csv"
         if not stats_file.exists():
-            rows.append(f"| {name} | {what} | not run yet | | | | | |")
+            rows.append(f"| {name} | {what} | not run yet | | | | | | |")
             continue
         g = pd.read_csv(stats_file)
         g = g[(g.algo == "sac") & (g.task == "hopper")].iloc[0]
@@ -67,20 +75,23 @@ def main() -> None:
             f"| {g.exp_length_plain:.1f} -> {g.exp_length_safety:.1f} "
             f"| {g.change_pct:+.1f}% [{g.ci_low:+.1f}%, {g.ci_high:+.1f}%] "
             f"| {g.prob_improvement:.2f} [{g.poi_low:.2f}, {g.poi_high:.2f}] "
-            f"| {vs_ref} | {int(g.seeds)} |"
+            f"| {vs_ref} | {mean_prediction(name):.3f} | {int(g.seeds)} |"
         )
     head = [
         "| ablation | safety runs differ in | demos: mean length / return / largest label "
         "| Exp. Length, SAC -> SAC+safety | change [95% CI] | P(improvement) [95% CI] "
-        "| safety runs vs the reference's, points of SAC's length [95% CI] | seeds |",
-        "|---|---|---|---|---|---|---|---|",
+        "| safety runs vs the reference's, points of SAC's length [95% CI] "
+        "| mean predicted safety, exploration | seeds |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     note = [
         "",
         "Hopper-v5, medium profile (100 + 100 episodes, 300 warm-up steps), seeds 0-4. Every "
         "row compares its safety runs with the same 5 plain SAC runs (the reference's). "
-        "Intervals: 95% bootstrap over seeds (5000 replicates); the last column resamples the "
-        "two groups of safety runs and is in percent of plain SAC's mean exploration length.",
+        "Intervals: 95% bootstrap over seeds (5000 replicates). \"vs the reference's\" "
+        "resamples the two groups of safety runs and is in percent of plain SAC's mean "
+        "exploration length. Mean predicted safety: over the exploration phase's states of the "
+        "safety runs, the factor of alpha in r * (1 + alpha * safety), alpha falling from 1 to 0.",
         "",
     ]
     (HERE / "summary.md").write_text("\n".join(head + rows + note))
