@@ -168,7 +168,11 @@ def test_bad_input(safex, tmp_path):
 
 @pytest.mark.slow
 def test_sac_learns_inverted_pendulum(tmp_path):
-    """SB3 SAC with these settings reached 1000 at 16k steps on this kind of machine."""
+    """SB3 SAC with these settings reached 1000 at 16k steps on this kind of machine.
+
+    One thread, as each run of a grid has: with two, the same seed's rounding differs, and one
+    seed of a chaotic task may miss the budget (it did once, max 109 in 25k steps, where one
+    thread reaches 1000 at 14k)."""
     cfg = make_config(
         "InvertedPendulum-v5",
         profile="paper",
@@ -176,6 +180,7 @@ def test_sac_learns_inverted_pendulum(tmp_path):
         max_env_steps=25_000,
         episodes_per_phase=100_000,
         compile=False,
+        threads=1,
     )
     evaluations: list[tuple[int, float]] = []
 
