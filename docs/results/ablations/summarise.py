@@ -88,7 +88,7 @@ def main() -> None:
         "",
         "Hopper-v5, medium profile (100 + 100 episodes, 300 warm-up steps), seeds 0-4. Every "
         "row compares its safety runs with the same 5 plain SAC runs (the reference's). "
-        "Intervals: 95% bootstrap over seeds (5000 replicates). \"vs the reference's\" "
+        'Intervals: 95% bootstrap over seeds (5000 replicates). "vs the reference\'s" '
         "resamples the two groups of safety runs and is in percent of plain SAC's mean "
         "exploration length. Mean predicted safety: over the exploration phase's states of the "
         "safety runs, the factor of alpha in r * (1 + alpha * safety), alpha falling from 1 to 0.",
