@@ -18,7 +18,13 @@ from typing import Any
 
 from safex_cli.algorithms import REGISTRY
 from safex_cli.errors import SafexError
-from safex_cli.setting import setting
+
+
+def setting(default: Any, help: str, **bounds: Any) -> Any:
+    """A dataclass field with its help text; ``bounds``: ``min``/``max`` (inclusive),
+    ``gt``/``lt`` (exclusive), ``choices``, checked by :func:`check_config`."""
+    return field(default=default, metadata={"help": help, **bounds})
+
 
 # The learners' sections. They live here, not in the learners' files, so that reading the
 # configuration (the command line's help, `safex settings`) does not load torch.

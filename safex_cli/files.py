@@ -11,8 +11,10 @@
 from __future__ import annotations
 
 import contextlib
+import csv
 import errno
 import fcntl
+import io
 import os
 import shutil
 from collections.abc import Iterator
@@ -94,3 +96,31 @@ def atomic_write(path: Path, data: bytes | str) -> None:
     with writing(path, tmp):
         tmp.write_bytes(data.encode() if isinstance(data, str) else data)
         os.replace(tmp, path)
+
+
+class RowLog:
+    """A CSV file appended one whole row at a time, on disk at once (no buffering): a row that
+    cannot be written whole is taken back, so the file only ever holds whole rows.
+    ``header`` is written first when the file is new or empty."""
+
+    def __init__(self, path: Path, header: list):
+        self.path = Path(path)
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        if new:
+            self.append(header)
+
+    def append(self, row: list) -> None:
+        text = io.StringIO()
+        csv.writer(text).writerow(row)
+        data = text.getvalue().encode()
+        size = os.fstat(self._fd).st_size
+        try:
+            if os.write(self._fd, data) != len(data):
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        except OSError as e:
+            os.ftruncate(self._fd, size)  # no partial row
+            raise failure(self.path, e) from e
+
+    def close(self) -> None:
+        os.close(self._fd)

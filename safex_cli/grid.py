@@ -146,9 +146,10 @@ def plan(spec: GridSpec, models: dict[str, str]) -> list[dict[str, Any]]:
                         "settings": spec.set,
                         "storage": spec.storage,
                     }
-                    if spec.storage:  # where the run is, for the grid's summary
+                    if spec.storage:  # the run's key in storage, and where that is
                         key = run_dir(spec.experiment, task, algo, safety, seed, Path())
-                        job["where"] = f"{spec.storage.rstrip('/')}/{key.as_posix()}"
+                        job["key"] = key.as_posix()
+                        job["where"] = f"{spec.storage.rstrip('/')}/{job['key']}"
                     if spec.storage and model:  # each worker fetches the model from storage
                         key = f"_models/{spec.experiment}/{task}/safety.pt"
                         job.update(safety_model=str(scratch_dir() / key), model_key=key)
@@ -226,10 +227,7 @@ def execute(
         if job.get("storage"):
             from safex_cli.storage import Storage
 
-            store = Storage(job["storage"])
-            t = job["task"]
-            key = run_dir(job["experiment"], t, job["algo"], job["safety"], job["seed"], Path())
-            key = key.as_posix()
+            store, key = Storage(job["storage"]), job["key"]
         if store.exists(f"{key}/done") if store else (out / "done").exists():
             return {**summary, "status": "skipped"}
         if should_stop is not None and should_stop():

@@ -12,15 +12,12 @@ continue with no gap and no repeat.
 from __future__ import annotations
 
 import contextlib
-import csv
-import io
 import math
-import os
 from pathlib import Path
 
 import torch
 
-from safex_cli.files import failure
+from safex_cli.files import RowLog, atomic_write
 
 # the SAC update's per-step values, in the order ``SAC.update`` returns them
 SAC_TAGS = (
@@ -102,30 +99,15 @@ class ScalarLog:
         self.tags = tags
         if resume_step is not None:
             trim_scalars(self.path, resume_step)
-        new = not self.path.exists() or self.path.stat().st_size == 0
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        if new:
-            self._append(["step", *tags])
+        self.rows = RowLog(self.path, ["step", *tags])
         from torch.utils.tensorboard import SummaryWriter
 
         # purge_step: TensorBoard drops the events a killed run wrote after its checkpoint
         purge = None if resume_step is None else resume_step + 1
         self.writer = SummaryWriter(str(run / "tb"), purge_step=purge, flush_secs=30)
 
-    def _append(self, row: list) -> None:
-        text = io.StringIO()
-        csv.writer(text).writerow(row)
-        data = text.getvalue().encode()
-        size = os.fstat(self._fd).st_size
-        try:
-            if os.write(self._fd, data) != len(data):
-                raise OSError(28, os.strerror(28))
-        except OSError as e:
-            os.ftruncate(self._fd, size)
-            raise failure(self.path, e) from e
-
     def write(self, step: int, values: dict[str, float | str]) -> None:
-        self._append([step, *(_cell(values.get(t, "")) for t in self.tags)])
+        self.rows.append([step, *(_cell(values.get(t, "")) for t in self.tags)])
         for tag, value in values.items():
             if value != "":
                 self.writer.add_scalar(tag, value, step)
@@ -141,7 +123,7 @@ class ScalarLog:
     def close(self) -> None:
         with contextlib.suppress(OSError):
             self.writer.close()
-        os.close(self._fd)
+        self.rows.close()
 
 
 def _cell(value: float | str) -> str:
@@ -150,8 +132,6 @@ def _cell(value: float | str) -> str:
 
 def trim_scalars(path: Path, step: int) -> None:
     """Keep the header and the rows up to ``step`` (those the checkpoint knows about)."""
-    from safex_cli.files import atomic_write
-
     if not path.exists():
         return
     lines = path.read_text().splitlines(keepends=True)

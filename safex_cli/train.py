@@ -12,10 +12,7 @@ resumes with no missing or repeated episode and the same rows as an uninterrupte
 from __future__ import annotations
 
 import contextlib
-import csv
 import dataclasses
-import errno
-import io
 import json
 import os
 import shutil
@@ -45,7 +42,7 @@ from safex_cli.config import (
 from safex_cli.demos.store import read_attrs
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.errors import SafexError
-from safex_cli.files import atomic_write, exclusive, failure, writing
+from safex_cli.files import RowLog, atomic_write, exclusive, writing
 from safex_cli.progress import progress_bar
 from safex_cli.safety.labels import DEFAULT_EPS, default_c
 from safex_cli.safety.model import SafetyLearner, load_safety_model, pretrain
@@ -148,32 +145,9 @@ def refuse_changes(saved: RunConfig, given: RunConfig, out: Path) -> None:
         raise SafexError(f"{what} contradicts the run in {out}, which has {old}.")
 
 
-class EpisodeLog:
-    """``episodes.csv``, one row appended per episode and on disk at once (no buffering): a
-    row that cannot be written whole is taken back, so the file only ever holds whole rows."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        new = not path.exists() or path.stat().st_size == 0
-        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        if new:
-            self.append(COLUMNS)
-
-    def append(self, row: list) -> None:
-        text = io.StringIO()
-        csv.writer(text).writerow(row)
-        data = text.getvalue().encode()
-        size = os.fstat(self._fd).st_size
-        try:
-            written = os.write(self._fd, data)
-            if written != len(data):
-                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        except OSError as e:
-            os.ftruncate(self._fd, size)  # no partial row
-            raise failure(self.path, e) from e
-
-    def close(self) -> None:
-        os.close(self._fd)
+def episode_log(path: Path) -> RowLog:
+    """``episodes.csv``: a row per finished episode, written whole (``files.RowLog``)."""
+    return RowLog(path, COLUMNS)
 
 
 def trim_log(path: Path, episodes: int) -> None:
@@ -430,7 +404,7 @@ class Run:
         self.obs, _ = env.reset(seed=cfg.seed)
         if state is not None:
             self._restore(state)
-        self.log = EpisodeLog(out / "episodes.csv")
+        self.log = episode_log(out / "episodes.csv")
         self.start = time.perf_counter()
         self.ep_len, self.ep_ret = 0, 0.0
         self.phase = "explore" if self.episode < cfg.episodes_per_phase else "task"
