@@ -323,7 +323,10 @@ def _print_grid(results: list[dict]) -> int:
     for r in results:
         reason = f": {r['reason']}" if r.get("reason") else ""
         where = r.get("where") or r["out"]
-        print(f"{r['status']:11s} {where} ({r.get('episodes', 0)} episodes){reason}")
+        # A skipped or unstarted run played no episodes here: no count rather than a false 0.
+        n = r.get("episodes")
+        count = f" ({n} episodes)" if n is not None else ""
+        print(f"{r['status']:11s} {where}{count}{reason}")
     counts = {s: sum(r["status"] == s for r in results) for s in STATUSES}
     print(", ".join(f"{v} {k}" for k, v in counts.items() if v or k in ("done", "failed")))
     if counts["interrupted"] or counts["not started"]:
@@ -498,13 +501,14 @@ def reproduce_cmd(
 def main() -> None:
     """Entry point: user errors become one sentence on stderr and exit status 2."""
     try:
-        app(standalone_mode=False)
+        # Outside standalone mode typer returns an Exit's code instead of exiting, and turns a
+        # KeyboardInterrupt into Exit(130): a second Ctrl-C on a run arrives here as 130.
+        code = app(standalone_mode=False)
     except SafexError as e:
         Console(stderr=True).print(f"[red]error:[/red] {e}", highlight=False, soft_wrap=True)
         sys.exit(2)
     except KeyboardInterrupt:
-        Console(stderr=True).print("interrupted")
-        sys.exit(130)
+        code = 130
     except typer.Exit as e:
         sys.exit(e.exit_code)
     except typer.Abort:
@@ -514,6 +518,13 @@ def main() -> None:
             e.show()
             sys.exit(e.exit_code)
         raise
+    if code == 130:
+        Console(stderr=True).print(
+            "interrupted: a run goes on from its last checkpoint with --resume, a grid with the "
+            "same command"
+        )
+    if isinstance(code, int):
+        sys.exit(code)
 
 
 def _click_errors() -> tuple[type, ...]:

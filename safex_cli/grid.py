@@ -229,9 +229,9 @@ def execute(
 
             store, key = Storage(job["storage"]), job["key"]
         if store.exists(f"{key}/done") if store else (out / "done").exists():
-            return {**summary, "status": "skipped"}
+            return {**summary, "status": "skipped", "episodes": None}
         if should_stop is not None and should_stop():
-            return {**summary, "status": "not started"}
+            return {**summary, "status": "not started", "episodes": None}
         if store is not None and job.get("model_key"):
             store.get(job["model_key"], Path(job["safety_model"]))
         resume = store.exists(f"{key}/checkpoint.pt") if store else (out / "checkpoint.pt").exists()

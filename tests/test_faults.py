@@ -252,7 +252,7 @@ def test_a_full_disk_stops_the_run_cleanly_and_resume_goes_on(tmp_path, small_di
 # --- stopping a grid ---------------------------------------------------------------------------
 
 
-def _stop_grid_and_go_on(tmp_path: Path, executor: str) -> None:
+def _stop_grid_and_go_on(tmp_path: Path, executor: str, twice: bool = False) -> None:
     grid = tmp_path / "grid.toml"
     grid.write_text(
         'tasks = ["hopper"]\nalgos = ["sac"]\nseeds = [0, 1, 2]\nprofile = "smoke"\n'
@@ -264,13 +264,18 @@ def _stop_grid_and_go_on(tmp_path: Path, executor: str) -> None:
     for seed in (0, 1):  # two running, the third queued
         wait_rows(runs / f"seed-{seed}", 3, proc, timeout=240)
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the terminal signals the whole group
+    if twice:  # the impatient user: the second stops the grid and its runs at once
+        time.sleep(0.2)
+        os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=240)
     assert proc.returncode == 130, (out, err)
     assert "Traceback" not in out + err, out + err
-    assert "run the same command again" in " ".join(err.split())
-    assert "interrupted" in out
+    assert "the same command" in " ".join(err.split())
+    if not twice:
+        assert "interrupted" in out
     for seed in (0, 1):
-        assert (runs / f"seed-{seed}" / "checkpoint.pt").exists()
+        if not twice:  # killed at once, a run may not have reached its first checkpoint
+            assert (runs / f"seed-{seed}" / "checkpoint.pt").exists()
         assert not (runs / f"seed-{seed}" / "done").exists()
         assert well_formed(runs / f"seed-{seed}") < 24
     # the same command again resumes every run, to the logs of a grid never stopped
@@ -288,6 +293,10 @@ def _stop_grid_and_go_on(tmp_path: Path, executor: str) -> None:
 
 def test_ctrl_c_on_a_local_grid_checkpoints_its_runs_and_the_grid_resumes(tmp_path):
     _stop_grid_and_go_on(tmp_path, "local")
+
+
+def test_ctrl_c_twice_on_a_local_grid_stops_at_once_and_the_grid_resumes(tmp_path):
+    _stop_grid_and_go_on(tmp_path, "local", twice=True)
 
 
 def test_ctrl_c_on_a_ray_grid_checkpoints_its_runs_and_the_grid_resumes(tmp_path):

@@ -104,18 +104,29 @@ def _wait_rows(out: Path, n: int, proc: subprocess.Popen) -> None:
     raise AssertionError("the run did not get far enough")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM, "ctrl-c twice"])
 def test_interrupted_run_resumes_to_the_same_log(safex, tmp_path, sig):
     reference = tmp_path / "reference"
     assert safex("train", *SMOKE, "--out", reference).code == 0
     run = tmp_path / "interrupted"
     proc = _spawn(run)
     _wait_rows(run, 8, proc)
-    os.kill(proc.pid, sig)
+    if sig == "ctrl-c twice":  # the impatient user: the second stops at once, mid-episode
+        os.kill(proc.pid, signal.SIGINT)
+        time.sleep(0.01)
+        os.kill(proc.pid, signal.SIGINT)
+    else:
+        os.kill(proc.pid, sig)
     proc.wait(timeout=60)
     assert not (run / "done").exists()
     if sig == signal.SIGTERM:  # finishes its episode, checkpoints, says how to go on
         assert proc.returncode == 130 and "--resume" in proc.stderr.read() + ""
+    if sig == "ctrl-c twice":
+        err = proc.stderr.read()
+        assert "--resume" in err and "Traceback" not in err, err
+        # 130; or death by SIGINT if the first had already checkpointed and the run was exiting
+        assert proc.returncode == 130 or (proc.returncode == -signal.SIGINT and "stopped" in err)
+        assert not list(run.glob("*.tmp")), list(run.iterdir())
     assert safex("train", *SMOKE, "--out", run).code == 2  # not without --resume
     r = safex("train", *SMOKE, "--out", run, "--resume")
     assert r.code == 0, r.err
