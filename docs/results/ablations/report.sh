@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 OUT=docs/results/ablations
-for name in reference frozen random-demos c100 longer-demonstrator; do
+for name in reference frozen random-demos c100 longer-demonstrator expert-demonstrator; do
     exp=results/ablations/$name
     [ -d $exp/hopper/sac+safety ] || continue
     if [ $name != reference ]; then  # the same plain runs for every comparison

@@ -1,6 +1,6 @@
 #!/bin/bash
 # The Hopper ablations at the medium scale, one grid after another, from the repository root:
-#   bash docs/results/ablations/run.sh        (about 2.5 hours on 2 cores; rerunning resumes)
+#   bash docs/results/ablations/run.sh        (about 3.5 hours on 2 cores; rerunning resumes)
 # then the reports and summary.md beside this script. Every ablation's safety runs are compared
 # with the same plain SAC runs (the reference grid's), copied into its results folder.
 set -euo pipefail
@@ -10,7 +10,8 @@ G=docs/results/ablations/grids
 D=data/demos
 $S grid --config $G/reference.toml --workers 2
 $S grid --config $G/frozen.toml --workers 2
-mkdir -p $D/ablation-random-demos $D/ablation-c100 $D/ablation-longer-demonstrator
+mkdir -p $D/ablation-random-demos $D/ablation-c100 $D/ablation-longer-demonstrator \
+    $D/ablation-expert-demonstrator
 if [ ! -f $D/ablation-c100/hopper.h5 ]; then  # the reference's demonstrations, labelled with C = 100
     cp $D/medium/hopper.h5 $D/ablation-c100/tmp.h5
     $S label $D/ablation-c100/tmp.h5 --c 100
@@ -24,4 +25,9 @@ $S grid --config $G/longer-demonstrator.toml --workers 2
 [ -f $D/ablation-random-demos/hopper.h5 ] ||
     $S record-demos hopper --policy random --episodes 100 --out $D/ablation-random-demos/hopper.h5
 $S grid --config $G/random-demos.toml --workers 2
+# An expert: the same SAC demonstrator trained 20 times longer than the reference's (5000 steps)
+[ -f $D/ablation-expert-demonstrator/hopper.h5 ] ||
+    $S record-demos hopper --policy sac --demonstrator-steps 100000 --episodes 100 \
+        --out $D/ablation-expert-demonstrator/hopper.h5
+$S grid --config $G/expert-demonstrator.toml --workers 2
 bash docs/results/ablations/report.sh

@@ -26,6 +26,10 @@ ABLATIONS = {  # name: (what the safety runs read differently, their demonstrati
         "demonstrations of a SAC demonstrator trained 4x longer (20 000 steps)",
         "data/demos/ablation-longer-demonstrator/hopper.h5",
     ),
+    "expert-demonstrator": (
+        "demonstrations of a SAC demonstrator trained 20x longer (100 000 steps)",
+        "data/demos/ablation-expert-demonstrator/hopper.h5",
+    ),
     "c100": ("C = 100 instead of 500 (labels 5x larger)", "data/demos/ablation-c100/hopper.h5"),
 }
 
