@@ -69,6 +69,11 @@ def test_no_change_and_the_seeds_a_paper_sized_change_would_need():
     assert f"about {int(row.seeds_needed)}" in text and "the paper's size" in text
 
 
+def test_a_tiny_variance_still_needs_two_seeds_per_variant():
+    row = _overall({"hopper": [100.0, 101, 99, 100]}, {"hopper": [100.0, 99, 101, 100]})
+    assert row.seeds_needed == 2  # the formula alone says 1, which shows no variance
+
+
 def test_a_shorter_exploration_is_called_the_opposite_of_the_paper():
     plain = {"hopper": [100.0, 102, 98, 101, 99]}
     safe = {"hopper": [80.0, 82, 78, 81, 79]}

@@ -13,7 +13,8 @@ algorithm, per task and over all tasks:
   over every run of a variant, with and without;
 - **seeds needed**: how many seeds per variant would detect the paper's change at the variance
   seen here (two-sided 5% test, 80% power, normal approximation): ``n * ((z_0.975 + z_0.8) *
-  se / effect)^2`` for ``n`` seeds giving the bootstrap standard error ``se``.
+  se / effect)^2`` for ``n`` seeds giving the bootstrap standard error ``se``, and never fewer
+  than 2, the fewest that show a variance at all.
 
 The library ``rliable`` computes the same estimates, but it does not work with the pinned stack
 (its bootstrap dependency ``arch`` breaks on pandas 3), so they are written out here with numpy
@@ -81,7 +82,7 @@ def _row(algo, task, cells, boots_change, boots_poi, paper) -> dict:
     se = float(boots_change.std(ddof=1))
     needed = None
     if paper is not None and paper != 0 and se > 0:
-        needed = math.ceil(seeds * (POWER_Z * se / abs(paper)) ** 2)
+        needed = max(2, math.ceil(seeds * (POWER_Z * se / abs(paper)) ** 2))
     return {
         "algo": algo,
         "task": task,
