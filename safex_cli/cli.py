@@ -323,8 +323,7 @@ def _print_grid(results: list[dict]) -> int:
     for r in results:
         reason = f": {r['reason']}" if r.get("reason") else ""
         where = r.get("where") or r["out"]
-        # A skipped or unstarted run played no episodes here: no count rather than a false 0.
-        n = r.get("episodes")
+        n = r.get("episodes")  # None: the run did not play here (skipped, failed, ...)
         count = f" ({n} episodes)" if n is not None else ""
         print(f"{r['status']:11s} {where}{count}{reason}")
     counts = {s: sum(r["status"] == s for r in results) for s in STATUSES}

@@ -366,9 +366,3 @@ def _cuda() -> bool:
     import torch
 
     return torch.cuda.is_available()
-
-
-def _cuda() -> bool:
-    import torch
-
-    return torch.cuda.is_available()

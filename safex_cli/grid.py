@@ -221,7 +221,8 @@ def execute(
     if should_stop is None and _STOP is not None:
         should_stop = _STOP.is_set
     out = Path(job["out"])
-    summary = {**job, "status": "", "reason": "", "episodes": 0}
+    # episodes: only a run that played in this grid has a count
+    summary = {**job, "status": "", "reason": "", "episodes": None}
     try:
         store, key = None, None
         if job.get("storage"):
@@ -229,9 +230,9 @@ def execute(
 
             store, key = Storage(job["storage"]), job["key"]
         if store.exists(f"{key}/done") if store else (out / "done").exists():
-            return {**summary, "status": "skipped", "episodes": None}
+            return {**summary, "status": "skipped"}
         if should_stop is not None and should_stop():
-            return {**summary, "status": "not started", "episodes": None}
+            return {**summary, "status": "not started"}
         if store is not None and job.get("model_key"):
             store.get(job["model_key"], Path(job["safety_model"]))
         resume = store.exists(f"{key}/checkpoint.pt") if store else (out / "checkpoint.pt").exists()

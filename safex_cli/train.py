@@ -145,11 +145,6 @@ def refuse_changes(saved: RunConfig, given: RunConfig, out: Path) -> None:
         raise SafexError(f"{what} contradicts the run in {out}, which has {old}.")
 
 
-def episode_log(path: Path) -> RowLog:
-    """``episodes.csv``: a row per finished episode, written whole (``files.RowLog``)."""
-    return RowLog(path, COLUMNS)
-
-
 def trim_log(path: Path, episodes: int) -> None:
     """Keep the header and the first ``episodes`` rows (those the checkpoint knows about)."""
     lines = path.read_text().splitlines(keepends=True) if path.exists() else []
@@ -404,7 +399,7 @@ class Run:
         self.obs, _ = env.reset(seed=cfg.seed)
         if state is not None:
             self._restore(state)
-        self.log = episode_log(out / "episodes.csv")
+        self.log = RowLog(out / "episodes.csv", COLUMNS)  # a row per episode, written whole
         self.start = time.perf_counter()
         self.ep_len, self.ep_ret = 0, 0.0
         self.phase = "explore" if self.episode < cfg.episodes_per_phase else "task"

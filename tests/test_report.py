@@ -184,15 +184,15 @@ def test_grid_resumes_skips_and_reports_failures(safex, tmp_path, monkeypatch):
     (runs / "l2e/seed-0/checkpoint.pt").write_bytes(b"broken")
     r = safex(*GRID)
     assert r.code == 1
-    status = {
-        line.split()[1]: line.split()[0] for line in r.out.splitlines() if "results/g" in line
-    }
+    out = [line for line in r.out.splitlines() if "results/g" in line]
+    lines = {line.split()[1].rstrip(":"): line for line in out}
+    status = {run: line.split()[0] for run, line in lines.items()}
     assert status["results/g/hopper/sac+safety/seed-0"] == "done"
     assert status["results/g/hopper/sac/seed-0"] == "skipped"
     assert status["results/g/hopper/l2e/seed-0"] == "failed"
-    lines = {line.split()[1]: line for line in r.out.splitlines() if "results/g" in line}
-    # a skipped run played nothing in this grid: it shows no episode count, not a false 0
+    # a skipped or failed run played nothing in this grid: no episode count, not a false 0
     assert "episodes" not in lines["results/g/hopper/sac/seed-0"]
+    assert "episodes" not in lines["results/g/hopper/l2e/seed-0"]
     assert "(0 episodes)" not in lines["results/g/hopper/sac+safety/seed-0"]
     assert "damaged" in r.out and "1 failed" in r.out
     assert (runs / "sac/seed-0/episodes.csv").read_text() == finished_log
