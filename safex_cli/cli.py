@@ -8,6 +8,7 @@ from pathlib import Path
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from safex_cli.errors import SafexError
@@ -24,12 +25,42 @@ demos_app = typer.Typer(help="Inspect and check demonstration files.", no_args_i
 app.add_typer(demos_app, name="demos")
 out = Console()
 
+
+def _version(value: bool) -> None:
+    if value:
+        from importlib.metadata import version
+
+        print(f"safex {version('safex')}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: bool = typer.Option(
+        False,
+        "--version",
+        callback=_version,
+        is_eager=True,
+        help="Print safex's version (of the installed package) and exit.",
+    ),
+) -> None:
+    """The options of safex itself (the app's help is its description)."""
+
+
 FORCE = typer.Option(False, "--force", help="Replace an existing output.")
 STORAGE = typer.Option(
     None,
     help="Keep the runs in this folder or pyarrow.fs URI (s3://bucket/prefix, gs://...), not "
     "in results/: a cluster with no shared disk. Each run works in a local folder, copies itself "
     "there after every checkpoint, and resumes from there on any node.",
+)
+WANDB = typer.Option(
+    None,
+    "--wandb",
+    metavar="PROJECT",
+    help="Mirror each run to Weights & Biases (the 'wandb' extra): its config, scalars and "
+    "episode rows, one W&B run per run, named after its directory, grouped by experiment; "
+    "resumed with it. WANDB_MODE=offline keeps them on this machine.",
 )
 SET = typer.Option(
     None,
@@ -241,6 +272,7 @@ def train_cmd(
     resume: bool = typer.Option(False, help="Continue the interrupted run in the run directory."),
     force: bool = typer.Option(False, help="Replace a finished or unfinished run."),
     storage: str = STORAGE,
+    wandb: str = WANDB,
     threads: int = typer.Option(None, min=1, help=f"Torch threads {_dflt('threads')}."),
     device: str = typer.Option(None, help="cpu (default) or cuda."),
     compile_update: bool = typer.Option(
@@ -265,6 +297,7 @@ def train_cmd(
         force,
         settings=parse_assignments(settings or []),
         storage=storage,
+        wandb=wandb,
         episodes_per_phase=episodes_per_phase,
         warmup_steps=warmup_steps,
         batch_size=batch_size,
@@ -368,7 +401,8 @@ def _print_cost(spec) -> None:
     out.print(
         f"{runs} runs, about {steps:,} environment steps (demonstrators included), "
         f"{hours:.1f} core-hours: {hours / cores:.1f} hours on this machine's {cores} cores; "
-        f"{size(disk)} of checkpoints and buffers; {size(memory)} of replay "
+        f"{size(disk)} of checkpoints and buffers (at the peak of a checkpoint write: the new "
+        f"one, the current one and the one before it); {size(memory)} of replay "
         "buffer per running run. Steps assume the episode lengths of the paper's Table 1 (an "
         "upper end for profiles shorter than the paper's); speeds are eager updates (--compile "
         "makes them faster)."
@@ -407,6 +441,7 @@ def grid_cmd(
     retries: int = typer.Option(
         2, min=0, help="With --executor ray: times a run whose worker died is tried again."
     ),
+    wandb: str = WANDB,
     dry_run: bool = DRY_RUN,
 ) -> None:
     """Run tasks x algorithms x {plain, +safety} x seeds; finished runs are skipped."""
@@ -423,6 +458,7 @@ def grid_cmd(
         episodes_per_phase=episodes_per_phase,
         set=parse_assignments(settings or []),
         storage=storage,
+        wandb=wandb,
     )
     if dry_run:
         return _print_cost(spec)
@@ -434,10 +470,10 @@ def settings_cmd(
     profile: str = typer.Option(None, help=f"Show the values of a profile: {_profiles()}."),
 ) -> None:
     """Every setting 'safex train --set KEY=VALUE' and a grid's [set] table accept."""
-    from safex_cli.config import PROFILES, default_of, settable
+    from safex_cli.config import PROFILES, default_of, settable, unknown
 
     if profile is not None and profile not in PROFILES:
-        raise SafexError(f"Unknown profile '{profile}': use one of {', '.join(PROFILES)}.")
+        raise unknown("profile", profile, PROFILES)
     table = Table("key", "default" if profile is None else profile, "what it is")
     for s in settable():
         table.add_row(s.key, str(default_of(s.key, profile)), s.help)
@@ -463,7 +499,7 @@ def report_cmd(
 
     report = make_report(results, out_dir, compare_paper, window, scalar or [])
     for note in report.notes:
-        Console(stderr=True).print(f"note: {note}", highlight=False)
+        Console(stderr=True).print(f"note: {escape(note)}", highlight=False)
     for name, path in report.files.items():
         out.print(f"{name:10s} {path}")
 
@@ -504,7 +540,9 @@ def main() -> None:
         # KeyboardInterrupt into Exit(130): a second Ctrl-C on a run arrives here as 130.
         code = app(standalone_mode=False)
     except SafexError as e:
-        Console(stderr=True).print(f"[red]error:[/red] {e}", highlight=False, soft_wrap=True)
+        Console(stderr=True).print(
+            f"[red]error:[/red] {escape(str(e))}", highlight=False, soft_wrap=True
+        )
         sys.exit(2)
     except KeyboardInterrupt:
         code = 130

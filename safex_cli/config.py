@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from safex_cli.algorithms import REGISTRY
-from safex_cli.errors import SafexError
+from safex_cli.errors import SafexError, did_you_mean
 
 
 def setting(default: Any, help: str, **bounds: Any) -> Any:
@@ -276,8 +276,10 @@ def apply_settings(cfg: RunConfig, values: dict[str, Any], source: str = "--set"
         if key in IDENTITY:
             raise SafexError(f"{key} ({source}) is part of the run's identity: use its own option.")
         if key not in SETTINGS or key in SECTIONS:
+            known = [k for k in SETTINGS if k not in SECTIONS and k not in IDENTITY]
             raise SafexError(
-                f"Unknown setting '{key}' ({source}): 'safex settings' lists every setting."
+                f"Unknown setting '{key}' in {source}{did_you_mean(key, known)}: "
+                "'safex settings' lists every setting."
             )
         section, _, name = key.rpartition(".")
         (sections[section] if section else top)[name] = _convert(SETTINGS[key], value, source)
@@ -295,7 +297,10 @@ def check_config(cfg: RunConfig) -> None:
             continue
         b = s.bounds
         if "choices" in b and value not in b["choices"]:
-            raise SafexError(f"Unknown {s.key} '{value}': use one of {', '.join(b['choices'])}.")
+            raise SafexError(
+                f"Unknown {s.key} '{value}'{did_you_mean(str(value), b['choices'])}: use one of "
+                f"{', '.join(b['choices'])}."
+            )
         value = _convert(s, value, "config")
         ok = ("min" not in b or value >= b["min"]) and ("max" not in b or value <= b["max"])
         ok = ok and ("gt" not in b or value > b["gt"]) and ("lt" not in b or value < b["lt"])
@@ -311,6 +316,14 @@ def check_config(cfg: RunConfig) -> None:
         raise SafexError("--device cuda was asked for, but this machine has no CUDA device.")
 
 
+def unknown(what: str, name: str, known) -> SafexError:
+    """The error for a name not among ``known``, e.g. "Unknown algorithm 'sack' (did you mean
+    'sac'?): use one of sac, proto, l2e."."""
+    return SafexError(
+        f"Unknown {what} '{name}'{did_you_mean(name, known)}: use one of {', '.join(known)}."
+    )
+
+
 def make_config(
     task: str,
     algo: str = "sac",
@@ -324,9 +337,9 @@ def make_config(
     """A run configuration: the defaults, the profile's values, then ``settings`` (``--set``,
     named ``settings_source`` in errors), then explicit options (not None) on top."""
     if algo not in REGISTRY:
-        raise SafexError(f"Unknown algorithm '{algo}': use one of {', '.join(REGISTRY)}.")
+        raise unknown("algorithm", algo, REGISTRY)
     if profile not in PROFILES:
-        raise SafexError(f"Unknown profile '{profile}': use one of {', '.join(PROFILES)}.")
+        raise unknown("profile", profile, PROFILES)
     from safex_cli.envs import resolve_task
 
     t = resolve_task(task)

@@ -28,6 +28,10 @@ from safex_cli.report.paper import PAPER_TABLE1
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 
+# While a checkpoint is written a run holds three, each with its buffer file: the new one, the
+# current one and the one before it, kept to fall back on until the new one is whole (train.py).
+CHECKPOINTS_ON_DISK = 3
+
 
 @dataclass
 class RunCost:
@@ -39,7 +43,7 @@ class RunCost:
     runs: int
     steps_per_run: int
     steps_per_second: float  # measured, one thread
-    disk_per_run: int  # bytes: the checkpoint and its buffer file
+    disk_per_run: int  # bytes at the peak of a checkpoint write (CHECKPOINTS_ON_DISK of them)
     memory_per_run: int  # bytes: the preallocated replay buffer
 
     @property
@@ -133,7 +137,7 @@ def grid_cost(spec: GridSpec, calibration_steps: int = 150) -> list[RunCost]:
                         len(spec.seeds),
                         steps,
                         sps,
-                        kept * per_transition + nets,
+                        CHECKPOINTS_ON_DISK * (kept * per_transition + nets),
                         prof["buffer_size"] * per_transition,
                     )
                 )

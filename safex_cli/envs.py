@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from safex_cli.errors import SafexError
+from safex_cli.errors import SafexError, did_you_mean
 
 EPISODE_CAP = 500  # the paper's C: the longest episode of every MuJoCo task used
 TASKS: dict[str, str] = {
@@ -36,9 +36,10 @@ def resolve_task(name: str) -> Task:
     """
     env_id = TASKS.get(name.lower(), name)
     if env_id not in gym.registry:
-        known = ", ".join(TASKS)
+        hint = did_you_mean(name, [*TASKS, *gym.registry])
         raise SafexError(
-            f"Unknown task '{name}': use one of {known}, or a registered Gymnasium id."
+            f"Unknown task '{name}'{hint}: use one of {', '.join(TASKS)}, or a registered "
+            "Gymnasium id."
         )
     env = gym.make(env_id)
     try:

@@ -4,8 +4,12 @@
   file, a model) for as long as a command works on it. The lock dies with its process, so a
   killed run leaves no stale lock; a second process is refused at once, naming the holder.
 - :func:`writing` turns any failed write (a full disk, a vanished folder) into one sentence
-  naming the file and the cause, and removes the temporary files of that write.
-- :func:`atomic_write` writes a small file under a temporary name and renames it into place.
+  naming the file and the cause, and removes the temporary files of that write on any exit that
+  is not a clean one (Ctrl-C and ``SystemExit`` included, re-raised unchanged).
+- :func:`replacing` writes a file under a temporary name, flushes it to disk and renames it into
+  place; until the rename the temporary is removed on any exit, after it nothing is.
+- :func:`atomic_write` writes a small file that way; :func:`remove_stale` clears the temporary
+  files a SIGKILL left behind.
 """
 
 from __future__ import annotations
@@ -77,25 +81,84 @@ def _existing(path: Path) -> Path:
 
 @contextlib.contextmanager
 def writing(path: Path, *temporaries: Path) -> Iterator[None]:
-    """Turn a failed write of ``path`` into a :class:`SafexError`, removing ``temporaries``."""
+    """Turn a failed write of ``path`` into a :class:`SafexError`; on any exit from the block
+    but a clean one (a failed write, Ctrl-C, ``SystemExit``) remove ``temporaries``, files that
+    nothing has committed yet. Exceptions other than a failed write go on unchanged."""
     try:
         yield
-    except SafexError:
-        raise
-    except (OSError, RuntimeError) as e:
+    except BaseException as e:
         for tmp in temporaries:
             with contextlib.suppress(OSError):
                 Path(tmp).unlink(missing_ok=True)
-        raise failure(path, e) from e
+        if isinstance(e, (OSError, RuntimeError)) and not isinstance(e, SafexError):
+            raise failure(path, e) from e
+        raise
+
+
+class Replacement:
+    """The write of one file through a temporary beside it (see :func:`replacing`)."""
+
+    def __init__(self, path: Path, tmp: Path):
+        self.path, self.tmp = path, tmp
+        self._inode: int | None = None
+
+    @property
+    def committed(self) -> bool:
+        """Whether ``path`` is the new file: true from the moment of the rename, however the
+        block was left (an interrupt may land right after the rename, before any flag is set)."""
+        if self._inode is None:
+            return False
+        try:
+            return os.stat(self.path).st_ino == self._inode
+        except OSError:
+            return False
+
+
+@contextlib.contextmanager
+def replacing(path: Path, tmp: Path | None = None) -> Iterator[Replacement]:
+    """Write ``path`` through a temporary file: the block writes ``.tmp`` (``<name>.tmp``
+    unless given); on a clean exit it is flushed to disk and renamed onto ``path``, and the
+    folder is flushed. A failed write becomes one sentence; on any exit before the rename,
+    Ctrl-C included, the temporary is removed and ``path`` is as it was."""
+    path = Path(path)
+    w = Replacement(path, Path(tmp) if tmp is not None else path.with_name(path.name + ".tmp"))
+    with writing(path, w.tmp):
+        yield w
+        fsync(w.tmp)
+        w._inode = os.stat(w.tmp).st_ino  # before the rename: committed is exact around it
+        os.replace(w.tmp, path)
+        w.tmp.unlink(missing_ok=True)  # a rename between two links of one file leaves both
+        fsync(path.parent)
+
+
+def fsync(path: Path) -> None:
+    """Flush a file (or a folder's entries) to disk, so that a rename never outruns its data."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def atomic_write(path: Path, data: bytes | str) -> None:
     """Write ``data`` to ``path`` through a temporary file renamed into place."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with writing(path, tmp):
-        tmp.write_bytes(data.encode() if isinstance(data, str) else data)
-        os.replace(tmp, path)
+    with replacing(path) as w:
+        w.tmp.write_bytes(data.encode() if isinstance(data, str) else data)
+
+
+TEMPORARY = ("*.tmp", "*.tmp.*", "*.partial", "*.part", "*.labelling")
+
+
+def remove_stale(folder: Path) -> list[Path]:
+    """Remove the temporary files a killed writer left in ``folder`` (a SIGKILL runs no
+    cleanup); call it only while holding the folder's lock. Returns what was removed."""
+    removed = []
+    for pattern in TEMPORARY:
+        for tmp in Path(folder).glob(pattern):
+            if tmp.is_file():
+                tmp.unlink(missing_ok=True)
+                removed.append(tmp)
+    return removed
 
 
 class RowLog:

@@ -13,6 +13,7 @@ import contextlib
 import os
 import signal
 import tempfile
+import threading
 import traceback
 from collections.abc import Callable
 from concurrent.futures import CancelledError, ProcessPoolExecutor, as_completed
@@ -24,11 +25,11 @@ from typing import Any
 import tomllib
 
 from safex_cli.algorithms import REGISTRY
-from safex_cli.config import PROFILES, flatten, make_config
+from safex_cli.config import PROFILES, flatten, make_config, unknown
 from safex_cli.envs import resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import Busy
-from safex_cli.progress import progress_bar
+from safex_cli.progress import LineSink, PlainProgress, progress_bar
 from safex_cli.train import run_dir
 
 # Demonstrations per profile: episodes to record and steps to train their SAC demonstrator.
@@ -48,6 +49,7 @@ class GridSpec:
     demos_dir: str = "data/demos"
     set: dict[str, Any] = field(default_factory=dict)  # settings of every run, as for --set
     storage: str | None = None  # runs live there (storage.py); workers work in scratch_dir()
+    wandb: str | None = None  # a Weights & Biases project each run is mirrored to
 
 
 # What `safex reproduce` runs: the tasks, algorithms and seeds of each profile, both variants.
@@ -62,7 +64,7 @@ REPRODUCE = {
 
 def reproduce_spec(profile: str) -> GridSpec:
     if profile not in REPRODUCE:
-        raise SafexError(f"Unknown profile '{profile}': use one of {', '.join(REPRODUCE)}.")
+        raise unknown("profile", profile, REPRODUCE)
     tasks, algos, seeds = REPRODUCE[profile]
     return GridSpec(
         tasks=tasks,
@@ -84,9 +86,9 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
             raise SafexError(f"{config} does not exist.") from None
         except tomllib.TOMLDecodeError as e:
             raise SafexError(f"{config} is not valid TOML ({e}).") from None
-        unknown = set(values) - set(GridSpec.__dataclass_fields__)
-        if unknown:
-            raise SafexError(f"{config} has unknown keys: {', '.join(sorted(unknown))}.")
+        strange = set(values) - set(GridSpec.__dataclass_fields__)
+        if strange:
+            raise SafexError(f"{config} has unknown keys: {', '.join(sorted(strange))}.")
     settings = flatten(values.pop("set", None) or {})
     settings.update(flags.pop("set", None) or {})  # --set on top of the file's [set]
     values.update({k: v for k, v in flags.items() if v is not None})
@@ -96,10 +98,14 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
     spec = GridSpec(**values)
     for algo in spec.algos:
         if algo not in REGISTRY:
-            raise SafexError(f"Unknown algorithm '{algo}': use one of {', '.join(REGISTRY)}.")
+            raise unknown("algorithm", algo, REGISTRY)
     if spec.profile not in PROFILES:
-        raise SafexError(f"Unknown profile '{spec.profile}': use one of {', '.join(PROFILES)}.")
+        raise unknown("profile", spec.profile, PROFILES)
     spec.tasks = [resolve_task(t).name for t in spec.tasks]
+    if spec.wandb is not None:
+        from safex_cli.tracking import require_wandb
+
+        require_wandb()
     if not spec.seeds or not all(isinstance(s, int) and s >= 0 for s in spec.seeds):
         raise SafexError(f"seeds must be integers >= 0, not {spec.seeds}.")
     # the settings every run shares, checked before any work starts
@@ -145,6 +151,7 @@ def plan(spec: GridSpec, models: dict[str, str]) -> list[dict[str, Any]]:
                         "safety_model": model,
                         "settings": spec.set,
                         "storage": spec.storage,
+                        "wandb": spec.wandb,
                     }
                     if spec.storage:  # the run's key in storage, and where that is
                         key = run_dir(spec.experiment, task, algo, safety, seed, Path())
@@ -196,30 +203,39 @@ def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
     return models
 
 
-# A grid's worker process learns from this event when its grid is asked to stop.
+# A grid's worker process learns from this event when its grid is asked to stop, and sends its
+# runs' progress lines to the grid's driver through this queue (None: the driver shows a bar).
 _STOP: Any = None
+_LINES: Any = None
 
 
-def _init_worker(stop) -> None:
-    """In each pool worker: the grid's stop event; signals are the grid's to handle."""
-    global _STOP
-    _STOP = stop
+def _init_worker(stop, lines) -> None:
+    """In each pool worker: the grid's stop event and line queue; signals are the grid's."""
+    global _STOP, _LINES
+    _STOP, _LINES = stop, lines
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def execute(
-    job: dict[str, Any], threads: int = 1, should_stop: Callable[[], bool] | None = None
+    job: dict[str, Any],
+    threads: int = 1,
+    should_stop: Callable[[], bool] | None = None,
+    progress: bool | LineSink | None = None,
 ) -> dict[str, Any]:
     """Run (resume, or skip) one job; never raises: failures come back as a status.
 
     ``should_stop`` (by default the pool worker's stop event) is asked before the run starts
     and after each of its episodes: a stopped grid checkpoints its runs and starts no more.
+    ``progress`` (by default the pool worker's line queue, if any): where the run's plain
+    progress lines go; False for none.
     """
     from safex_cli.train import start_run
 
     if should_stop is None and _STOP is not None:
         should_stop = _STOP.is_set
+    if progress is None:
+        progress = _LINES.put if _LINES is not None else False
     out = Path(job["out"])
     # episodes: only a run that played in this grid has a count
     summary = {**job, "status": "", "reason": "", "episodes": None}
@@ -252,10 +268,11 @@ def execute(
             out,
             experiment=job.get("experiment", "default"),
             resume=resume,
-            progress=False,
+            progress=progress,
             should_stop=should_stop,
             settings=job.get("settings"),
             storage=job.get("storage"),
+            wandb=job.get("wandb"),
             **overrides,
         )
         status = "done" if r.finished else "interrupted"
@@ -289,7 +306,7 @@ def run_grid(
     On Ray, a run whose worker dies (killed, its node lost) is tried again up to ``retries``
     times, resuming from its last checkpoint (with ``spec.storage``, from storage's copy)."""
     if executor not in ("local", "ray"):
-        raise SafexError(f"Unknown executor '{executor}': use local or ray.")
+        raise unknown("executor", executor, ["local", "ray"])
     if workers is not None and workers < 1:
         raise SafexError(f"--workers must be at least 1, not {workers}.")
     workers = workers or _default_workers()
@@ -303,15 +320,20 @@ def run_grid(
     results = []
     ctx = get_context("spawn")
     stop = ctx.Event()
-    with progress_bar(progress) as bar, GridStop(stop) as stopper:
-        task = bar.add_task(f"grid {spec.experiment}", total=len(jobs), stats="")
+    display = progress_bar(progress)
+    # without a terminal each run's lines go to the driver's log; on one, the grid's bar alone
+    sink = display.sink if isinstance(display, PlainProgress) else None
+    with display as bar, GridStop(stop) as stopper, Relay(ctx, sink) as relay:
+        task = bar.add_task(
+            f"grid {spec.experiment}", total=len(jobs), stats="", every=1, seconds=0
+        )
         if workers == 1:
             for job in jobs:
-                results.append(execute(job, threads, stop.is_set))
+                results.append(execute(job, threads, stop.is_set, sink or False))
                 bar.update(task, advance=1, stats=_stats(results))
             return results
         with ProcessPoolExecutor(
-            workers, mp_context=ctx, initializer=_init_worker, initargs=(stop,)
+            workers, mp_context=ctx, initializer=_init_worker, initargs=(stop, relay.queue)
         ) as pool:
             futures = {pool.submit(execute, job, threads): job for job in jobs}
             stopper.on_stop = lambda: [f.cancel() for f in futures]
@@ -323,6 +345,32 @@ def run_grid(
                     results.append({**futures[future], "status": "not started", "reason": ""})
                 bar.update(task, advance=1, stats=_stats(results))
     return sorted(results, key=lambda r: r["out"])
+
+
+class Relay:
+    """The driver's end of the pool workers' progress lines: a thread that prints what they
+    put on ``queue`` (None when there is no ``sink``: nothing is relayed)."""
+
+    def __init__(self, ctx, sink: LineSink | None):
+        self.sink = sink
+        self.queue = ctx.Queue() if sink is not None else None
+        self._thread: threading.Thread | None = None
+
+    def __enter__(self) -> Relay:
+        if self.queue is not None:
+            self._thread = threading.Thread(target=self._relay, daemon=True)
+            self._thread.start()
+        return self
+
+    def _relay(self) -> None:
+        while (line := self.queue.get()) is not None:
+            self.sink(line)
+
+    def __exit__(self, exc_type, *exc) -> None:
+        if self._thread is not None:
+            self.queue.put(None)  # after every worker's lines: the pool has shut down
+            if exc_type is None:  # a killed worker may have left the queue unreadable
+                self._thread.join(timeout=10)
 
 
 class GridStop:
@@ -373,18 +421,23 @@ def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bo
             ray.init(address=address, log_to_driver=False)
         else:  # a local Ray started by this command
             ray.init(num_cpus=workers * threads, include_dashboard=False, log_to_driver=False)
-    flag = ray.remote(num_cpus=0)(StopFlag).remote()
+    flag = ray.remote(num_cpus=0)(GridChannel).remote()
+    display = progress_bar(progress)
+    plain = isinstance(display, PlainProgress)  # no terminal: each run's lines in the log
     # retried only when the worker process dies: execute() itself never raises
     remote = ray.remote(num_cpus=threads, max_retries=retries)(_execute_on_ray)
     try:
-        refs = {remote.remote(job, threads, flag): job for job in jobs}
+        refs = {remote.remote(job, threads, flag, plain): job for job in jobs}
         results = []
         pending = list(refs)
-        with progress_bar(progress) as bar, GridStop(_RayEvent(flag)) as stopper:
+        with display as bar, GridStop(_RayEvent(flag)) as stopper:
             stopper.on_kill = lambda: [ray.cancel(r, force=True) for r in pending]
-            task = bar.add_task("grid (ray)", total=len(refs), stats="")
+            task = bar.add_task("grid (ray)", total=len(refs), stats="", every=1, seconds=0)
             while pending:
-                ready, pending = ray.wait(pending, num_returns=1)
+                ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
+                if plain:
+                    for line in ray.get(flag.take.remote()):
+                        display.sink(line)
                 for ref in ready:
                     try:
                         results.append(ray.get(ref))
@@ -392,17 +445,22 @@ def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bo
                         reason = f"its worker died {retries + 1} times ({type(e).__name__})"
                         results.append({**refs[ref], "status": "failed", "reason": reason})
                 bar.update(task, advance=len(ready), stats=_stats(results))
+            if plain:  # the last runs' last lines
+                for line in ray.get(flag.take.remote()):
+                    display.sink(line)
     finally:
         if started_here:
             ray.shutdown()
     return sorted(results, key=lambda r: r["out"])
 
 
-class StopFlag:
-    """A Ray actor: the grid's stop request, where every task of the grid can read it."""
+class GridChannel:
+    """A Ray actor: the grid's stop request, where every task of the grid can read it, and the
+    runs' progress lines, which the driver takes and prints."""
 
     def __init__(self) -> None:
         self.stopped = False
+        self.lines: list[str] = []
 
     def set(self) -> None:
         self.stopped = True
@@ -410,9 +468,16 @@ class StopFlag:
     def is_set(self) -> bool:
         return self.stopped
 
+    def say(self, line: str) -> None:
+        self.lines.append(line)
+
+    def take(self) -> list[str]:
+        lines, self.lines = self.lines, []
+        return lines
+
 
 class _RayEvent:
-    """The driver's view of a :class:`StopFlag`, with the methods :class:`GridStop` uses."""
+    """The driver's view of a :class:`GridChannel`, with the methods :class:`GridStop` uses."""
 
     def __init__(self, flag) -> None:
         self.flag, self._set = flag, False
@@ -427,11 +492,13 @@ class _RayEvent:
         ray.get(self.flag.set.remote())
 
 
-def _execute_on_ray(job: dict[str, Any], threads: int, flag) -> dict[str, Any]:
-    """:func:`execute` in a Ray task: the grid's flag says when to stop, not the signals a
-    terminal's Ctrl-C sends to every process of its group (they are the driver's to handle)."""
+def _execute_on_ray(job: dict[str, Any], threads: int, channel, lines: bool) -> dict[str, Any]:
+    """:func:`execute` in a Ray task: the grid's channel says when to stop, not the signals a
+    terminal's Ctrl-C sends to every process of its group (they are the driver's to handle),
+    and with ``lines`` takes the run's progress lines to the driver."""
     import ray
 
     with contextlib.suppress(ValueError):  # a task outside the worker's main thread
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-    return execute(job, threads, lambda: ray.get(flag.is_set.remote()))
+    progress = (lambda line: channel.say.remote(line)) if lines else False
+    return execute(job, threads, lambda: ray.get(channel.is_set.remote()), progress)

@@ -18,6 +18,7 @@ import shutil
 from pathlib import Path
 
 from safex_cli.errors import SafexError
+from safex_cli.files import fsync
 
 LOGS = ("episodes.csv", "scalars.csv")
 
@@ -77,9 +78,13 @@ class Storage:
     def get(self, rel: str, local: Path) -> None:
         local.parent.mkdir(parents=True, exist_ok=True)
         tmp = local.with_name(local.name + ".part")
-        with self.fs.open_input_stream(self._path(rel)) as src, open(tmp, "wb") as out:
-            shutil.copyfileobj(src, out, 1 << 20)
-        os.replace(tmp, local)
+        try:
+            with self.fs.open_input_stream(self._path(rel)) as src, open(tmp, "wb") as out:
+                shutil.copyfileobj(src, out, 1 << 20)
+            fsync(tmp)
+            os.replace(tmp, local)
+        finally:  # gone once renamed; removed if anything, Ctrl-C included, stopped the copy
+            tmp.unlink(missing_ok=True)
 
     def delete(self, rel: str) -> None:
         self.fs.delete_file(self._path(rel))

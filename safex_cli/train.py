@@ -18,11 +18,12 @@ import os
 import shutil
 import signal
 import time
+import zipfile
 from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -42,8 +43,8 @@ from safex_cli.config import (
 from safex_cli.demos.store import read_attrs
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.errors import SafexError
-from safex_cli.files import RowLog, atomic_write, exclusive, writing
-from safex_cli.progress import progress_bar
+from safex_cli.files import RowLog, atomic_write, exclusive, remove_stale, replacing
+from safex_cli.progress import note, progress_bar
 from safex_cli.safety.labels import DEFAULT_EPS, default_c
 from safex_cli.safety.model import SafetyLearner, load_safety_model, pretrain
 from safex_cli.safety.shaping import SafetyShaping, alpha_at
@@ -58,6 +59,9 @@ from safex_cli.scalars import (
     sac_means,
     safety_row,
 )
+
+if TYPE_CHECKING:
+    from safex_cli.tracking import Wandb, WandbMirror
 
 COLUMNS = [
     "episode",
@@ -84,29 +88,71 @@ def run_dir(
 # --- files ----------------------------------------------------------------------------------
 
 
-def save_checkpoint(path: Path, state: dict, buffer: ReplayBuffer | None = None) -> None:
-    """Write ``checkpoint.pt`` and the buffer's transitions, each under a temporary name first.
+PREVIOUS = "checkpoint.prev.pt"  # the checkpoint before checkpoint.pt, kept to fall back on
 
-    The transitions go to ``buffer-<token>.npz``, named in the checkpoint; older buffer files
-    are removed only once the new checkpoint is in place, so a kill at any moment leaves a
-    checkpoint whose buffer file exists.
+
+def save_checkpoint(
+    path: Path, state: dict, buffer: ReplayBuffer | None = None, current_buffer: str | None = None
+) -> str | None:
+    """Write ``checkpoint.pt`` and the buffer's transitions, keeping the checkpoint before it
+    (``checkpoint.prev.pt``) and its buffer file (``current_buffer``, the one the present
+    ``checkpoint.pt`` names); returns the new buffer file's name.
+
+    In this order, so that a kill at any moment leaves a checkpoint whose buffer file exists,
+    and from the second checkpoint on a previous one to fall back on:
+
+    1. the transitions go to a new ``buffer-<token>.npz``, the file the checkpoint names;
+    2. the checkpoint goes to ``checkpoint.pt.tmp``, flushed and read back;
+    3. the current checkpoint becomes the previous one (a hard link: ``checkpoint.pt`` itself
+       is never missing);
+    4. the new checkpoint is renamed onto ``checkpoint.pt``;
+    5. buffer files that neither checkpoint names are removed.
+
+    A write that fails or is interrupted removes what it had not committed, the new buffer file
+    too while the checkpoint naming it is not in place.
     """
-    if buffer is not None:
-        name = f"buffer-{os.urandom(6).hex()}.npz"
-        tmp = path.with_name(name + ".tmp")
-        with writing(path.with_name(name), tmp):
-            buffer.save_data(tmp)
-            os.replace(tmp, path.with_name(name))
-        state = {**state, "buffer_file": name}
-    tmp = path.with_name(path.name + ".tmp")
-    # a failed checkpoint leaves the last complete one, and its buffer file, in place
-    orphan = [path.with_name(state["buffer_file"])] if buffer is not None else []
-    with writing(path, tmp, *orphan):
-        torch.save(state, tmp)
-        os.replace(tmp, path)
-    for old in path.parent.glob("buffer-*.npz"):
-        if old.name != state.get("buffer_file"):
+    run = path.parent
+    name = f"buffer-{os.urandom(6).hex()}.npz" if buffer is not None else None
+    checkpoint = None
+    try:
+        if buffer is not None:
+            with replacing(run / name) as w:
+                buffer.save_data(w.tmp)
+            state = {**state, "buffer_file": name}
+        with replacing(path) as checkpoint:
+            torch.save(state, checkpoint.tmp)
+            load_checkpoint(checkpoint.tmp)  # complete and readable, or the old one stays
+            if path.exists() and not _same_file(path, run / PREVIOUS):
+                with replacing(run / PREVIOUS) as previous:
+                    os.link(path, previous.tmp)
+    except BaseException:
+        if name is not None and not (checkpoint is not None and checkpoint.committed):
+            (run / name).unlink(missing_ok=True)
+        raise
+    for old in run.glob("buffer-*.npz"):
+        if old.name not in (name, current_buffer):
             old.unlink()
+    return name
+
+
+def _remove_orphans(run: Path, state: dict) -> None:
+    """Remove the buffer files that neither checkpoint names (a SIGKILL between a buffer file
+    and the checkpoint naming it leaves one)."""
+    keep = {state.get("buffer_file")}
+    if (run / PREVIOUS).is_file():
+        with contextlib.suppress(SafexError, AttributeError):
+            keep.add(load_checkpoint(run / PREVIOUS).get("buffer_file"))
+    for old in run.glob("buffer-*.npz"):
+        if old.name not in keep:
+            old.unlink()
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether ``b`` is already ``a`` (a save stopped after its hard link, before its rename)."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def load_checkpoint(path: Path) -> dict:
@@ -123,8 +169,39 @@ def load_buffer(run: Path, state: dict, buffer: ReplayBuffer) -> None:
     path = run / state.get("buffer_file", "buffer.npz")
     try:
         buffer.load_data(path)
-    except (OSError, ValueError, KeyError) as e:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
         raise SafexError(f"{path} is missing, damaged or truncated.") from e
+
+
+def resume_point(run: Path, buffer: ReplayBuffer) -> tuple[dict, str | None]:
+    """The newest checkpoint of ``run`` that loads whole, its transitions read into
+    ``buffer``; and, where the newest was damaged and the previous one is used, one sentence
+    saying so. The previous one then becomes ``checkpoint.pt``, so that the next checkpoint
+    keeps it as its fallback instead of the damaged file."""
+    path = run / "checkpoint.pt"
+    try:
+        state = load_checkpoint(path)
+        buffer.load_state_dict(state["buffer"])
+        load_buffer(run, state, buffer)
+        _remove_orphans(run, state)
+        return state, None
+    except SafexError as newest:
+        if not (run / PREVIOUS).is_file():
+            raise
+        damaged = newest
+    try:
+        state = load_checkpoint(run / PREVIOUS)
+        buffer.load_state_dict(state["buffer"])
+        load_buffer(run, state, buffer)
+    except SafexError:
+        raise damaged from None
+    os.replace(run / PREVIOUS, path)
+    _remove_orphans(run, state)
+    note = (
+        f"{str(damaged).rstrip('.')}: resuming from the checkpoint before it, at episode "
+        f"{state['episode']}."
+    )
+    return state, note
 
 
 def read_config(run: Path) -> RunConfig:
@@ -304,6 +381,7 @@ def train(
     on_episode: Callable[[SAC, int], bool] | None = None,
     should_stop: Callable[[], bool] | None = None,
     sync: Callable[[], None] | None = None,
+    wandb: Wandb | None = None,
 ) -> RunResult:
     """Run (or continue) the two-phase protocol of ``cfg`` in the run directory ``out``.
 
@@ -314,49 +392,84 @@ def train(
     learns from its grid when to stop); True checkpoints and stops the run, unfinished.
     ``sync()``, if given, is called after each checkpoint and once ``done`` is written (a run
     with ``--storage`` copies its directory there). The run directory is locked for the whole
-    run: a second process on it is refused.
+    run: a second process on it is refused. ``wandb``, if given, mirrors the run to Weights &
+    Biases (``tracking.py``).
     """
     with exclusive(Path(out)):
-        return _train(cfg, Path(out), resume, force, progress, on_episode, should_stop, sync)
+        return _train(cfg, Path(out), resume, force, progress, on_episode, should_stop, sync, wandb)
 
 
-def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync) -> RunResult:
+def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wandb) -> RunResult:
     ckpt_path = out / "checkpoint.pt"
     if resume:
         refuse_changes(read_config(out), cfg, out)
         if (out / "done").exists():
             raise SafexError(f"{out} holds a finished run: there is nothing to resume.")
-        state = load_checkpoint(ckpt_path)
+        if not ckpt_path.is_file():
+            raise SafexError(f"{out} has no checkpoint to resume from.")
+        remove_stale(out)  # what a SIGKILL left half-written
     else:
         if (out / "done").exists() and not force:
             raise SafexError(f"{out} holds a finished run: pass --force to replace it.")
         if ckpt_path.exists() and not force:
             raise SafexError(f"{out} holds an unfinished run: pass --resume or --force.")
         cfg = prepare_safety(cfg, progress)  # before anything of the old run is removed
-        if force and out.exists():
-            shutil.rmtree(out)
-        state = None
-    out.mkdir(parents=True, exist_ok=True)
-    if state is None:
-        atomic_write(out / "config.json", json.dumps(asdict(cfg), indent=2) + "\n")
-    run = Run(cfg, out, state)
-    signals = StopRequest() if should_stop is None else contextlib.nullcontext()
+    mirror = None
+    if wandb is not None and not resume:  # before anything is written: W&B must start first
+        from safex_cli.tracking import WandbMirror
+
+        mirror = WandbMirror(wandb, out, cfg)
     try:
-        with signals as stop, progress_bar(progress) as bar:
-            callbacks = [ScalarsCallback(run), ProgressCallback(run, bar)]
-            if sync is not None:
-                callbacks.append(SyncCallback(sync))
-            try:
-                finished = run.learn(callbacks, should_stop or (lambda: stop.requested), on_episode)
-            finally:
-                for callback in callbacks:
-                    callback.close()
-    finally:
-        run.close()
-    if finished:
+        # --force replaces a run; one killed before its first checkpoint has nothing to resume
+        # and starts again (its logs would otherwise keep the rows of the killed start)
+        if not resume and out.exists() and (force or (out / "config.json").exists()):
+            shutil.rmtree(out)
+        out.mkdir(parents=True, exist_ok=True)
+        if not resume:
+            atomic_write(out / "config.json", json.dumps(asdict(cfg), indent=2) + "\n")
+        if mirror is not None:
+            mirror.keep_id()
+    except BaseException:
+        if mirror is not None:
+            mirror.close(finished=False)
+        raise
+    result = _learn(cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mirror)
+    if result.finished:
         (out / "done").touch()
         if sync is not None:
             sync()
+    return result
+
+
+def _learn(cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mirror) -> RunResult:
+    """The run's loop, with its signals, progress and callbacks (see :func:`train`)."""
+    finished = False
+    try:
+        run = Run(cfg, out, resume)
+        if run.note:
+            note(run.note)
+        if wandb is not None and mirror is None:  # resumed: W&B rewinds to the checkpoint
+            from safex_cli.tracking import WandbMirror
+
+            mirror = WandbMirror(wandb, out, cfg, resume_step=run.env_steps)
+            mirror.keep_id()
+        signals = StopRequest() if should_stop is None else contextlib.nullcontext()
+        try:
+            with signals as stop, progress_bar(progress) as bar:
+                callbacks = [ScalarsCallback(run, mirror), ProgressCallback(run, bar)]
+                if sync is not None:
+                    callbacks.append(SyncCallback(sync))
+                try:
+                    stop_now = should_stop or (lambda: stop.requested)
+                    finished = run.learn(callbacks, stop_now, on_episode)
+                finally:
+                    for callback in callbacks:
+                        callback.close()
+        finally:
+            run.close()
+    finally:
+        if mirror is not None:
+            mirror.close(finished)
     return RunResult(out, run.episode, run.env_steps, finished)
 
 
@@ -370,7 +483,7 @@ class Run:
     together and tells the callbacks (scalars, progress) of each step, episode and checkpoint.
     """
 
-    def __init__(self, cfg: RunConfig, out: Path, state: dict | None = None):
+    def __init__(self, cfg: RunConfig, out: Path, resume: bool = False):
         self.cfg, self.out = cfg, out
         torch.set_num_threads(cfg.threads)
         torch.set_flush_denormal(True)  # Adam's tiny second moments would otherwise stall the CPU
@@ -397,7 +510,10 @@ class Run:
         self.total_episodes = 2 * cfg.episodes_per_phase
         self.episode, self.env_steps, self.wall_offset = 0, 0, 0.0
         self.obs, _ = env.reset(seed=cfg.seed)
-        if state is not None:
+        self.buffer_file: str | None = None  # the one checkpoint.pt names
+        self.note: str | None = None  # set when resuming fell back to the previous checkpoint
+        if resume:
+            state, self.note = resume_point(out, self.buffer)
             self._restore(state)
         self.log = RowLog(out / "episodes.csv", COLUMNS)  # a row per episode, written whole
         self.start = time.perf_counter()
@@ -461,7 +577,7 @@ class Run:
         return row
 
     def checkpoint(self) -> None:
-        save_checkpoint(
+        self.buffer_file = save_checkpoint(
             self.out / "checkpoint.pt",
             {
                 "agent": self.agent.state_dict(),
@@ -474,13 +590,13 @@ class Run:
                 "sac_stats": self.sac_stats.state_dict(),
             },
             self.buffer,
+            self.buffer_file,
         )
 
     def _restore(self, state: dict) -> None:
         self.agent.load_state_dict(state["agent"])
         self.rewards.load_state_dict(state["rewards"])
-        self.buffer.load_state_dict(state["buffer"])
-        load_buffer(self.out, state, self.buffer)
+        self.buffer_file = state.get("buffer_file")  # the transitions: read by resume_point
         _set_rng_state(state["rng"], self.env, self.np_rng, self.device)
         self.episode, self.env_steps = state["episode"], state["env_steps"]
         self.wall_offset = state["wall_s"]
@@ -566,7 +682,8 @@ class ScalarsCallback(Callback):
     return and length in TensorBoard; flushed before each checkpoint, so that the checkpoint
     never covers events that are not on disk."""
 
-    def __init__(self, run: Run):
+    def __init__(self, run: Run, mirror: WandbMirror | None = None):
+        self.mirror = mirror  # Weights & Biases, when asked for (tracking.py)
         tags = list(SAC_TAGS)
         tags += list(EXPLORE_TAGS) if run.rewards.explorer is not None else []
         tags += list(SAFETY_TAGS) if run.rewards.safety is not None else []
@@ -588,9 +705,13 @@ class ScalarsCallback(Callback):
         values["charts/SPS"] = (run.env_steps - self.window[1]) / max(now - self.window[0], 1e-9)
         self.window = (now, run.env_steps)
         self.log.write(run.env_steps, values)
+        if self.mirror is not None:
+            self.mirror.scalars(run.env_steps, values)
 
     def on_episode(self, run: Run, row: list) -> None:
         self.log.episode(run.env_steps, row[2], float(row[3]))
+        if self.mirror is not None:
+            self.mirror.episode(run.env_steps, dict(zip(COLUMNS, row, strict=True)))
 
     def on_checkpoint(self, run: Run) -> None:
         self.log.flush()
@@ -609,6 +730,7 @@ class ProgressCallback(Callback):
             total=run.total_episodes,
             completed=run.episode,
             stats="",
+            unit="ep",
         )
         self.recent: deque[tuple[int, float]] = deque(maxlen=10)
         self.since, self.steps = time.perf_counter(), 0
@@ -675,6 +797,7 @@ def start_run(
     should_stop: Callable[[], bool] | None = None,
     settings: dict[str, Any] | None = None,
     storage: str | None = None,
+    wandb: str | None = None,
     **overrides: Any,
 ) -> RunResult:
     """``safex train``: a new run from a profile, ``settings`` (``--set``) and options, or the
@@ -688,7 +811,16 @@ def start_run(
     ``<experiment>/<task>/<algo>[+safety]/seed-<n>`` and ``out`` is only its local working
     folder: a run in storage is resumed from storage's copy, and the directory is copied back
     after every checkpoint and at the end.
+
+    With ``wandb`` (a project name) the run is mirrored to Weights & Biases (``tracking.py``),
+    grouped by ``experiment``.
     """
+    target = None
+    if wandb is not None:
+        from safex_cli.tracking import Wandb, require_wandb
+
+        require_wandb()
+        target = Wandb(wandb, experiment)
     t = resolve_task(task)
     out = Path(out) if out is not None else run_dir(experiment, t.name, algo, safety, seed)
     sync = None
@@ -698,7 +830,10 @@ def start_run(
         )
     if not resume:
         cfg = make_config(task, algo, safety, seed, profile or "paper", settings, **overrides)
-        return train(cfg, out, force=force, progress=progress, should_stop=should_stop, sync=sync)
+        return train(
+            cfg, out, force=force, progress=progress, should_stop=should_stop, sync=sync,
+            wandb=target,
+        )  # fmt: skip
     saved = read_config(out)
     given = {"task": t.name, "algo": algo, "safety": safety, "seed": seed, "profile": profile}
     for key, value in given.items():
@@ -710,7 +845,10 @@ def start_run(
     cfg = apply_settings(cfg, {k: v for k, v in overrides.items() if v is not None}, "options")
     refuse_changes(saved, cfg, out)
     check_config(cfg)
-    return train(cfg, out, resume=True, progress=progress, should_stop=should_stop, sync=sync)
+    return train(
+        cfg, out, resume=True, progress=progress, should_stop=should_stop, sync=sync,
+        wandb=target,
+    )  # fmt: skip
 
 
 def _storage_sync(uri: str, rel: Path, out: Path, resume: bool, force: bool) -> Callable[[], None]:

@@ -47,7 +47,7 @@ def test_set_on_the_command_line_is_saved_whole(safex):
 @pytest.mark.parametrize(
     "assignment, fragment",
     [
-        ("sac.lrr=1", "Unknown setting 'sac.lrr'"),
+        ("sac.lrr=1", "Unknown setting 'sac.lrr' in --set (did you mean 'sac.lr'?)"),
         ("sac=1", "Unknown setting 'sac'"),
         ("sac.lr=fast", "sac.lr (--set) must be a finite number > 0, not 'fast'"),
         ("sac.lr=nan", "must be a finite number"),
@@ -116,7 +116,9 @@ def test_grid_toml_set_reaches_every_run(safex):
         saved = json.loads(Path(f"results/default/hopper/sac/seed-{seed}/config.json").read_text())
         assert saved["sac"]["gamma"] == 0.95 and saved["warmup_steps"] == 20
     Path("bad.toml").write_text('tasks = ["hopper"]\n[set]\nsac.gama = 0.9\n')
-    one_sentence_error(safex("grid", "--config", "bad.toml"), "Unknown setting 'sac.gama'")
+    one_sentence_error(
+        safex("grid", "--config", "bad.toml"), "Unknown setting 'sac.gama'", "'sac.gamma'?"
+    )
 
 
 def test_frozen_safety_model_is_left_as_pretrained(safex, hopper_demos):

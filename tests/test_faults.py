@@ -198,7 +198,8 @@ def test_two_grids_over_one_experiment_share_its_runs(tmp_path):
     )
     args = ["grid", "--config", grid, "--workers", "1"]
     a = start(*args, cwd=tmp_path)
-    time.sleep(1.0)
+    # the second starts once the first works on a run, so that both grids are at work together
+    wait_rows(tmp_path / "results" / "shared" / "hopper" / "sac" / "seed-0", 0, a)
     b = start(*args, cwd=tmp_path)
     outputs = [p.communicate(timeout=600) for p in (a, b)]
     assert a.returncode == 0 and b.returncode == 0, outputs
@@ -263,10 +264,15 @@ def _stop_grid_and_go_on(tmp_path: Path, executor: str, twice: bool = False) -> 
     proc = start(*args, cwd=tmp_path)
     for seed in (0, 1):  # two running, the third queued
         wait_rows(runs / f"seed-{seed}", 3, proc, timeout=240)
+    logged = len((runs / "seed-0" / "episodes.csv").read_text().splitlines())
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the terminal signals the whole group
-    if twice:  # the impatient user: the second stops the grid and its runs at once
-        time.sleep(0.2)
-        os.killpg(proc.pid, signal.SIGINT)
+    if twice:  # the impatient user: the second stops the grid and its runs at once, once the
+        # first has been acted on (a run has finished the episode it was in), or the grid ended
+        log = runs / "seed-0" / "episodes.csv"
+        while proc.poll() is None and len(log.read_text().splitlines()) <= logged:
+            time.sleep(0.01)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
     out, err = proc.communicate(timeout=240)
     assert proc.returncode == 130, (out, err)
     assert "Traceback" not in out + err, out + err

@@ -181,7 +181,8 @@ def test_grid_resumes_skips_and_reports_failures(safex, tmp_path, monkeypatch):
     # an interrupted run (no done) resumes; a damaged unfinished run fails; the rest are skipped
     (runs / "sac+safety/seed-0/done").unlink()
     (runs / "l2e/seed-0/done").unlink()
-    (runs / "l2e/seed-0/checkpoint.pt").write_bytes(b"broken")
+    for name in ("checkpoint.pt", "checkpoint.prev.pt"):  # nothing to fall back on
+        (runs / "l2e/seed-0" / name).write_bytes(b"broken")
     r = safex(*GRID)
     assert r.code == 1
     out = [line for line in r.out.splitlines() if "results/g" in line]

@@ -175,8 +175,8 @@ def test_run_labels_its_episodes_on_its_safety_models_scale(safex, hopper_demos,
     assert safex("pretrain", demos, *pretrain_args).code == 0
     args = ["--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "3", "--safety"]
     assert safex("train", *args, "--safety-model", "m.pt", "--out", "run").code == 0
-    (buffer_file,) = (tmp_path / "run").glob("buffer-*.npz")
-    with np.load(buffer_file) as z:
+    state = torch.load(tmp_path / "run" / "checkpoint.pt", weights_only=True)
+    with np.load(tmp_path / "run" / state["buffer_file"]) as z:
         step, episode, safety, labelled = z["step"], z["episode"], z["safety"], z["labelled"]
     assert labelled.all()  # every episode of the run finished
     length = np.bincount(episode)[episode]

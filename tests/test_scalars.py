@@ -86,6 +86,9 @@ def test_scalars_in_tensorboard_and_csv_then_resume_without_gap(safex, args, tmp
     results = tmp_path / "results"
     shutil.copytree(ref, results / "hopper" / "l2e+safety" / "seed-0")
     one_sentence_error(safex("report", results, "--scalar", "losses/nope"), "losses/nope")
+    one_sentence_error(
+        safex("report", results, "--scalar", "losses/critc"), "did you mean 'losses/critic'?"
+    )
     assert not (results / "report").exists()
     r = safex("report", results, "--scalar", "losses/critic", "--scalar", "safety/loss")
     assert r.code == 0, r.err

@@ -111,10 +111,13 @@ def test_interrupted_run_resumes_to_the_same_log(safex, tmp_path, sig):
     run = tmp_path / "interrupted"
     proc = _spawn(run)
     _wait_rows(run, 8, proc)
-    if sig == "ctrl-c twice":  # the impatient user: the second stops at once, mid-episode
+    if sig == "ctrl-c twice":  # the impatient user: the second stops at once, here while the
+        # checkpoint that the first asked for is being written (its temporary file on disk)
         os.kill(proc.pid, signal.SIGINT)
-        time.sleep(0.01)
-        os.kill(proc.pid, signal.SIGINT)
+        while proc.poll() is None and not list(run.glob("*.tmp")):
+            time.sleep(0.001)
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGINT)
     else:
         os.kill(proc.pid, sig)
     proc.wait(timeout=60)
@@ -131,6 +134,33 @@ def test_interrupted_run_resumes_to_the_same_log(safex, tmp_path, sig):
     r = safex("train", *SMOKE, "--out", run, "--resume")
     assert r.code == 0, r.err
     assert rows(run) == rows(reference)
+
+
+@pytest.mark.parametrize("damaged", ["checkpoint", "its buffer file"])
+def test_a_damaged_checkpoint_falls_back_to_the_one_before(safex, tmp_path, damaged):
+    reference = tmp_path / "reference"
+    assert safex("train", *SMOKE, "--out", reference).code == 0
+    run = tmp_path / "run"
+    proc = _spawn(run)
+    _wait_rows(run, 8, proc)  # checkpoints at 3 and 6 at least: one to fall back on
+    os.kill(proc.pid, signal.SIGTERM)
+    assert proc.wait(timeout=60) == 130
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    previous = torch.load(run / "checkpoint.prev.pt", weights_only=True)
+    assert previous["episode"] < state["episode"]
+    assert {p.name for p in run.glob("buffer-*.npz")} == {
+        state["buffer_file"],
+        previous["buffer_file"],
+    }
+    target = run / ("checkpoint.pt" if damaged == "checkpoint" else state["buffer_file"])
+    target.write_bytes(target.read_bytes()[: target.stat().st_size // 2])
+    r = safex("train", *SMOKE, "--out", run, "--resume")
+    assert r.code == 0, r.err
+    said = " ".join(r.err.split())
+    assert "damaged or truncated" in said, said
+    assert f"resuming from the checkpoint before it, at episode {previous['episode']}" in said
+    assert rows(run) == rows(reference)
+    assert not list(run.glob("*.tmp"))
 
 
 def test_trained_policy_loads_and_evaluates(safex):
@@ -150,6 +180,11 @@ def test_trained_policy_loads_and_evaluates(safex):
 def test_bad_input(safex, tmp_path):
     one_sentence_error(safex("train", "--algo", "ppo", "--task", "hopper"), "Unknown algorithm")
     one_sentence_error(safex("train", "--task", "nosuch"), "Unknown task")
+    r = safex("train", "--task", "hoper")  # did you mean: for safex's own names, as click's
+    one_sentence_error(r, "Unknown task 'hoper' (did you mean 'hopper'?)")
+    r = safex("train", "--task", "hopper", "--algo", "protto")
+    one_sentence_error(r, "Unknown algorithm 'protto' (did you mean 'proto'?)")
+    assert "did you mean" not in safex("train", "--algo", "ppo", "--task", "hopper").err
     one_sentence_error(safex("train", *SMOKE, "--profile", "huge"), "Unknown profile")
     one_sentence_error(safex("train", *SMOKE, "--out", "none", "--resume"), "no config.json")
     assert safex("train", *SMOKE, "--out", "run").code == 0
@@ -168,8 +203,9 @@ def test_bad_input(safex, tmp_path):
     one_sentence_error(
         safex("train", *SMOKE, "--compile", "--out", "run", "--resume"), "--compile True"
     )
-    ckpt = Path("run") / "checkpoint.pt"
-    ckpt.write_bytes(ckpt.read_bytes()[:1000])
+    for name in ("checkpoint.pt", "checkpoint.prev.pt"):  # both: nothing to fall back on
+        ckpt = Path("run") / name
+        ckpt.write_bytes(ckpt.read_bytes()[:1000])
     one_sentence_error(
         safex("train", *SMOKE, "--out", "run", "--resume"), "checkpoint.pt", "damaged or truncated"
     )

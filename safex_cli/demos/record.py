@@ -75,7 +75,7 @@ def _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress
     lengths: list[int] = []
     returns: list[float] = []
     with DemoWriter(out, attrs) as writer, progress_bar(progress) as bar:
-        job = bar.add_task(f"record {task.name}", total=episodes, stats="")
+        job = bar.add_task(f"record {task.name}", total=episodes, stats="", unit="ep")
         for k in range(episodes):
             ep = run_episode(env, act, seed=seed if k == 0 else None)
             writer.append(ep)

@@ -20,7 +20,7 @@ import h5py
 import numpy as np
 
 from safex_cli.errors import SafexError
-from safex_cli.files import exclusive, writing
+from safex_cli.files import exclusive, fsync, writing
 from safex_cli.safety.labels import DEFAULT_EPS, default_c, safety_labels
 
 FORMAT = "safex-demos/1"
@@ -147,6 +147,7 @@ class DemoWriter:
                 raise
         if self._target != self.path:
             if ok:
+                fsync(self._target)
                 os.replace(self._target, self.path)
             else:
                 self._target.unlink(missing_ok=True)
@@ -305,6 +306,7 @@ def _relabel(path: Path, tmp: Path, demos: DemoSet, c: float, eps: float) -> Non
                     infos.create_dataset("safety", data=ep.safety)
             f.attrs["safety_c"] = float(c)
             f.attrs["safety_eps"] = float(eps)
+        fsync(tmp)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)

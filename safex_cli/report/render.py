@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import os
+import csv
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,8 +11,8 @@ import pandas as pd
 
 from safex_cli import algorithms
 from safex_cli.algorithms import colour, rows
-from safex_cli.errors import SafexError
-from safex_cli.files import atomic_write, writing
+from safex_cli.errors import SafexError, did_you_mean
+from safex_cli.files import atomic_write, replacing
 from safex_cli.report.metrics import (
     Run,
     bootstrap_mean_ci,
@@ -179,6 +179,17 @@ def scalar_curves(runs: list[Run], tag: str) -> dict:
     return out
 
 
+def scalar_tags(runs: list[Run]) -> set[str]:
+    """The training scalars that the runs' ``scalars.csv`` hold."""
+    tags: set[str] = set()
+    for r in runs:
+        path = r.path / "scalars.csv"
+        if path.exists():
+            with open(path) as f:
+                tags.update(next(csv.reader(f), [])[1:])
+    return tags
+
+
 def scalar_figure(data: dict, tag: str, path: Path) -> list[Path]:
     """A training scalar's curves (:func:`scalar_curves`) against environment steps."""
     import matplotlib
@@ -210,10 +221,8 @@ def _save(fig, path: Path) -> list[Path]:
     try:
         for ext in ("png", "pdf"):
             target = path.with_suffix(f".{ext}")
-            tmp = target.with_name(target.stem + f".tmp.{ext}")
-            with writing(target, tmp):
-                fig.savefig(tmp, dpi=110)
-                os.replace(tmp, target)
+            with replacing(target, target.with_name(target.stem + f".tmp.{ext}")) as w:
+                fig.savefig(w.tmp, dpi=110)
             written.append(target)
     finally:
         plt.close(fig)
@@ -303,8 +312,9 @@ def make_report(
     for tag, data in scalar_data.items():
         if not data:
             raise SafexError(
-                f"No run under {results} has the training scalar '{tag}' in its scalars.csv "
-                "(tags such as losses/critic, losses/alpha, explore/intrinsic_mean)."
+                f"No run under {results} has the training scalar '{tag}' in its scalars.csv"
+                f"{did_you_mean(tag, scalar_tags(runs))} (tags such as losses/critic, "
+                "losses/alpha, explore/intrinsic_mean)."
             )
     out = Path(out) if out is not None else results / "report"
     out.mkdir(parents=True, exist_ok=True)

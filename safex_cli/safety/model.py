@@ -11,7 +11,6 @@ from __future__ import annotations
 import copy
 import csv
 import hashlib
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,7 @@ import torch
 
 from safex_cli.demos.store import DemoSet, read_demos
 from safex_cli.errors import SafexError
-from safex_cli.files import exclusive, writing
+from safex_cli.files import exclusive, replacing
 from safex_cli.nets import BatchedMLP, FusedAdam
 from safex_cli.progress import progress_bar
 
@@ -158,6 +157,8 @@ def _pretrain(
         raise SafexError("--epochs and --val-every must be at least 1.")
     demos = read_demos(demo_file)
     digest = file_sha256(demo_file)
+    for name in (out.name + ".tmp", "pretrain.csv.tmp", "pretrain.tmp.png"):  # a SIGKILL's
+        (out.parent / name).unlink(missing_ok=True)
     if reuse and out.is_file():
         try:
             saved = torch.load(out, weights_only=True)
@@ -191,7 +192,7 @@ def _pretrain(
     history: list[tuple[int, float, float | None]] = []
     best: tuple[float, int, dict] | None = None
     with progress_bar(progress) as bar:
-        job = bar.add_task("pretrain safety", total=epochs, stats="")
+        job = bar.add_task("pretrain safety", total=epochs, stats="", unit="epoch")
         for epoch in range(1, epochs + 1):
             perm = torch.randperm(len(xt), generator=gen)
             total = torch.zeros(())
@@ -231,26 +232,23 @@ def _pretrain(
         "safety_c": float(demos.attrs["safety_c"]),
         "safety_eps": float(demos.attrs["safety_eps"]),
     }
-    tmp = out.with_name(out.name + ".tmp")
-    with writing(out, tmp):
-        torch.save(payload, tmp)
+    # the model last: a model file always has its history and figure beside it
     csv_path, png_path = out.parent / "pretrain.csv", out.parent / "pretrain.png"
-    with writing(csv_path, tmp, csv_path.with_name(csv_path.name + ".tmp")):
-        _write_history(csv_path, history)
-    with writing(png_path, tmp, png_path.with_name(png_path.stem + ".tmp.png")):
-        _plot(png_path, history, model, demos, val_ids)
-    os.replace(tmp, out)
+    with replacing(csv_path) as w:
+        _write_history(w.tmp, history)
+    with replacing(png_path, png_path.with_name(png_path.stem + ".tmp.png")) as w:
+        _plot(w.tmp, history, model, demos, val_ids)
+    with replacing(out) as w:
+        torch.save(payload, w.tmp)
     return PretrainResult(out, best[1], best[0])
 
 
 def _write_history(path: Path, history: list[tuple[int, float, float | None]]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
+    with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["epoch", "train_loss", "val_loss"])
         for epoch, tr, va in history:
             w.writerow([epoch, repr(tr), "" if va is None else repr(va)])
-    os.replace(tmp, path)
 
 
 def _plot(path: Path, history, model: SafetyModel, demos: DemoSet, val_ids: list[int]) -> None:
@@ -275,10 +273,10 @@ def _plot(path: Path, history, model: SafetyModel, demos: DemoSet, val_ids: list
     ax2.set(xlabel="step in episode", ylabel="safety", title="Validation episodes")
     ax2.legend(fontsize=7)
     fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        fig.savefig(path, dpi=100, format="png")
+    finally:
+        plt.close(fig)
 
 
 def load_safety_model(
