@@ -287,6 +287,8 @@ def _stop_grid_and_go_on(tmp_path: Path, executor: str, twice: bool = False) -> 
     # the same command again resumes every run, to the logs of a grid never stopped
     again = run(*args, cwd=tmp_path, timeout=600)
     assert again.returncode == 0, (again.stdout, again.stderr)
+    for seed in (0, 1, 2):  # without a terminal, each run's last line reaches the driver's log
+        assert f"sac hopper seed {seed}  ep 24/24  task  len" in again.stderr, again.stderr
     reference = tmp_path / "reference"
     reference.mkdir()
     assert run(*args, cwd=reference, timeout=600).returncode == 0
