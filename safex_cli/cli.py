@@ -504,6 +504,28 @@ def report_cmd(
         out.print(f"{name:10s} {path}")
 
 
+@app.command("compare")
+def compare_cmd(
+    baseline: str = typer.Argument(
+        ..., help="A folder of finished runs of one task: the baseline (e.g. plain SAC)."
+    ),
+    arms: list[str] = typer.Argument(
+        ..., help="Folders of finished runs of the same task, one per arm; NAME=FOLDER names one."
+    ),
+    out_dir: Path = typer.Option(
+        Path("comparison"), "--out", help="Where comparison.md and comparison.csv go."
+    ),
+) -> None:
+    """Several arms against one baseline (ablations), adjusted for the many comparisons:
+    Dunnett's test, or paired t tests with Holm's adjustment where the arms share their
+    random numbers with the baseline."""
+    from safex_cli.report.render import make_comparison
+
+    path = make_comparison(baseline, arms, out_dir)
+    out.print(path.read_text(), highlight=False, markup=False)
+    out.print(f"wrote {path} and {path.with_suffix('.csv')}")
+
+
 @app.command("reproduce")
 def reproduce_cmd(
     profile: str = typer.Option(

@@ -28,7 +28,7 @@ from safex_cli.algorithms import REGISTRY
 from safex_cli.config import PROFILES, flatten, make_config, unknown
 from safex_cli.envs import resolve_task
 from safex_cli.errors import SafexError
-from safex_cli.files import Busy
+from safex_cli.files import Busy, remove_stale
 from safex_cli.progress import LineSink, PlainProgress, progress_bar
 from safex_cli.train import run_dir
 
@@ -337,7 +337,7 @@ def run_grid(
         ) as pool:
             futures = {pool.submit(execute, job, threads): job for job in jobs}
             stopper.on_stop = lambda: [f.cancel() for f in futures]
-            stopper.on_kill = lambda: [p.kill() for p in list(pool._processes.values())]
+            stopper.on_kill = lambda: _kill_workers(pool, futures)
             for future in as_completed(futures):
                 try:
                     results.append(future.result())
@@ -345,6 +345,21 @@ def run_grid(
                     results.append({**futures[future], "status": "not started", "reason": ""})
                 bar.update(task, advance=1, stats=_stats(results))
     return sorted(results, key=lambda r: r["out"])
+
+
+def _kill_workers(pool: ProcessPoolExecutor, futures: dict) -> None:
+    """The second Ctrl-C: kill the pool's workers at once, then clear the temporary files
+    that the runs they were writing can no longer remove themselves (a SIGKILL runs no
+    cleanup); each run keeps its last checkpoint."""
+    # read before the kill: the pool then marks their futures broken, no longer running
+    running = [Path(job["out"]) for future, job in futures.items() if future.running()]
+    workers = list(pool._processes.values())
+    for worker in workers:
+        worker.kill()
+    for worker in workers:
+        worker.join(timeout=10)
+    for out in running:
+        remove_stale(out)
 
 
 class Relay:

@@ -2,12 +2,28 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
 from scipy import stats
 
-from safex_cli.report.stats import conclusion, exploration_stats, iqm, prob_improvement
+from safex_cli.report.stats import (
+    combine,
+    conclusion,
+    exploration_stats,
+    holm,
+    iqm,
+    paired,
+    pct,
+    permutation_p,
+    power,
+    prob_improvement,
+    seeds_needed,
+    unpaired,
+)
+from tests.conftest import one_sentence_error
 
 
 def test_prob_improvement_is_mann_whitney_u_over_nm():
@@ -59,13 +75,10 @@ def test_no_change_and_the_seeds_a_paper_sized_change_would_need():
     plain = {"hopper": [70.0, 130, 100, 90]}
     safe = {"hopper": [95.0, 105, 80, 125]}
     row = _overall(plain, safe)
-    assert row.ci_low < 0 < row.ci_high
-    # the interval's half-width shrinks as 1/sqrt(seeds): the seeds that bring the standard
-    # error down to the paper's +60.2% / 2.8
-    se = (row.ci_high - row.ci_low) / (2 * 1.96)
-    assert row.seeds_needed == pytest.approx(4 * (2.8 * se / row.paper_change_pct) ** 2, rel=0.3)
+    assert row.ci_low < 0 < row.ci_high and row.primary == "unpaired"
     text = conclusion(row)
     assert text.startswith("SAC: no detectable change in exploration length")
+    assert "Welch t interval" in text
     assert f"about {int(row.seeds_needed)}" in text and "the paper's size" in text
 
 
@@ -80,3 +93,199 @@ def test_a_shorter_exploration_is_called_the_opposite_of_the_paper():
     row = _overall(plain, safe)
     assert row.ci_high < 0 and row.prob_improvement == 0.0
     assert "shortens exploration" in conclusion(row) and "the opposite of" in conclusion(row)
+
+
+# --- intervals that cover what they claim ------------------------------------------------------
+
+
+def _coverage(interval, truth: float, replicates: int, draw) -> float:
+    hits = 0
+    for _ in range(replicates):
+        low, high = interval(*draw())
+        hits += low <= truth <= high
+    return hits / replicates
+
+
+def _bootstrap_interval(plain, safe, n_boot=1000, rng=np.random.default_rng(7)):
+    pb = plain[rng.integers(0, len(plain), (n_boot, len(plain)))].mean(1)
+    sb = safe[rng.integers(0, len(safe), (n_boot, len(safe)))].mean(1)
+    ratio = np.log(sb / pb)
+    return pct(np.percentile(ratio, 2.5)), pct(np.percentile(ratio, 97.5))
+
+
+def test_the_welch_interval_covers_95_percent_where_the_bootstrap_does_not():
+    """Normal lengths, 5 seeds per arm, CV 0.1 (as the medium runs), 4000 replicates: the
+    coverage's standard error is 0.35 points, so 87% and 95% are told apart."""
+    rng = np.random.default_rng(0)
+    truth = -5.0  # a 5% shorter exploration
+
+    def draw():
+        return rng.normal(80, 8, 5), rng.normal(76, 7.6, 5)
+
+    welch = _coverage(lambda p, s: unpaired(p, s).interval(), truth, 4000, draw)
+    boot = _coverage(_bootstrap_interval, truth, 4000, draw)
+    assert 0.93 <= welch <= 0.97, welch
+    assert boot < 0.91, boot  # the percentile bootstrap over 5 seeds is too narrow
+
+
+def test_the_mean_over_tasks_covers_too():
+    rng = np.random.default_rng(1)
+    truth = 100 * (np.exp(np.mean(np.log([0.95, 1.1]))) - 1)  # the two tasks' mean log ratio
+
+    def draw():
+        return [(rng.normal(80, 8, 5), rng.normal(76, 7.6, 5)),
+                (rng.normal(200, 20, 5), rng.normal(220, 22, 5))]  # fmt: skip
+
+    def interval(cells):
+        return combine([unpaired(p, s) for p, s in cells]).interval()
+
+    covered = _coverage(lambda *cells: interval(cells), truth, 3000, draw)
+    assert 0.93 <= covered <= 0.97, covered
+
+
+def test_the_paired_interval_covers_on_correlated_pairs_and_is_narrower():
+    """Seeds that share their random numbers: log lengths correlated 0.7 between the arms."""
+    rng = np.random.default_rng(2)
+    cov = 0.1**2 * np.array([[1.0, 0.7], [0.7, 1.0]])
+    truth = -5.0
+
+    def draw():
+        logs = rng.multivariate_normal([np.log(80), np.log(80 * 0.95)], cov, 5)
+        return np.exp(logs[:, 0]), np.exp(logs[:, 1])
+
+    assert 0.93 <= _coverage(lambda p, s: paired(p, s).interval(), truth, 4000, draw) <= 0.97
+    widths = []
+    for _ in range(500):
+        p, s = draw()
+        widths.append([np.subtract(*f(p, s).interval()[::-1]) for f in (paired, unpaired)])
+    assert np.median([a / b for a, b in widths]) < 0.75  # the power pairing buys
+
+
+def test_the_permutation_p_is_exact_as_scipys_and_stratified_by_task():
+    rng = np.random.default_rng(3)
+    plain, safe = rng.normal(80, 8, 5), rng.normal(70, 7, 5)
+
+    def log_ratio(s, p):
+        return np.log(np.mean(s) / np.mean(p))
+
+    ref = stats.permutation_test(
+        (safe, plain), log_ratio, permutation_type="independent", n_resamples=np.inf
+    )
+    assert permutation_p([(plain, safe)]) == pytest.approx(ref.pvalue)
+    # two tasks: 252 x 252 relabellings, enumerated; a seeded Monte-Carlo gets close to it
+    other = (rng.normal(200, 20, 5), rng.normal(190, 19, 5))
+    exact = permutation_p([(plain, safe), other])
+    sampled = permutation_p([(plain, safe), other], draws=20_000, exact_limit=0)
+    assert 0 < exact < 1 and sampled != exact
+    assert sampled == pytest.approx(exact, abs=0.01)
+
+
+def test_power_and_seeds_needed_agree_with_statsmodels():
+    from statsmodels.stats.power import TTestIndPower, TTestPower
+
+    cv, effect = 0.1, np.log(1.06)
+    # unpaired, equal CVs: the log ratio's t test is the two-sample t test of effect / cv
+    for n in (3, 5, 12, 31):
+        ours = power([cv**2, cv**2], n, effect)
+        theirs = TTestIndPower().power(effect / cv, nobs1=n, alpha=0.05, ratio=1.0)
+        assert ours == pytest.approx(theirs, rel=1e-6)
+    # paired: the one-sample t test of the per-seed log ratios
+    sd = 0.07
+    for n in (3, 5, 12):
+        assert power([sd**2], n, effect) == pytest.approx(
+            TTestPower().power(effect / sd, nobs=n, alpha=0.05), rel=1e-6
+        )
+    # seeds needed: the first n whose power reaches 80%
+    rng = np.random.default_rng(4)
+    plain, safe = rng.normal(80, 8, 5), rng.normal(78, 7.8, 5)
+    n = seeds_needed([(plain, safe)], 6.0, paired_design=False)
+    unit = [np.var(x, ddof=1) / np.mean(x) ** 2 for x in (safe, plain)]
+    assert power(unit, n, np.log(1.06)) >= 0.8 > power(unit, n - 1, np.log(1.06))
+    d = np.log(safe) - np.log(plain)
+    m = seeds_needed([(plain, safe)], 6.0, paired_design=True)
+    assert power([np.var(d, ddof=1)], m, np.log(1.06)) >= 0.8
+    assert power([np.var(d, ddof=1)], m - 1, np.log(1.06)) < 0.8 or m == 2
+
+
+def test_holm_agrees_with_statsmodels():
+    from statsmodels.stats.multitest import multipletests
+
+    p = [0.01, 0.04, 0.03, 0.2, 0.005, 0.5]
+    np.testing.assert_allclose(holm(p), multipletests(p, method="holm")[1])
+
+
+def test_arms_that_share_random_numbers_are_analysed_paired():
+    rng = np.random.default_rng(5)
+    base = rng.normal(80, 8, 6)
+    per_run = _per_run({"hopper": list(base)}, {"hopper": list(base * 0.9 + rng.normal(0, 1, 6))})
+    per_run["crn"] = True
+    row = exploration_stats(per_run, n_boot=500).iloc[-1]
+    assert row.primary == "paired" and row.correlation > 0.9
+    assert row.paired_high < 0 and row.ci_low < row.paired_low  # the paired interval: narrower
+    assert "paired by seed" in conclusion(row) and "shortens" in conclusion(row)
+    per_run.loc[per_run.index[0], "crn"] = False  # one run drew its own numbers: not paired
+    assert exploration_stats(per_run, n_boot=500).iloc[-1].primary == "unpaired"
+
+
+# --- many arms against one baseline ------------------------------------------------------------
+
+
+def _arm(lengths, crn=False, seeds=None) -> pd.DataFrame:
+    seeds = list(range(len(lengths))) if seeds is None else seeds
+    return pd.DataFrame({"seed": seeds, "exp_length": lengths, "crn": crn})
+
+
+def test_unpaired_arms_get_dunnetts_adjusted_p_and_simultaneous_intervals():
+    from safex_cli.report.stats import compare_arms
+
+    rng = np.random.default_rng(6)
+    base = rng.normal(77, 7, 12)
+    arms = {name: rng.normal(mean, 7, 5) for name, mean in (("same", 77), ("short", 60))}
+    result = compare_arms(_arm(base), {k: _arm(v) for k, v in arms.items()})
+    ref = stats.dunnett(*[np.log(v) for v in arms.values()], control=np.log(base), random_state=0)
+    np.testing.assert_allclose(result.p_adjusted, ref.pvalue)
+    ci = ref.confidence_interval(0.95)
+    np.testing.assert_allclose(result.low, 100 * np.expm1(ci.low))
+    assert set(result.method) == {"dunnett"}
+    # wider than the same comparison alone: the pooled-variance t interval, unadjusted
+    groups = [np.log(base), *[np.log(v) for v in arms.values()]]
+    dof = sum(len(g) for g in groups) - len(groups)
+    s2 = sum(((g - g.mean()) ** 2).sum() for g in groups) / dof
+    half = stats.t.ppf(0.975, dof) * np.sqrt(s2 * (1 / 5 + 1 / 12))
+    assert ci.high[1] - ci.low[1] > 2 * half
+
+
+def test_arms_paired_with_the_baseline_get_paired_t_tests_with_holms_adjustment():
+    from statsmodels.stats.multitest import multipletests
+
+    from safex_cli.report.stats import compare_arms
+
+    rng = np.random.default_rng(7)
+    base = rng.normal(77, 7, 6)
+    arms = {"a": base * 0.97 + rng.normal(0, 1, 6), "b": base * 0.9 + rng.normal(0, 1, 6)}
+    result = compare_arms(_arm(base, True), {k: _arm(v, True) for k, v in arms.items()})
+    raw = [stats.ttest_rel(np.log(v), np.log(base)).pvalue for v in arms.values()]
+    np.testing.assert_allclose(result.p_adjusted, multipletests(raw, method="holm")[1])
+    assert set(result.method) == {"paired"} and result.high[1] < 0
+    # one arm with other seeds: the arms are not all paired, so Dunnett for all
+    arms_b = {"a": _arm(arms["a"], True), "b": _arm(arms["b"], True, seeds=list(range(6, 12)))}
+    assert set(compare_arms(_arm(base, True), arms_b).method) == {"dunnett"}
+
+
+def test_safex_compare_sets_arms_of_real_runs_against_a_baseline(safex):
+    smoke = ["train", "--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "3"]
+    for seed in (0, 1, 2):
+        assert safex(*smoke, "--seed", seed, "--out", f"base/seed-{seed}").code == 0
+    for arm, gamma in (("low-gamma", "0.9"), ("lower-gamma", "0.8")):
+        for seed in (0, 1):
+            r = safex(*smoke, "--seed", seed, "--set", f"sac.gamma={gamma}", "--out",
+                      f"{arm}/seed-{seed}")  # fmt: skip
+            assert r.code == 0, r.err
+    r = safex("compare", "base", "g0.9=low-gamma", "lower-gamma", "--out", "cmp")
+    assert r.code == 0, r.err
+    table = pd.read_csv("cmp/comparison.csv")
+    assert list(table.arm) == ["g0.9", "lower-gamma"] and set(table.method) == {"dunnett"}
+    assert (table.seeds == 2).all() and (table.baseline_seeds == 3).all()
+    assert "Dunnett" in Path("cmp/comparison.md").read_text()
+    one_sentence_error(safex("compare", "base", "nothing"), "nothing holds no finished run")
+    one_sentence_error(safex("compare", "base", "base/seed-0"), "needs at least 2 seeds")

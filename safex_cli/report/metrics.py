@@ -18,6 +18,9 @@ import pandas as pd
 from safex_cli.algorithms import label
 
 METRICS = ("acc_reward", "exp_length", "task_length")
+# config.json's "rng" of a run whose randomness comes in one stream per purpose, so that the
+# plain and the +safety run of a seed share every number the safety model does not consume
+CRN_SCHEME = "streams"
 
 
 @dataclass
@@ -30,6 +33,7 @@ class Run:
     episodes_per_phase: int
     log: pd.DataFrame
     finished: bool
+    crn: bool = False  # shares its seed's random numbers with its other arm (CRN_SCHEME)
 
 
 def find_runs(root: Path) -> tuple[list[Run], list[str]]:
@@ -60,6 +64,7 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
                 int(cfg["episodes_per_phase"]),
                 log,
                 finished,
+                cfg.get("rng") == CRN_SCHEME,
             )
         )
     return runs, notes
@@ -82,6 +87,7 @@ def per_run_table(runs: list[Run]) -> pd.DataFrame:
                 "algo": r.algo,
                 "safety": r.safety,
                 "seed": r.seed,
+                "crn": r.crn,
                 **run_metrics(r.log),
             }
             for r in runs

@@ -21,7 +21,7 @@ from safex_cli.report.metrics import (
     summary_table,
 )
 from safex_cli.report.paper import IDP_NOTE, PAPER_TABLE1, PAPER_TEXT_GAIN, exp_length_gains
-from safex_cli.report.stats import conclusion, exploration_stats
+from safex_cli.report.stats import compare_arms, conclusion, exploration_stats
 
 COLUMNS = [
     ("acc_reward", "Acc Reward"),
@@ -240,28 +240,45 @@ def stats_lines(gain: pd.DataFrame, compare_paper: bool = False) -> list[str]:
     overall = gain[gain.task == "all"]
     lines = [*[f"- {conclusion(row)}" for _, row in overall.iterrows()], ""]
     lines += [
-        "| algorithm | task | Exp. Length without -> with | change | 95% CI | P(improvement) "
-        "[95% CI] | IQM of length / 500, without -> with | seeds | paper | seeds needed |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| algorithm | task | Exp. Length without -> with | change [95% CI] | permutation p "
+        "| paired: change [95% CI], correlation | bootstrap 95% | P(improvement) [95% CI] "
+        "| IQM of length / 500, without -> with | seeds | paper | seeds needed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for _, g in gain.iterrows():
         needed = "" if g.seeds_needed is None or pd.isna(g.seeds_needed) else int(g.seeds_needed)
+        pairs = ""
+        if g.primary == "paired":
+            pairs = (
+                f"**{g.paired_change_pct:+.1f}% [{g.paired_low:+.1f}%, {g.paired_high:+.1f}%]**, "
+                f"r = {g.correlation:.2f}"
+            )
+        unpaired = f"{g.change_pct:+.1f}% [{g.ci_low:+.1f}%, {g.ci_high:+.1f}%]"
+        if g.primary == "unpaired":
+            unpaired = f"**{unpaired}**"
         lines.append(
             f"| {g.algo} | {g.task} | {g.exp_length_plain:.1f} -> {g.exp_length_safety:.1f} "
-            f"| {g.change_pct:+.1f}% | [{g.ci_low:+.1f}%, {g.ci_high:+.1f}%] "
+            f"| {unpaired} | {g.p_permutation:.3f} | {pairs} "
+            f"| [{g.boot_low:+.1f}%, {g.boot_high:+.1f}%] "
             f"| {g.prob_improvement:.2f} [{g.poi_low:.2f}, {g.poi_high:.2f}] "
             f"| {g.iqm_plain:.3f} -> {g.iqm_safety:.3f} | {int(g.seeds)} "
             f"| {_pct(g.paper_change_pct)} | {needed} |"
         )
     lines += [
         "",
-        "Change: % change of the mean Exp. Length with the safety model (over tasks: the mean "
-        "of the per-task changes). Intervals: 95% stratified bootstrap over seeds (5000 "
-        "replicates, seeds resampled within each task and variant). P(improvement): the chance "
+        "The primary analysis is in bold (docs/statistics.md says why). Change: % change of "
+        "the mean Exp. Length with the safety model, from the log of the ratio of means, with "
+        "a Welch t interval (delta-method standard error, Satterthwaite's degrees of freedom); "
+        "over tasks, the mean of the per-task log ratios. Permutation p: two-sided, arm labels "
+        "permuted within each task (exact, or 20 000 seeded draws). Paired: where both arms "
+        "of every seed share their random numbers, the mean per-seed log ratio with a t "
+        "interval over seeds, and the correlation of the arms' log lengths. Bootstrap: the "
+        "95% percentile bootstrap of the ratio (5000 replicates, seeds resampled within each "
+        "task and arm), which covers less than 95% at 5 seeds. P(improvement): the chance "
         "that a seed with the safety model explores longer than one without (ties count "
         "half), averaged over tasks. IQM: interquartile mean over runs. Paper: its Table 1. "
-        "Seeds needed: per variant, to detect the paper's change at this variance (two-sided "
-        "5% test, 80% power, normal approximation).",
+        "Seeds needed: per arm, to detect the paper's change at this variance with 80% power "
+        "in a two-sided 5% t test of the design used (noncentral t).",
         "",
     ]
     if compare_paper:
@@ -401,3 +418,59 @@ def _report_from_storage(uri, out, compare_paper, window, scalars) -> Report:
         if store.pull_logs(Path(tmp)) == 0:
             raise SafexError(f"{uri} holds no run (config.json, episodes.csv, done).")
         return make_report(Path(tmp), Path(out or "report"), compare_paper, window, scalars, uri)
+
+
+def make_comparison(baseline: str, arms: list[str], out: Path) -> Path:
+    """``safex compare``: several arms against one baseline (``comparison.md`` and ``.csv`` in
+    ``out``). Each argument is a folder of finished runs of one task, an arm optionally named
+    ``NAME=FOLDER``; the statistics are ``stats.compare_arms``'s."""
+
+    def load(spec: str) -> tuple[str, pd.DataFrame]:
+        name, _, folder = spec.rpartition("=") if "=" in spec else ("", "", spec)
+        runs, _ = find_runs(Path(folder))
+        if not runs:
+            raise SafexError(f"{folder} holds no finished run (config.json, episodes.csv, done).")
+        table = per_run_table(runs)
+        tasks = sorted(table.task.unique())
+        if len(tasks) > 1:
+            raise SafexError(f"{folder} holds runs of {', '.join(tasks)}: an arm is one task.")
+        if len(table) < 2:
+            raise SafexError(f"{folder} holds one run: an arm needs at least 2 seeds.")
+        if table.seed.duplicated().any():
+            raise SafexError(f"{folder} holds two runs of one seed: an arm is one kind of run.")
+        return name or folder, table
+
+    base_name, base = load(baseline)
+    arm_tables = dict(load(a) for a in arms)
+    tasks = {t for table in (base, *arm_tables.values()) for t in table.task}
+    if len(tasks) > 1:
+        raise SafexError(f"The arms are runs of different tasks ({', '.join(sorted(tasks))}).")
+    result = compare_arms(base, arm_tables)
+    paired_design = result.method.iloc[0] == "paired"
+    how = (
+        "paired t tests of the per-seed log ratio (the arms share their random numbers with the "
+        "baseline), p-values adjusted by Holm's method, intervals at the Bonferroni level"
+        if paired_design
+        else "Dunnett's many-to-one test on log exploration lengths (scipy.stats.dunnett): "
+        "adjusted p-values and simultaneous 95% intervals"
+    )
+    lines = [
+        f"# Exploration length: {len(arms)} arms against {base_name}",
+        "",
+        f"Task {tasks.pop()}; {how}. A change is claimed only where its adjusted p < 0.05.",
+        "",
+        "| arm | seeds | Exp. Length, baseline -> arm | change | 95% simultaneous | adjusted p |",
+        "|---|---|---|---|---|---|",
+    ]
+    for _, r in result.iterrows():
+        mark = "**" if r.p_adjusted < 0.05 else ""
+        lines.append(
+            f"| {r.arm} | {r.seeds} | {r.exp_length_baseline:.1f} -> {r.exp_length_arm:.1f} "
+            f"| {mark}{r.change_pct:+.1f}%{mark} | [{r.low:+.1f}%, {r.high:+.1f}%] "
+            f"| {r.p_adjusted:.3f} |"
+        )
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _write(out / "comparison.csv", result.to_csv(index=False))
+    _write(out / "comparison.md", "\n".join(lines) + "\n")
+    return out / "comparison.md"

@@ -1,29 +1,31 @@
-"""Does the safety model lengthen exploration? Interval estimates over seeds that can tell.
+"""Does the safety model lengthen exploration? Intervals that cover what they claim.
 
-Following Agarwal et al. (2021), "Deep RL at the Edge of the Statistical Precipice", for each
-algorithm, per task and over all tasks:
+``docs/statistics.md`` says which analysis is primary and why; in short, for each algorithm,
+per task and over all tasks, on the log scale (a change in % is ``100 * (exp(d) - 1)``):
 
-- **change**: the % change in mean Exp. Length with the enhancement (over tasks: the mean of the
-  per-task changes, as the paper's own figure), with a 95% *stratified* bootstrap interval:
-  each replicate resamples the seeds of each (task, variant) cell with replacement;
-- **probability of improvement**: P(Exp. Length with > without), for a seed drawn from each,
-  ties counting one half (the Mann-Whitney U statistic over n x m), averaged over tasks, with
-  the same bootstrap;
-- **IQM**: the interquartile mean of Exp. Length / C (C = 500, the cap, so tasks share a scale)
-  over every run of a variant, with and without;
-- **seeds needed**: how many seeds per variant would detect the paper's change at the variance
-  seen here (two-sided 5% test, 80% power, normal approximation): ``n * ((z_0.975 + z_0.8) *
-  se / effect)^2`` for ``n`` seeds giving the bootstrap standard error ``se``, and never fewer
-  than 2, the fewest that show a variance at all.
+- **unpaired** (always): the log of the ratio of mean Exp. Lengths, its delta-method standard
+  error ``sqrt(s_a^2 / (n_a m_a^2) + s_b^2 / (n_b m_b^2))`` and a Welch t interval with
+  Satterthwaite's degrees of freedom; over tasks the mean of the per-task log ratios, its
+  combined standard error and degrees of freedom. Beside it an exact (or seeded Monte-Carlo)
+  permutation p-value, stratified by task;
+- **paired** (where both arms of every seed share their random numbers, ``config.json``'s
+  ``rng``): the mean over seeds of the per-seed log ratio with a t interval over seeds, and the
+  correlation between the arms' log lengths. It is then the primary analysis;
+- **seeds needed**: the seeds per arm that would detect the paper's change at the variance seen
+  here with 80% power in a two-sided 5% t test of the design used (paired or not), from the
+  noncentral t distribution;
+- the percentile bootstrap of the ratio (secondary: it covers less than 95% at 5 seeds), the
+  probability of improvement and the IQM, as Agarwal et al. (2021) report them.
 
-The library ``rliable`` computes the same estimates, but it does not work with the pinned stack
-(its bootstrap dependency ``arch`` breaks on pandas 3), so they are written out here with numpy
-and ``scipy.stats``.
+``compare_arms`` sets several arms against one baseline (ablations): Dunnett's many-to-one
+test on log lengths for unpaired arms, paired t tests with Holm's adjustment for paired ones.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -32,7 +34,171 @@ from scipy import stats
 from safex_cli.envs import EPISODE_CAP
 from safex_cli.report.paper import PAPER_ROWS, PAPER_TABLE1, exp_length_gains
 
-POWER_Z = stats.norm.ppf(0.975) + stats.norm.ppf(0.8)  # two-sided 5% test, 80% power
+LEVEL = 0.95
+POWER = 0.8
+EXACT_LIMIT = 1_000_000  # permutations enumerated whole up to this many, else sampled
+
+
+def pct(log_ratio: float) -> float:
+    """A log ratio as a % change."""
+    return 100.0 * math.expm1(log_ratio)
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A log ratio, the variance components of its standard error and their degrees of freedom
+    (for Satterthwaite's approximation)."""
+
+    value: float
+    parts: tuple[tuple[float, float], ...]  # (variance component, its degrees of freedom)
+
+    @property
+    def se(self) -> float:
+        return math.sqrt(sum(v for v, _ in self.parts))
+
+    @property
+    def df(self) -> float:
+        """Satterthwaite: (sum v)^2 / sum(v^2 / nu); infinite for a zero variance."""
+        total = sum(v for v, _ in self.parts)
+        denom = sum(v * v / nu for v, nu in self.parts)
+        return total * total / denom if denom > 0 else math.inf
+
+    def interval(self, level: float = LEVEL) -> tuple[float, float]:
+        """The t interval, in % change."""
+        if not all(math.isfinite(v) for v, _ in self.parts):
+            return math.nan, math.nan
+        half = 0.0 if self.se == 0 else stats.t.ppf(0.5 + level / 2, self.df) * self.se
+        return pct(self.value - half), pct(self.value + half)
+
+    def p_value(self) -> float:
+        """Two-sided p of the t test of no change."""
+        if self.se == 0 or not math.isfinite(self.se):
+            return math.nan
+        return float(2 * stats.t.sf(abs(self.value) / self.se, self.df))
+
+
+def _var_of_log_mean(x: np.ndarray) -> tuple[float, float]:
+    """(variance of log(mean x) by the delta method, its degrees of freedom)."""
+    n = len(x)
+    if n < 2:
+        return math.nan, math.nan
+    return float(x.var(ddof=1) / (n * x.mean() ** 2)), float(n - 1)
+
+
+def unpaired(plain: np.ndarray, safe: np.ndarray) -> Estimate:
+    """log(mean safe / mean plain), delta-method SE, Welch-Satterthwaite df."""
+    value = math.log(safe.mean() / plain.mean())
+    return Estimate(value, (_var_of_log_mean(safe), _var_of_log_mean(plain)))
+
+
+def paired(plain: np.ndarray, safe: np.ndarray) -> Estimate:
+    """The mean over seeds of log(safe / plain), the arms aligned by seed; SE over seeds."""
+    d = np.log(safe) - np.log(plain)
+    n = len(d)
+    var = float(d.var(ddof=1) / n) if n > 1 else math.nan
+    return Estimate(float(d.mean()), ((var, float(n - 1)),))
+
+
+def combine(estimates: list[Estimate]) -> Estimate:
+    """The mean of per-task estimates, each task one stratum (independent)."""
+    k = len(estimates)
+    parts = tuple((v / k**2, nu) for e in estimates for v, nu in e.parts)
+    return Estimate(float(np.mean([e.value for e in estimates])), parts)
+
+
+def permutation_p(
+    cells: list[tuple[np.ndarray, np.ndarray]], draws: int = 20_000, exact_limit: int = EXACT_LIMIT
+) -> float:
+    """Two-sided p of the mean per-task log ratio of means, the arm labels permuted within each
+    task: exact when there are at most ``exact_limit`` relabellings, else ``draws`` seeded
+    random ones (counting the observed one)."""
+    per_task = []
+    for plain, safe in cells:
+        pooled = np.concatenate([plain, safe])
+        n, k = len(pooled), len(safe)
+        per_task.append((pooled, k, math.comb(n, k)))
+    observed = float(np.mean([math.log(s.mean() / p.mean()) for p, s in cells]))
+    tol = 1e-12 * max(1.0, abs(observed))
+    if math.prod(c for _, _, c in per_task) <= exact_limit:
+        total = np.zeros(1)
+        for pooled, k, _ in per_task:
+            values = np.array([_log_ratio(pooled, idx) for idx in
+                               itertools.combinations(range(len(pooled)), k)])  # fmt: skip
+            total = (total[:, None] + values[None, :]).ravel()
+        stat = total / len(cells)
+        return float(np.mean(np.abs(stat) >= abs(observed) - tol))
+    rng = np.random.default_rng(0)
+    stat = np.zeros(draws)
+    for pooled, k, _ in per_task:
+        perm = rng.permuted(np.tile(pooled, (draws, 1)), axis=1)
+        stat += np.log(perm[:, :k].mean(1) / perm[:, k:].mean(1))
+    stat /= len(cells)
+    return float((1 + np.sum(np.abs(stat) >= abs(observed) - tol)) / (draws + 1))
+
+
+def _log_ratio(pooled: np.ndarray, safe_idx: tuple[int, ...]) -> float:
+    mask = np.zeros(len(pooled), dtype=bool)
+    mask[list(safe_idx)] = True
+    return math.log(pooled[mask].mean() / pooled[~mask].mean())
+
+
+def power(unit: list[float], n: int, effect: float) -> float:
+    """Power of the two-sided 5% t test of a log ratio ``effect`` with ``n`` seeds per arm,
+    where the estimate's variance components are ``v / n`` for each ``v`` of ``unit`` (one
+    seed's), each with ``n - 1`` degrees of freedom (Satterthwaite's df over them)."""
+    est = Estimate(0.0, tuple((v / n, n - 1.0) for v in unit))
+    if est.se == 0:
+        return 1.0
+    df, nc = est.df, effect / est.se
+    crit = stats.t.ppf(0.975, df)
+    return float(stats.nct.sf(crit, df, nc) + stats.nct.cdf(-crit, df, nc))
+
+
+def seeds_needed(
+    cells: list[tuple[np.ndarray, np.ndarray]], effect_pct: float, paired_design: bool
+) -> int | None:
+    """The fewest seeds per arm (at least 2) that detect a change of ``effect_pct`` with 80%
+    power at the variance of ``cells``, in the design used; None above 100 000."""
+    if not effect_pct or len(cells) == 0:
+        return None
+    k = len(cells)
+    unit = []  # per-seed variance components of the mean log ratio over tasks
+    for plain, safe in cells:
+        if paired_design:
+            d = np.log(safe) - np.log(plain)
+            unit.append(float(d.var(ddof=1)) / k**2)
+        else:
+            unit += [float(x.var(ddof=1) / x.mean() ** 2) / k**2 for x in (safe, plain)]
+    if not all(math.isfinite(v) for v in unit):
+        return None
+    effect = math.log1p(effect_pct / 100)
+    low, high = 2, 2
+    while power(unit, high, effect) < POWER:
+        low, high = high, high * 2
+        if high > 100_000:
+            return None
+    while low < high:  # power rises with n: the first n that reaches it
+        mid = (low + high) // 2
+        if power(unit, mid, effect) >= POWER:
+            high = mid
+        else:
+            low = mid + 1
+    return low
+
+
+def holm(p_values: list[float]) -> list[float]:
+    """Holm's step-down adjustment (family-wise error), in the order given."""
+    m = len(p_values)
+    order = np.argsort(p_values)
+    adjusted = np.empty(m)
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p_values[i]))
+        adjusted[i] = running
+    return adjusted.tolist()
+
+
+# --- the statistics of the report -----------------------------------------------------------
 
 
 def prob_improvement(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -58,15 +224,35 @@ def paper_change(algo: str, task: str) -> float | None:
     return exp_length_gains()[algo]
 
 
-def _cells(per_run: pd.DataFrame, algo: str) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """(task, Exp. Lengths without, with) for each task where the algorithm has both."""
+@dataclass
+class Cell:
+    """One task's Exp. Lengths without and with the safety model, and whether they are paired
+    (the same seeds, every run sharing its random numbers across the arms): then aligned by
+    seed."""
+
+    task: str
+    plain: np.ndarray
+    safe: np.ndarray
+    paired: bool
+
+
+def _cells(per_run: pd.DataFrame, algo: str) -> list[Cell]:
+    crn = per_run["crn"] if "crn" in per_run else pd.Series(False, index=per_run.index)
     cells = []
     for task in sorted(per_run.task.unique()):
         g = per_run[(per_run.algo == algo) & (per_run.task == task)]
-        plain = g[~g.safety].exp_length.to_numpy(dtype=float)
-        safe = g[g.safety].exp_length.to_numpy(dtype=float)
-        if len(plain) and len(safe):
-            cells.append((task, plain, safe))
+        plain, safe = g[~g.safety].set_index("seed"), g[g.safety].set_index("seed")
+        if not (len(plain) and len(safe)):
+            continue
+        both = sorted(set(plain.index) & set(safe.index))
+        is_paired = (
+            len(both) == len(plain) == len(safe) >= 2 and bool(crn[g.index].all())
+        )  # fmt: skip
+        if is_paired:
+            plain, safe = plain.loc[both], safe.loc[both]
+        cells.append(
+            Cell(task, plain.exp_length.to_numpy(float), safe.exp_length.to_numpy(float), is_paired)
+        )
     return cells
 
 
@@ -74,33 +260,62 @@ def _resample(x: np.ndarray, n_boot: int, rng: np.random.Generator) -> np.ndarra
     return x[rng.integers(0, len(x), (n_boot, len(x)))]
 
 
-def _row(algo, task, cells, boots_change, boots_poi, paper) -> dict:
-    plains = np.concatenate([p for _, p, _ in cells])
-    safes = np.concatenate([s for _, _, s in cells])
-    change = float(np.mean([100 * (s.mean() / p.mean() - 1) for _, p, s in cells]))
-    seeds = min(min(len(p), len(s)) for _, p, s in cells)
-    se = float(boots_change.std(ddof=1))
-    needed = None
-    if paper is not None and paper != 0 and se > 0:
-        needed = max(2, math.ceil(seeds * (POWER_Z * se / abs(paper)) ** 2))
-    return {
+def _row(algo: str, task: str, cells: list[Cell], boots, paper) -> dict:
+    boots_ratio, boots_poi = boots
+    plains = np.concatenate([c.plain for c in cells])
+    safes = np.concatenate([c.safe for c in cells])
+    pairs = [(c.plain, c.safe) for c in cells]
+    apart = combine([unpaired(p, s) for p, s in pairs])
+    low, high = apart.interval()
+    is_paired = all(c.paired for c in cells)
+    row = {
         "algo": algo,
         "task": task,
         "tasks": len(cells),
-        "seeds": seeds,
+        "seeds": min(min(len(c.plain), len(c.safe)) for c in cells),
         "exp_length_plain": float(plains.mean()),
         "exp_length_safety": float(safes.mean()),
-        "change_pct": change,
-        "ci_low": float(np.percentile(boots_change, 2.5)),
-        "ci_high": float(np.percentile(boots_change, 97.5)),
-        "prob_improvement": float(np.mean([prob_improvement(s, p) for _, p, s in cells])),
+        "primary": "paired" if is_paired else "unpaired",
+        "change_pct": pct(apart.value),
+        "ci_low": low,
+        "ci_high": high,
+        "df": apart.df,
+        "p_permutation": permutation_p(pairs),
+        "paired_change_pct": math.nan,
+        "paired_low": math.nan,
+        "paired_high": math.nan,
+        "paired_df": math.nan,
+        "paired_p": math.nan,
+        "correlation": math.nan,
+        "boot_low": pct(float(np.percentile(boots_ratio, 2.5))),
+        "boot_high": pct(float(np.percentile(boots_ratio, 97.5))),
+        "prob_improvement": float(np.mean([prob_improvement(s, p) for p, s in pairs])),
         "poi_low": float(np.percentile(boots_poi, 2.5)),
         "poi_high": float(np.percentile(boots_poi, 97.5)),
         "iqm_plain": iqm(plains / EPISODE_CAP),
         "iqm_safety": iqm(safes / EPISODE_CAP),
         "paper_change_pct": paper,
-        "seeds_needed": needed,
+        "seeds_needed": None if paper is None else seeds_needed(pairs, paper, is_paired),
     }
+    if is_paired:
+        together = combine([paired(p, s) for p, s in pairs])
+        low, high = together.interval()
+        row.update(
+            paired_change_pct=pct(together.value),
+            paired_low=low,
+            paired_high=high,
+            paired_df=together.df,
+            paired_p=together.p_value(),
+            correlation=float(np.mean([np.corrcoef(np.log(p), np.log(s))[0, 1] for p, s in pairs])),
+        )
+    return row
+
+
+def primary(row: pd.Series) -> tuple[float, float, float]:
+    """(change %, low, high) of the row's primary analysis."""
+    if row.primary == "paired":
+        return row.paired_change_pct, row.paired_low, row.paired_high
+    return row.change_pct, row.ci_low, row.ci_high
 
 
 def exploration_stats(per_run: pd.DataFrame, n_boot: int = 5000, seed: int = 0) -> pd.DataFrame:
@@ -111,20 +326,19 @@ def exploration_stats(per_run: pd.DataFrame, n_boot: int = 5000, seed: int = 0) 
         cells = _cells(per_run, algo)
         if not cells:
             continue
-        change_sum, poi_sum = np.zeros(n_boot), np.zeros(n_boot)
-        for task, plain, safe in cells:
-            pb, sb = _resample(plain, n_boot, rng), _resample(safe, n_boot, rng)
-            change = 100 * (sb.mean(1) / pb.mean(1) - 1)
+        ratio_sum, poi_sum = np.zeros(n_boot), np.zeros(n_boot)
+        for cell in cells:
+            pb, sb = _resample(cell.plain, n_boot, rng), _resample(cell.safe, n_boot, rng)
+            ratio = np.log(sb.mean(1) / pb.mean(1))
             poi = prob_improvement(sb, pb)
-            change_sum += change
+            ratio_sum += ratio
             poi_sum += poi
-            paper = paper_change(algo, task)
-            rows.append(_row(algo, task, [(task, plain, safe)], change, poi, paper))
-        papers = [paper_change(algo, t) for t, _, _ in cells]
+            paper = paper_change(algo, cell.task)
+            rows.append(_row(algo, cell.task, [cell], (ratio, poi), paper))
+        papers = [paper_change(algo, c.task) for c in cells]
         paper_all = None if None in papers else float(np.mean(papers))
-        rows.append(
-            _row(algo, "all", cells, change_sum / len(cells), poi_sum / len(cells), paper_all)
-        )
+        boots = (ratio_sum / len(cells), poi_sum / len(cells))
+        rows.append(_row(algo, "all", cells, boots, paper_all))
     return pd.DataFrame(rows)
 
 
@@ -132,41 +346,111 @@ NAMES = {"sac": "SAC", "proto": "Proto", "l2e": "L2E"}
 
 
 def conclusion(row: pd.Series) -> str:
-    """One sentence on what the data say for an algorithm (a row with task 'all')."""
+    """One sentence on what the data say for an algorithm (a row with task 'all'), in the
+    words its primary analysis allows."""
     name = NAMES.get(row.algo, row.algo)
     tasks = int(row.tasks)
-    where = f"{tasks} task{'s' if tasks > 1 else ''}, {int(row.seeds)} seeds per variant"
-    interval = f"{row.change_pct:+.1f}% [{row.ci_low:+.1f}%, {row.ci_high:+.1f}%]"
+    change, low, high = primary(row)
+    how = (
+        "paired by seed, t interval over seeds"
+        if row.primary == "paired"
+        else "Welch t interval of the ratio of means"
+    )
+    where = f"{tasks} task{'s' if tasks > 1 else ''}, {int(row.seeds)} seeds per variant, {how}"
+    interval = f"{change:+.1f}% [{low:+.1f}%, {high:+.1f}%]"
     paper = row.paper_change_pct
     paper_text = (
         "" if paper is None or pd.isna(paper) else f"the paper's {paper:+.1f}% (its Table 1)"
     )
-    if row.ci_low > 0:
+    if low > 0:
         text = f"{name}: the safety model lengthens exploration, {interval} ({where})"
         if paper_text:
-            text += f"; {paper_text} is {'inside' if row.ci_high >= paper else 'above'} it"
-    elif row.ci_high < 0:
+            text += f"; {paper_text} is {'inside' if high >= paper else 'above'} it"
+    elif high < 0:
         text = f"{name}: the safety model shortens exploration, {interval} ({where})"
         if paper_text:
             text += f": the opposite of {paper_text}"
     else:
         text = f"{name}: no detectable change in exploration length, {interval} ({where})"
         if paper_text:
-            outside = row.ci_high < paper if paper > 0 else row.ci_low > paper
+            outside = high < paper if paper > 0 else low > paper
             text += f"; {paper_text} is {'outside' if outside else 'inside'} the interval"
     needed = row.seeds_needed
-    if not row.ci_low > 0 and needed is not None and not pd.isna(needed):
+    if not low > 0 and needed is not None and not pd.isna(needed):
         needed = int(needed)
         if needed <= row.seeds:
             text += (
                 f"; at this variance {int(row.seeds)} seeds per variant would have detected a "
-                f"change of the paper's size (about {needed} suffice)"
+                f"change of the paper's size with 80% power (about {needed} suffice)"
             )
         else:
             text += (
-                f"; detecting a change of the paper's size at this variance would take about "
-                f"{needed} seeds per variant"
+                f"; detecting a change of the paper's size at this variance with 80% power "
+                f"would take about {needed} seeds per variant"
             )
-    if row.seeds < 5:  # a percentile bootstrap over 2-4 seeds has few distinct resamples
-        text += f"; with {int(row.seeds)} seeds per variant the interval is too narrow to trust"
     return text + "."
+
+
+# --- many arms against one baseline ------------------------------------------------------------
+
+
+def compare_arms(baseline: pd.DataFrame, arms: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """Each arm's change in Exp. Length against one baseline, adjusted for the many
+    comparisons; the frames have ``seed``, ``exp_length`` and (optionally) ``crn``.
+
+    When every arm shares its seeds' random numbers with the baseline (the same seeds, every
+    run marked ``crn``), each arm is a paired t test of the per-seed log ratio, its p-value
+    Holm-adjusted over the arms and its interval at the Bonferroni level (simultaneous);
+    otherwise Dunnett's many-to-one test on log lengths (``scipy.stats.dunnett``) gives the
+    adjusted p-values and simultaneous intervals of the differences of mean log lengths.
+    """
+    if len(baseline) < 2 or any(len(a) < 2 for a in arms.values()):
+        raise ValueError("every arm and the baseline need at least 2 seeds")
+    base = baseline.set_index("seed")
+
+    def shares(arm: pd.DataFrame) -> bool:
+        crn = bool(arm.get("crn", pd.Series(False)).all()) and bool(
+            baseline.get("crn", pd.Series(False)).all()
+        )
+        return crn and set(arm.seed) == set(baseline.seed)
+
+    paired_design = all(shares(a) for a in arms.values())
+    rows = []
+    if paired_design:
+        raw, found = [], []
+        for name, arm in arms.items():
+            a = arm.set_index("seed").loc[base.index]
+            est = paired(base.exp_length.to_numpy(float), a.exp_length.to_numpy(float))
+            raw.append(est.p_value())
+            found.append((name, a, est))
+        level = 1 - (1 - LEVEL) / len(arms)
+        for (name, a, est), p_adj in zip(found, holm(raw), strict=True):
+            low, high = est.interval(level)
+            rows.append(_arm_row(name, a, base, pct(est.value), low, high, p_adj, "paired"))
+    else:
+        logs = [np.log(a.exp_length.to_numpy(float)) for a in arms.values()]
+        control = np.log(base.exp_length.to_numpy(float))
+        result = stats.dunnett(*logs, control=control, random_state=0)
+        ci = result.confidence_interval(LEVEL)
+        for k, (name, arm) in enumerate(arms.items()):
+            diff = float(logs[k].mean() - control.mean())
+            low, high = pct(float(ci.low[k])), pct(float(ci.high[k]))
+            rows.append(
+                _arm_row(name, arm, base, pct(diff), low, high, float(result.pvalue[k]), "dunnett")
+            )
+    return pd.DataFrame(rows)
+
+
+def _arm_row(name, arm, base, change, low, high, p_adjusted, method) -> dict:
+    return {
+        "arm": name,
+        "seeds": len(arm),
+        "baseline_seeds": len(base),
+        "exp_length_baseline": float(base.exp_length.mean()),
+        "exp_length_arm": float(arm.exp_length.mean()),
+        "change_pct": change,
+        "low": low,
+        "high": high,
+        "p_adjusted": p_adjusted,
+        "method": method,
+    }
