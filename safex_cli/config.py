@@ -26,6 +26,10 @@ def setting(default: Any, help: str, **bounds: Any) -> Any:
     return field(default=default, metadata={"help": help, **bounds})
 
 
+# How a run draws its random numbers (streams.py); config.json's "rng". A run of an older safex
+# has none: read back as "global", one generator for everything.
+RNG_SCHEME = "streams"
+
 # The learners' sections. They live here, not in the learners' files, so that reading the
 # configuration (the command line's help, `safex settings`) does not load torch.
 
@@ -77,6 +81,12 @@ class ShapingConfig:
         "(false: the pretrained model, frozen).",
     )
     lr: float = setting(3e-4, "Adam learning rate of the model while it learns alongside.", gt=0)
+    alpha_start: float = setting(
+        1.0,
+        "alpha at the first episode, falling linearly to 0 over the exploration phase (0: the "
+        "safety model shapes nothing, the run draws the plain run's numbers).",
+        min=0,
+    )
 
 
 @dataclass
@@ -109,11 +119,18 @@ class RunConfig:
     proto: ProtoConfig = field(default_factory=ProtoConfig)
     l2e: L2EConfig = field(default_factory=L2EConfig)
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
+    rng: str = setting(
+        RNG_SCHEME,
+        "How the run draws its random numbers: one stream per purpose (streams.py), so that the "
+        "arms of a seed share them.",
+        choices=(RNG_SCHEME,),
+    )
 
 
 SECTIONS = ("sac", "proto", "l2e", "shaping")
-# the run's identity: its own options and its run directory's name, never --set
-IDENTITY = ("task", "env_id", "algo", "safety", "seed", "profile")
+# the run's identity: its own options and its run directory's name, never --set; and what
+# the code decides (rng)
+IDENTITY = ("task", "env_id", "algo", "safety", "seed", "profile", "rng")
 # what a resumed run may change: how it runs, not what it computes
 MAY_CHANGE_ON_RESUME = ("threads", "device", "checkpoint_every")
 
@@ -357,6 +374,7 @@ def config_from_dict(data: dict[str, Any]) -> RunConfig:
     sections, gets their defaults)."""
     names = {f.name for f in dataclasses.fields(RunConfig)}
     values = {k: v for k, v in data.items() if k in names and k not in SECTIONS}
+    values.setdefault("rng", "global")  # before streams.py: one global generator for all
     cfg = RunConfig(**values)
     sections = {}
     for name in SECTIONS:

@@ -5,19 +5,21 @@ Each learner returns or keeps its per-step values as tensors, added into a :clas
 means since the last write (one synchronisation) and :class:`ScalarLog` writes them as one row of
 ``scalars.csv`` and as TensorBoard scalars under ``tb/`` in the run directory, tags in the style
 of Stable-Baselines3 and CleanRL (``losses/critic``, ``charts/SPS``). A resumed run trims the
-rows after its checkpoint and tells TensorBoard to purge the events after it, so the scalars
-continue with no gap and no repeat.
+rows and the TensorBoard events after its checkpoint, so the scalars continue with no gap and no
+repeat.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import os
+import time
 from pathlib import Path
 
 import torch
 
-from safex_cli.files import RowLog, atomic_write
+from safex_cli.files import RowLog, atomic_write, replacing
 
 # the SAC update's per-step values, in the order ``SAC.update`` returns them
 SAC_TAGS = (
@@ -99,12 +101,11 @@ class ScalarLog:
         self.tags = tags
         if resume_step is not None:
             trim_scalars(self.path, resume_step)
+            trim_events(run / "tb", resume_step)
         self.rows = RowLog(self.path, ["step", *tags])
         from torch.utils.tensorboard import SummaryWriter
 
-        # purge_step: TensorBoard drops the events a killed run wrote after its checkpoint
-        purge = None if resume_step is None else resume_step + 1
-        self.writer = SummaryWriter(str(run / "tb"), purge_step=purge, flush_secs=30)
+        self.writer = SummaryWriter(str(run / "tb"), flush_secs=30)
 
     def write(self, step: int, values: dict[str, float | str]) -> None:
         self.rows.append([step, *(_cell(values.get(t, "")) for t in self.tags)])
@@ -137,3 +138,34 @@ def trim_scalars(path: Path, step: int) -> None:
     lines = path.read_text().splitlines(keepends=True)
     kept = lines[:1] + [line for line in lines[1:] if int(line.split(",", 1)[0]) <= step]
     atomic_write(path, "".join(kept))
+
+
+def trim_events(folder: Path, step: int) -> None:
+    """Before a resumed run writes its events: drop the TensorBoard events after ``step`` (those
+    a killed run wrote after its checkpoint) from the event files in ``folder``, each rewritten
+    whole, and move the files' timestamps back, keeping their order, until the newest is older
+    than now, so that the resumed run's new file sorts (and is read) after them. TensorBoard's
+    own ``purge_step`` needs that order too, which a new file made in the same second as the
+    killed one, by a process of a lower pid (or on a node whose clock is behind), lacks."""
+    from tensorboard.backend.event_processing.event_file_loader import RawEventFileLoader
+    from tensorboard.compat.proto.event_pb2 import Event
+    from tensorboard.summary.writer.record_writer import RecordWriter
+
+    files = []
+    for path in sorted(Path(folder).glob("events.out.tfevents.*")):
+        records = list(RawEventFileLoader(str(path)).Load())
+        kept = [r for r in records if Event.FromString(r).step <= step]
+        if len(kept) < len(records):
+            with replacing(path) as w, open(w.tmp, "wb") as f:
+                writer = RecordWriter(f)
+                for record in kept:
+                    writer.write(record)
+        parts = path.name.split(".")  # events.out.tfevents.<time>.<host>.<pid>.<n>
+        if len(parts) > 3 and parts[3].isdigit():
+            files.append((path, parts))
+    if not files:
+        return
+    shift = max(1, max(int(parts[3]) for _, parts in files) - int(time.time()) + 1)
+    for path, parts in files:
+        parts[3] = str(int(parts[3]) - shift)
+        os.replace(path, path.with_name(".".join(parts)))

@@ -8,8 +8,9 @@ continues the same W&B run.
 
 A resumed run rewinds its W&B run to the checkpoint's step (W&B's ``resume_from``, in beta in
 W&B 0.31): what the stopped process sent after its checkpoint is dropped when the runs reach the
-server, as TensorBoard's ``purge_step`` drops events, and the resumed process sends those steps
-again. ``WANDB_MODE=offline`` keeps everything on this machine (``wandb sync`` uploads it).
+server, as the TensorBoard events after a checkpoint are trimmed, and the resumed process sends
+those steps again. ``WANDB_MODE=offline`` keeps everything on this machine (``wandb sync``
+uploads it).
 """
 
 from __future__ import annotations
@@ -51,8 +52,7 @@ class WandbMirror:
         """Start the W&B run of a new safex run (nothing is written to ``out`` until
         :meth:`keep_id`), or continue that of a resumed one from ``resume_step``, its
         checkpoint's environment step: W&B rewinds the run's history there (``resume_from``),
-        dropping what the stopped process sent after its checkpoint, as TensorBoard's
-        ``purge_step`` does."""
+        dropping what the stopped process sent after its checkpoint."""
         import wandb
 
         self.out = out

@@ -32,6 +32,7 @@ from safex_cli.agents.base import make_module
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import Batch, ReplayBuffer
 from safex_cli.config import (
+    RNG_SCHEME,
     RunConfig,
     apply_settings,
     changed_settings,
@@ -59,6 +60,7 @@ from safex_cli.scalars import (
     sac_means,
     safety_row,
 )
+from safex_cli.streams import Streams, stream_seed
 
 if TYPE_CHECKING:
     from safex_cli.tracking import Wandb, WandbMirror
@@ -222,6 +224,17 @@ def refuse_changes(saved: RunConfig, given: RunConfig, out: Path) -> None:
         raise SafexError(f"{what} contradicts the run in {out}, which has {old}.")
 
 
+def refuse_older_scheme(saved: RunConfig, out: Path) -> None:
+    """A run of a safex that drew everything from one generator is not resumed by this one,
+    which would continue it from per-purpose streams: the run would be neither."""
+    if saved.rng != RNG_SCHEME:
+        raise SafexError(
+            f"{out} was made by an older safex that drew all its random numbers from one "
+            "generator; this one draws them per purpose and cannot resume it without mixing "
+            "the two: start it again with --force."
+        )
+
+
 def trim_log(path: Path, episodes: int) -> None:
     """Keep the header and the first ``episodes`` rows (those the checkpoint knows about)."""
     lines = path.read_text().splitlines(keepends=True) if path.exists() else []
@@ -236,10 +249,15 @@ class Rewards:
     and the safety transform, combined per phase; plus their per-episode statistics.
     """
 
-    def __init__(self, cfg: RunConfig, obs_dim: int, act_dim: int, device: torch.device):
+    def __init__(
+        self, cfg: RunConfig, obs_dim: int, act_dim: int, device: torch.device, streams: Streams
+    ):
         self.cfg = cfg
         self.alpha = torch.zeros((), device=device)
-        self.explorer = make_module(cfg, obs_dim, act_dim, device)
+        with streams.building("explorer_init"):
+            self.explorer = make_module(cfg, obs_dim, act_dim, device)
+        if self.explorer is not None and hasattr(self.explorer, "generator"):
+            self.explorer.generator = streams.torch["explorer"]
         self.explore_stats = StepStats(3, device)
         self.batch = cfg.batch_size
         # Proto's queue pointer is Python state: keep the modules out of a compiled update.
@@ -249,7 +267,8 @@ class Rewards:
         # the agent's own episodes are labelled on the scale of the safety model's labels
         self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
         if cfg.safety:
-            model, saved = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
+            with streams.building("safety_init"):  # its weights are then loaded
+                model, saved = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
             self.safety = SafetyLearner(model.to(device), lr=cfg.shaping.lr)
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))
@@ -285,7 +304,13 @@ class Rewards:
         return SafetyShaping(self.safety, base, self.alpha, learn, self.safety_stats)
 
     def set_episode(self, episode: int) -> None:
-        self.alpha.fill_(alpha_at(episode, self.cfg.episodes_per_phase))
+        self.alpha.fill_(self.alpha_at(episode))
+
+    def alpha_at(self, episode: int) -> float:
+        """The safety coefficient of an episode (0 without the safety model)."""
+        if not self.cfg.safety:
+            return 0.0
+        return alpha_at(episode, self.cfg.episodes_per_phase, self.cfg.shaping.alpha_start)
 
     @torch.no_grad()
     def episode_stats(self, buffer: ReplayBuffer, slots: np.ndarray) -> tuple[float, object]:
@@ -353,9 +378,10 @@ class RunResult:
     finished: bool
 
 
-def _rng_state(env, np_rng: np.random.Generator, device: torch.device) -> dict:
+def _rng_state(env, np_rng: np.random.Generator, device: torch.device, streams: Streams) -> dict:
     state = {
         "torch": torch.get_rng_state(),
+        "streams": streams.state_dict(),
         "numpy": np_rng.bit_generator.state,
         "env": env.unwrapped.np_random.bit_generator.state,
     }
@@ -364,8 +390,11 @@ def _rng_state(env, np_rng: np.random.Generator, device: torch.device) -> dict:
     return state
 
 
-def _set_rng_state(state: dict, env, np_rng: np.random.Generator, device: torch.device) -> None:
+def _set_rng_state(
+    state: dict, env, np_rng: np.random.Generator, device: torch.device, streams: Streams
+) -> None:
     torch.set_rng_state(state["torch"])
+    streams.load_state_dict(state["streams"])
     np_rng.bit_generator.state = state["numpy"]
     env.unwrapped.np_random.bit_generator.state = state["env"]
     if device.type == "cuda" and "cuda" in state:
@@ -402,6 +431,7 @@ def train(
 def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wandb) -> RunResult:
     ckpt_path = out / "checkpoint.pt"
     if resume:
+        refuse_older_scheme(read_config(out), out)
         refuse_changes(read_config(out), cfg, out)
         if (out / "done").exists():
             raise SafexError(f"{out} holds a finished run: there is nothing to resume.")
@@ -487,29 +517,33 @@ class Run:
         self.cfg, self.out = cfg, out
         torch.set_num_threads(cfg.threads)
         torch.set_flush_denormal(True)  # Adam's tiny second moments would otherwise stall the CPU
-        torch.manual_seed(cfg.seed)
-        self.np_rng = np.random.default_rng(cfg.seed)
+        torch.manual_seed(cfg.seed)  # nothing draws from it: each purpose has its own stream
+        self.device = torch.device(cfg.device)
+        self.streams = streams = Streams(cfg.seed, self.device)
+        self.np_rng = streams.numpy("warmup")
         self.env = env = make_env(cfg.env_id)
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-        self.device = torch.device(cfg.device)
-        self.agent = SAC(
-            obs_dim, act_dim, env.action_space.low, env.action_space.high, cfg.sac, cfg.device,
-            cfg.batch_size,
-        )  # fmt: skip
+        with streams.building("agent_init"):
+            self.agent = SAC(
+                obs_dim, act_dim, env.action_space.low, env.action_space.high, cfg.sac,
+                cfg.device, cfg.batch_size,
+            )  # fmt: skip
+        self.agent.policy_generator = streams.torch["policy"]
+        self.agent.update_generator = streams.torch["update"]
         self.update = torch.compile(self.agent.update) if cfg.compile else self.agent.update
-        self.rewards = Rewards(cfg, obs_dim, act_dim, self.device)  # before the RNGs are restored
+        self.rewards = Rewards(cfg, obs_dim, act_dim, self.device, streams)
         self.buffer = ReplayBuffer(
             cfg.buffer_size,
             obs_dim,
             act_dim,
-            cfg.seed,
+            stream_seed(cfg.seed, "buffer"),
             self.rewards.label_c,
             self.rewards.label_eps,
         )
         self.sac_stats = StepStats(SAC_SUMS, self.device)  # summed per update, for scalars
         self.total_episodes = 2 * cfg.episodes_per_phase
         self.episode, self.env_steps, self.wall_offset = 0, 0, 0.0
-        self.obs, _ = env.reset(seed=cfg.seed)
+        self.obs, _ = env.reset(seed=stream_seed(cfg.seed, "env"))
         self.buffer_file: str | None = None  # the one checkpoint.pt names
         self.note: str | None = None  # set when resuming fell back to the previous checkpoint
         if resume:
@@ -545,7 +579,8 @@ class Run:
             batch = self.buffer.sample(self.cfg.batch_size)
             if self.device.type != "cpu":
                 batch = batch.to(self.device)
-            self.sac_stats.add(self.update(batch, self.reward_fn))
+            noise = self.agent.update_noise(len(batch.obs))  # outside a compiled update
+            self.sac_stats.add(self.update(batch, self.reward_fn, noise=noise))
         return terminated, truncated
 
     def end_episode(self, terminated: bool, truncated: bool) -> list:
@@ -563,7 +598,7 @@ class Run:
             intrinsic_return,
             int(terminated),
             int(truncated),
-            alpha_at(self.episode, cfg.episodes_per_phase) if cfg.safety else 0.0,
+            self.rewards.alpha_at(self.episode),
             self.env_steps,
             round(self.wall_s(), 3),
             mean_safety,
@@ -582,7 +617,7 @@ class Run:
             {
                 "agent": self.agent.state_dict(),
                 "buffer": self.buffer.state_dict(),
-                "rng": _rng_state(self.env, self.np_rng, self.device),
+                "rng": _rng_state(self.env, self.np_rng, self.device, self.streams),
                 "episode": self.episode,
                 "env_steps": self.env_steps,
                 "wall_s": self.wall_s(),
@@ -597,7 +632,7 @@ class Run:
         self.agent.load_state_dict(state["agent"])
         self.rewards.load_state_dict(state["rewards"])
         self.buffer_file = state.get("buffer_file")  # the transitions: read by resume_point
-        _set_rng_state(state["rng"], self.env, self.np_rng, self.device)
+        _set_rng_state(state["rng"], self.env, self.np_rng, self.device, self.streams)
         self.episode, self.env_steps = state["episode"], state["env_steps"]
         self.wall_offset = state["wall_s"]
         if "sac_stats" in state:  # checkpoints of an older safex have no scalars
@@ -835,6 +870,7 @@ def start_run(
             wandb=target,
         )  # fmt: skip
     saved = read_config(out)
+    refuse_older_scheme(saved, out)
     given = {"task": t.name, "algo": algo, "safety": safety, "seed": seed, "profile": profile}
     for key, value in given.items():
         if value is not None and get(saved, key) != value:

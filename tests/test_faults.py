@@ -176,7 +176,11 @@ def test_a_second_recorder_or_pretrainer_is_refused(tmp_path, hopper_demos):
     _holding(tmp_path / "d.h5", first)
     r = run("record-demos", "hopper", "-n", "3", "--out", "d.h5", "--force", cwd=tmp_path)
     one_sentence(r, f"d.h5 is in use by process {first.pid}")
-    first.kill()
+    deadline = time.time() + 120
+    while not (tmp_path / "d.h5").exists():  # its first episode, copied into place
+        assert time.time() < deadline and first.poll() is None
+        time.sleep(0.05)
+    first.kill()  # at any moment of its writing
     first.wait()
     assert run("demos", "validate", "d.h5", cwd=tmp_path).returncode == 0  # killed, still whole
     args = ["pretrain", hopper_demos, "--val-episodes", "2", "--out", "m.pt"]

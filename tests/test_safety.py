@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import os
 from pathlib import Path
 
@@ -243,3 +244,39 @@ def test_pretrain_cli(safex, demos):
     folder = Path("data/models/hopper")
     made = {p.name for p in folder.iterdir() if not p.name.startswith(".")}  # not its lock
     assert made == {"safety.pt", "pretrain.csv", "pretrain.png"}
+
+
+SHARED = ["episode", "phase", "length", "return", "intrinsic_return", "terminated", "truncated"]
+
+
+@pytest.mark.parametrize("algo", ["sac", "proto", "l2e"])
+def test_a_safety_run_that_shapes_nothing_is_the_plain_run(safex, pretrained, algo):
+    """Common random numbers: with alpha 0 the safety model changes no reward, and as it draws
+    from its own streams only, the +safety run of a seed draws the plain run's numbers for all
+    else: its episodes are the plain run's, row for row. With one generator for everything,
+    loading the safety model alone (its initialisation) shifted every draw after it."""
+    args = ["--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "6", "--algo", algo]
+    assert safex("train", *args, "--out", "plain").code == 0
+    safety = [*args, "--safety", "--safety-model", pretrained.model_path]
+    r = safex("train", *safety, "--set", "shaping.alpha_start=0", "--out", "inert")
+    assert r.code == 0, r.err
+    plain, inert = pd.read_csv("plain/episodes.csv"), pd.read_csv("inert/episodes.csv")
+    assert len(plain) == 12 and plain.env_steps.iloc[-1] > 64 + 100  # well past the warm-up
+    pd.testing.assert_frame_equal(plain[[*SHARED, "env_steps"]], inert[[*SHARED, "env_steps"]])
+    assert (inert.alpha == 0).all() and inert.mean_safety.notna().all()
+    assert json.loads(Path("inert/config.json").read_text())["rng"] == "streams"
+    # the shaping itself changes the run (so the equality above is not one of constants)
+    assert safex("train", *safety, "--out", "shaped").code == 0
+    shaped = pd.read_csv("shaped/episodes.csv")
+    assert not shaped[SHARED].equals(plain[SHARED])
+
+
+def test_a_run_of_the_older_single_generator_is_not_resumed(safex, tmp_path):
+    args = ["--task", "hopper", "--profile", "smoke", "--out", "old"]
+    assert safex("train", *args).code == 0
+    (Path("old") / "done").unlink()
+    config = json.loads(Path("old/config.json").read_text())
+    del config["rng"]  # as an older safex wrote it
+    Path("old/config.json").write_text(json.dumps(config))
+    one_sentence_error(safex("train", *args, "--resume"), "older safex", "--force")
+    assert safex("train", *args, "--force").code == 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import math
 import shutil
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -74,7 +75,16 @@ def test_scalars_in_tensorboard_and_csv_then_resume_without_gap(safex, args, tmp
             assert not intrinsic, step
 
     run = tmp_path / "killed"
-    kill_and_resume(safex, args, run, after_rows=9)
+
+    def sort_the_killed_files_last() -> None:
+        # as if the killed run's file were made after the resumed one will be (the same second
+        # and a pid that sorts later, or a node whose clock is ahead): it would sort after it
+        for path in (run / "tb").glob("events.out.tfevents.*"):
+            parts = path.name.split(".")
+            parts[3] = str(int(time.time()) + 3600)
+            path.rename(path.with_name(".".join(parts)))
+
+    kill_and_resume(safex, args, run, after_rows=9, before_resume=sort_the_killed_files_last)
     untimed = [{k: v for k, v in r.items() if k != "charts/SPS"} for r in rows]
     assert [{k: v for k, v in r.items() if k != "charts/SPS"} for r in table(run)] == untimed
     resumed = events(run)

@@ -81,14 +81,19 @@ def _spawn(out: Path) -> subprocess.Popen:
     )
 
 
-def kill_and_resume(safex, args: list, run: Path, after_rows: int = 7) -> list[dict]:
+def kill_and_resume(
+    safex, args: list, run: Path, after_rows: int = 7, before_resume=None
+) -> list[dict]:
     """Start ``safex train ARGS --out RUN`` in a real process, SIGKILL it once it has logged
-    ``after_rows`` episodes, resume it in-process, and return its rows."""
+    ``after_rows`` episodes, (call ``before_resume()``,) resume it in-process, and return its
+    rows."""
     cmd = [sys.executable, "-m", "safex_cli", "train", *map(str, args), "--out", str(run)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _wait_rows(run, after_rows, proc)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+    if before_resume is not None:
+        before_resume()
     r = safex("train", *args, "--out", run, "--resume")
     assert r.code == 0, r.err
     return rows(run)

@@ -97,6 +97,7 @@ class Proto(nn.Module):
         self.loss = torch.zeros(())  # the swapped-prediction loss of the last learning step
         self.track_loss = True  # off only to measure what computing it costs (bench/)
         self._opt: FusedAdam | None = None
+        self.generator: torch.Generator | None = None  # its own draws (streams.py)
 
     def _optimiser(self) -> FusedAdam:
         if self._opt is None:  # made after .to(device), on the parameters where they live
@@ -170,7 +171,8 @@ class Proto(nn.Module):
             # each prototype picks a state with probability softmax over the batch: sampled by
             # inverting the CDF (one uniform per prototype, not one random number per entry)
             cdf = F.softmax(self.protos(z).T, dim=1).cumsum_(1)  # (K, B)
-            u = torch.rand(len(cdf), 1, device=cdf.device) * cdf[:, -1:]
+            u = torch.rand(len(cdf), 1, device=cdf.device, generator=self.generator)
+            u *= cdf[:, -1:]
             candidates = torch.searchsorted(cdf, u).squeeze(1).clamp_(max=len(z) - 1)
             k = len(candidates)
             ptr = self.queue_ptr

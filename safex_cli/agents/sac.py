@@ -116,6 +116,9 @@ class SAC:
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
         self._noise = torch.empty(2 * batch_size, act_dim, device=self.device)
+        # where the policy's and the update's noise come from (streams.py); None: the global
+        self.policy_generator: torch.Generator | None = None
+        self.update_generator: torch.Generator | None = None
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
@@ -124,14 +127,29 @@ class SAC:
         if deterministic:
             a = self.actor.mode(o)
         else:
-            a, _, _ = self.actor(o, torch.randn(1, self.act_dim, device=self.device))
+            noise = torch.randn(
+                1, self.act_dim, device=self.device, generator=self.policy_generator
+            )
+            a, _, _ = self.actor(o, noise)
         return a.squeeze(0).cpu().numpy()
 
     @torch.no_grad()
+    def update_noise(self, n: int) -> torch.Tensor:
+        """The standard normal noise of one update on ``n`` states (next actions, then the
+        actor's), from the update's generator: drawn outside :meth:`update`, which
+        ``torch.compile`` may take."""
+        return self._noise[: 2 * n].normal_(generator=self.update_generator)
+
+    @torch.no_grad()
     def update(
-        self, batch: Batch, reward_fn: RewardFn = extrinsic, diagnostics: bool = True
+        self,
+        batch: Batch,
+        reward_fn: RewardFn = extrinsic,
+        diagnostics: bool = True,
+        noise: torch.Tensor | None = None,
     ) -> list[torch.Tensor] | None:
-        """One gradient step of critic, actor and alpha on ``batch`` with rewards ``reward_fn``.
+        """One gradient step of critic, actor and alpha on ``batch`` with rewards ``reward_fn``;
+        ``noise``: :meth:`update_noise`'s (drawn here if not given).
 
         Returns, with ``diagnostics``, the sums ``scalars.sac_means`` turns into the values of
         ``scalars.SAC_TAGS``, as 0-d tensors on the device: one kernel each over tensors the
@@ -139,7 +157,7 @@ class SAC:
         """
         cfg, n = self.cfg, batch.obs.shape[0]
         reward = reward_fn(batch)
-        noise = self._noise[: 2 * n].normal_()
+        noise = self.update_noise(n) if noise is None else noise
         alpha = self.log_alpha.exp()
 
         # Critic: regress both Q-networks on the soft Bellman target.

@@ -10,7 +10,10 @@ once complete, so a writer killed at any moment leaves a readable file of finish
 from __future__ import annotations
 
 import json
+import math
 import os
+import shutil
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +23,7 @@ import h5py
 import numpy as np
 
 from safex_cli.errors import SafexError
-from safex_cli.files import exclusive, fsync, writing
+from safex_cli.files import exclusive, fsync, replacing, writing
 from safex_cli.safety.labels import DEFAULT_EPS, default_c, safety_labels
 
 FORMAT = "safex-demos/1"
@@ -101,15 +104,27 @@ def refuse_existing(path: Path, force: bool) -> None:
 class DemoWriter:
     """Append episodes to a demonstration file, labelled and flushed one at a time.
 
-    With ``atomic=True`` the file is built under a temporary name and renamed into place on a
-    clean close (imports: all or nothing). With ``atomic=False`` it is written in place
-    (recordings: a killed recording keeps its finished episodes).
+    The file is built under a temporary name (``<name>.partial``). With ``atomic=True`` it is
+    renamed into place on a clean close and removed otherwise (imports: all or nothing). With
+    ``atomic=False`` (recordings) it goes into place however the writer stops, with the episodes
+    it finished; and while it records, a whole copy is put in place after the first episode and
+    then at most every ``snapshot_s`` seconds, so that even a SIGKILL, which can leave the file
+    being written half-updated, leaves a readable file of the episodes up to that copy.
     """
 
-    def __init__(self, path: Path | str, attrs: dict[str, Any], *, atomic: bool = False):
+    def __init__(
+        self,
+        path: Path | str,
+        attrs: dict[str, Any],
+        *,
+        atomic: bool = False,
+        snapshot_s: float = 10.0,
+    ):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._target = self.path.with_name(self.path.name + ".partial") if atomic else self.path
+        self.atomic, self.snapshot_s = atomic, snapshot_s
+        self._target = self.path.with_name(self.path.name + ".partial")
+        self._target.unlink(missing_ok=True)  # what a killed writer left
         self.c = float(attrs.get("safety_c") or default_c(attrs["env_id"]))
         self.eps = float(attrs.get("safety_eps", DEFAULT_EPS))
         # The default (oldest) superblock: a newer one marks the file "open for writing" and a
@@ -124,6 +139,7 @@ class DemoWriter:
             self._file.flush()
         self.episodes = 0
         self.steps = 0
+        self._snapshot_at = -math.inf
 
     def append(self, ep: Episode) -> None:
         ep.safety = safety_labels(ep.length, self.c, self.eps)
@@ -137,20 +153,31 @@ class DemoWriter:
             self._file.flush()
         self.episodes += 1
         self.steps += ep.length
+        if not self.atomic and time.monotonic() - self._snapshot_at >= self.snapshot_s:
+            self._snapshot()
+
+    def _snapshot(self) -> None:
+        """A whole copy of the flushed file, put in place (a recording's safety net)."""
+        with replacing(self.path, self.path.with_name(self.path.name + ".tmp")) as w:
+            shutil.copyfile(self._target, w.tmp)
+        self._snapshot_at = time.monotonic()
 
     def close(self, ok: bool = True) -> None:
+        """Close the file; put it in place if ``ok``, or if a recording stopped with finished
+        episodes; else remove it (a recording then keeps its last copy, if any)."""
+        closed = False
         try:
             with writing(self.path):
                 self._file.close()
+            closed = True
         except SafexError:
             if ok:
                 raise
-        if self._target != self.path:
-            if ok:
-                fsync(self._target)
-                os.replace(self._target, self.path)
-            else:
-                self._target.unlink(missing_ok=True)
+        if closed and (ok or (not self.atomic and self.episodes > 0)):
+            fsync(self._target)
+            os.replace(self._target, self.path)
+        else:
+            self._target.unlink(missing_ok=True)
 
     def __enter__(self) -> DemoWriter:
         return self

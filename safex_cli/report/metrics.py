@@ -16,11 +16,9 @@ import numpy as np
 import pandas as pd
 
 from safex_cli.algorithms import label
+from safex_cli.config import RNG_SCHEME  # one stream per purpose: the arms of a seed share them
 
 METRICS = ("acc_reward", "exp_length", "task_length")
-# config.json's "rng" of a run whose randomness comes in one stream per purpose, so that the
-# plain and the +safety run of a seed share every number the safety model does not consume
-CRN_SCHEME = "streams"
 
 
 @dataclass
@@ -33,7 +31,7 @@ class Run:
     episodes_per_phase: int
     log: pd.DataFrame
     finished: bool
-    crn: bool = False  # shares its seed's random numbers with its other arm (CRN_SCHEME)
+    crn: bool = False  # shares its seed's random numbers with its other arm (RNG_SCHEME)
 
 
 def find_runs(root: Path) -> tuple[list[Run], list[str]]:
@@ -64,7 +62,7 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
                 int(cfg["episodes_per_phase"]),
                 log,
                 finished,
-                cfg.get("rng") == CRN_SCHEME,
+                cfg.get("rng") == RNG_SCHEME,
             )
         )
     return runs, notes

@@ -1,9 +1,10 @@
 """The reward transform ``r' = r * (1 + alpha * safety(s))`` and its alpha schedule.
 
-Alpha falls linearly from 1 to 0 over the exploration phase's episodes and is 0 in the task
-phase. The transform runs on each batch before the agent's update; in the same call the safety
-model takes one L2 step on the batch's labelled states (those of finished episodes), so that it
-keeps learning from the agent's own experience on the very batches the agent learns from.
+Alpha falls linearly from ``shaping.alpha_start`` (1 by default) to 0 over the exploration
+phase's episodes and is 0 in the task phase. The transform runs on each batch before the
+agent's update; in the same call the safety model takes one L2 step on the batch's labelled
+states (those of finished episodes), so that it keeps learning from the agent's own experience
+on the very batches the agent learns from.
 """
 
 from __future__ import annotations
@@ -16,11 +17,12 @@ from safex_cli.buffer import Batch
 from safex_cli.safety.model import SafetyLearner
 
 
-def alpha_at(episode: int, episodes_per_phase: int) -> float:
-    """Safety coefficient of an episode: 1 at the first, linearly to 0 at the phase switch."""
+def alpha_at(episode: int, episodes_per_phase: int, start: float = 1.0) -> float:
+    """Safety coefficient of an episode: ``start`` at the first, linearly to 0 at the phase
+    switch."""
     if episode >= episodes_per_phase:
         return 0.0
-    return 1.0 - episode / episodes_per_phase
+    return start * (1.0 - episode / episodes_per_phase)
 
 
 def shape(reward: torch.Tensor, alpha: torch.Tensor, safety: torch.Tensor) -> torch.Tensor:
