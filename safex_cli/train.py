@@ -250,8 +250,15 @@ class Rewards:
     """
 
     def __init__(
-        self, cfg: RunConfig, obs_dim: int, act_dim: int, device: torch.device, streams: Streams
+        self,
+        cfg: RunConfig,
+        obs_dim: int,
+        act_dim: int,
+        device: torch.device | str,
+        streams: Streams | None = None,
     ):
+        """``streams``: the run's (by default, the seed's own)."""
+        streams = streams if streams is not None else Streams(cfg.seed, device)
         self.cfg = cfg
         self.alpha = torch.zeros((), device=device)
         with streams.building("explorer_init"):
