@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -164,6 +165,8 @@ def test_ctrl_c_twice_twenty_times_in_a_row(tmp_path):
     run, log = tmp_path / "run", tmp_path / "run" / "episodes.csv"
     for attempt in range(20):
         resume = ["--resume"] if (run / "checkpoint.pt").exists() else []
+        if not resume:  # stopped before its first checkpoint: it starts again, from nothing
+            shutil.rmtree(run, ignore_errors=True)
         logged = len(log.read_text().splitlines()) if resume else 0
         proc = subprocess.Popen(
             [SAFEX, *map(str, args), "--out", str(run), *resume],
