@@ -378,8 +378,11 @@ class Relay:
         return self
 
     def _relay(self) -> None:
-        while (line := self.queue.get()) is not None:
-            self.sink(line)
+        try:
+            while (line := self.queue.get()) is not None:
+                self.sink(line)
+        except Exception:  # the queue broke with a killed worker, or stderr closed at exit:
+            return  # progress lines end there, the grid goes on
 
     def __exit__(self, exc_type, *exc) -> None:
         if self._thread is not None:
