@@ -149,16 +149,13 @@ def atomic_write(path: Path, data: bytes | str) -> None:
 TEMPORARY = ("*.tmp", "*.tmp.*", "*.partial", "*.part", "*.labelling")
 
 
-def remove_stale(folder: Path) -> list[Path]:
+def remove_stale(folder: Path) -> None:
     """Remove the temporary files a killed writer left in ``folder`` (a SIGKILL runs no
-    cleanup); call it only while holding the folder's lock. Returns what was removed."""
-    removed = []
+    cleanup); call it only while no process writes there (its lock held, its writers dead)."""
     for pattern in TEMPORARY:
         for tmp in Path(folder).glob(pattern):
             if tmp.is_file():
                 tmp.unlink(missing_ok=True)
-                removed.append(tmp)
-    return removed
 
 
 class RowLog:

@@ -442,6 +442,11 @@ def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bo
     flag = ray.remote(num_cpus=0)(GridChannel).remote()
     display = progress_bar(progress)
     plain = isinstance(display, PlainProgress)  # no terminal: each run's lines in the log
+
+    def relay() -> None:
+        for line in ray.get(flag.take.remote()) if plain else []:
+            display.sink(line)
+
     # retried only when the worker process dies: execute() itself never raises
     remote = ray.remote(num_cpus=threads, max_retries=retries)(_execute_on_ray)
     try:
@@ -453,9 +458,7 @@ def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bo
             task = bar.add_task("grid (ray)", total=len(refs), stats="", every=1, seconds=0)
             while pending:
                 ready, pending = ray.wait(pending, num_returns=1, timeout=1.0)
-                if plain:
-                    for line in ray.get(flag.take.remote()):
-                        display.sink(line)
+                relay()
                 for ref in ready:
                     try:
                         results.append(ray.get(ref))
@@ -463,9 +466,7 @@ def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bo
                         reason = f"its worker died {retries + 1} times ({type(e).__name__})"
                         results.append({**refs[ref], "status": "failed", "reason": reason})
                 bar.update(task, advance=len(ready), stats=_stats(results))
-            if plain:  # the last runs' last lines
-                for line in ray.get(flag.take.remote()):
-                    display.sink(line)
+            relay()  # the last runs' last lines
     finally:
         if started_here:
             ray.shutdown()

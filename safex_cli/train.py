@@ -438,8 +438,9 @@ def train(
 def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wandb) -> RunResult:
     ckpt_path = out / "checkpoint.pt"
     if resume:
-        refuse_older_scheme(read_config(out), out)
-        refuse_changes(read_config(out), cfg, out)
+        saved = read_config(out)
+        refuse_older_scheme(saved, out)
+        refuse_changes(saved, cfg, out)
         if (out / "done").exists():
             raise SafexError(f"{out} holds a finished run: there is nothing to resume.")
         if not ckpt_path.is_file():

@@ -265,3 +265,13 @@ def test_a_registered_method_trains_and_gets_its_row(safex, monkeypatch):
     assert "| Toy+Ours | — | — | — | 0 |" in table
     assert "| Proto |" not in table  # only the algorithms found in the results
     assert "Toy" in Path("results/e/report/table1.tex").read_text()
+
+
+def test_the_published_reanalysis_is_what_the_committed_runs_give():
+    """Every figure the README quotes from the re-analysis comes from this script."""
+    import runpy
+
+    script = Path(__file__).parents[1] / "docs" / "results" / "reanalyse.py"
+    module = runpy.run_path(str(script))
+    for folder, make in (("medium", module["medium"]), ("ablations", module["ablations"])):
+        assert (script.parent / folder / "reanalysis.md").read_text() == make()
