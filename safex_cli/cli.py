@@ -344,7 +344,9 @@ def pretrain_cmd(
     folder = r.model_path.parent
     out.print(
         f"wrote {r.model_path} (best validation loss {r.best_val_loss:.3e} at epoch "
-        f"{r.best_epoch}), {folder / 'pretrain.csv'}, {folder / 'pretrain.png'}"
+        f"{r.best_epoch}; it orders the validation states by their distance from the end with "
+        f"rank correlation {r.val_rank_corr:+.2f}), {folder / 'pretrain.csv'}, "
+        f"{folder / 'pretrain.png'}"
     )
 
 
@@ -493,11 +495,17 @@ def report_cmd(
         metavar="TAG",
         help="Add a figure of a training scalar of scalars.csv, e.g. losses/critic (repeatable).",
     ),
+    keep_runs: bool = typer.Option(
+        False,
+        help="Also copy each finished run's config.json, episodes.csv and done to <out>/runs/ "
+        "(their layout kept), so that `safex report <out>/runs` regenerates the tables: how a "
+        "result is published.",
+    ),
 ) -> None:
     """Table 1 (md, tex, csv), the exploration-length change, Figures 2-3, and report.md."""
     from safex_cli.report.render import make_report
 
-    report = make_report(results, out_dir, compare_paper, window, scalar or [])
+    report = make_report(results, out_dir, compare_paper, window, scalar or [], keep_runs=keep_runs)
     for note in report.notes:
         Console(stderr=True).print(f"note: {escape(note)}", highlight=False)
     for name, path in report.files.items():

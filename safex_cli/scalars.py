@@ -17,6 +17,7 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from safex_cli.files import RowLog, atomic_write, replacing
@@ -33,7 +34,13 @@ SAC_TAGS = (
 )
 SAC_SUMS = 8  # what SAC.update returns per step (sac_means)
 EXPLORE_TAGS = ("explore/intrinsic_mean", "explore/intrinsic_std", "explore/module_loss")
-SAFETY_TAGS = ("safety/loss", "safety/mean_prediction")
+SAFETY_TAGS = (
+    "safety/loss",  # the safety model's L2 loss on the batches it learns from
+    "safety/mean_prediction",  # its mean prediction on those batches
+    "safety/rank_corr",  # on the episodes finished in the window: OwnStates
+    "safety/pred_min",
+    "safety/pred_max",
+)
 
 
 class StepStats:
@@ -91,6 +98,43 @@ def safety_row(sums: list[float], calls: int, batch: int, learns: bool) -> list[
     model; a batch with no labelled state counts 0) and the mean prediction."""
     loss, pred = sums
     return [loss / calls if learns else "", pred / (calls * batch)]
+
+
+class OwnStates:
+    """The safety model on the agent's own episodes, gathered at each episode's end (off the
+    per-step path): the mean over the window's episodes of the within-episode rank correlation
+    between prediction and ``-i`` (``safety.model.rank_corr``), and the smallest and largest
+    prediction on their states. Episodes of one state or constant predictions have no rank
+    correlation and count only in the extremes."""
+
+    def __init__(self) -> None:
+        self.rank_sum, self.ranked = 0.0, 0
+        self.low, self.high = math.inf, -math.inf
+
+    def add(self, pred: np.ndarray) -> None:
+        from safex_cli.safety.model import rank_corr
+
+        r = rank_corr(pred)
+        if not math.isnan(r):
+            self.rank_sum, self.ranked = self.rank_sum + r, self.ranked + 1
+        self.low, self.high = min(self.low, float(pred.min())), max(self.high, float(pred.max()))
+
+    def take(self) -> list[float | str]:
+        """(rank correlation, smallest, largest) of the window, "" where it had none; starts
+        over."""
+        row: list[float | str] = [
+            self.rank_sum / self.ranked if self.ranked else "",
+            self.low if self.low <= self.high else "",
+            self.high if self.low <= self.high else "",
+        ]
+        self.__init__()
+        return row
+
+    def state_dict(self) -> dict:
+        return dict(vars(self))
+
+    def load_state_dict(self, state: dict) -> None:
+        vars(self).update(state)
 
 
 class ScalarLog:

@@ -54,6 +54,7 @@ from safex_cli.scalars import (
     SAC_SUMS,
     SAC_TAGS,
     SAFETY_TAGS,
+    OwnStates,
     ScalarLog,
     StepStats,
     explore_row,
@@ -270,6 +271,7 @@ class Rewards:
         # Proto's queue pointer is Python state: keep the modules out of a compiled update.
         self._explore = None if self.explorer is None else torch.compiler.disable(self._learn)
         self.safety_stats = torch.zeros(2, device=device)  # summed by SafetyShaping
+        self.own_states = OwnStates()  # the model on the agent's finished episodes
         self.safety: SafetyLearner | None = None
         # the agent's own episodes are labelled on the scale of the safety model's labels
         self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
@@ -299,7 +301,9 @@ class Rewards:
             sums = self.safety_stats.tolist()
             self.safety_stats.zero_()
             row = safety_row(sums, updates, self.batch, self.cfg.shaping.learn)
-            out.update(zip(SAFETY_TAGS, row, strict=True))
+            out.update(zip(SAFETY_TAGS[:2], row, strict=True))
+        if self.safety is not None:
+            out.update(zip(SAFETY_TAGS[2:], self.own_states.take(), strict=True))
         return out
 
     def reward_fn(self, phase: str) -> Callable[[Batch], torch.Tensor]:
@@ -330,7 +334,9 @@ class Rewards:
             intrinsic = float(self.explorer.reward(batch, learn=False).sum(dtype=torch.float64))
         if self.safety is None:
             return intrinsic, ""
-        return intrinsic, round(float(self.safety.model(batch.obs).mean()), 6)
+        pred = self.safety.model(batch.obs)
+        self.own_states.add(pred.cpu().numpy())
+        return intrinsic, round(float(pred.mean()), 6)
 
     def state_dict(self) -> dict:
         return {
@@ -338,6 +344,7 @@ class Rewards:
             "explorer": self.explorer.state_dict() if self.explorer is not None else None,
             "explore_stats": self.explore_stats.state_dict(),
             "safety_stats": self.safety_stats.clone(),
+            "own_states": self.own_states.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -348,6 +355,8 @@ class Rewards:
         if "explore_stats" in state:  # checkpoints of an older safex have no scalars
             self.explore_stats.load_state_dict(state["explore_stats"])
             self.safety_stats.copy_(state["safety_stats"])
+        if "own_states" in state:  # checkpoints of an older safex have no such diagnostics
+            self.own_states.load_state_dict(state["own_states"])
 
 
 # --- the loop -------------------------------------------------------------------------------

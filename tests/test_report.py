@@ -275,3 +275,76 @@ def test_the_published_reanalysis_is_what_the_committed_runs_give():
     module = runpy.run_path(str(script))
     for folder, make in (("medium", module["medium"]), ("ablations", module["ablations"])):
         assert (script.parent / folder / "reanalysis.md").read_text() == make()
+
+
+def test_keep_runs_publishes_exactly_what_regenerates_the_tables(safex, fake_results, tmp_path):
+    published = tmp_path / "published"
+    assert safex("report", fake_results, "--out", published, "--keep-runs").code == 0
+    copied = sorted(str(p.parent.relative_to(published / "runs")) for p in published.rglob("done"))
+    assert copied == [  # the unfinished Proto run is not published
+        "hopper/sac+safety/seed-0",
+        "hopper/sac+safety/seed-1",
+        "hopper/sac/seed-0",
+        "hopper/sac/seed-1",
+    ]
+    again = make_report(published / "runs", tmp_path / "again").files
+    for name in ("table1.md", "exploration_stats.csv", "table1.csv", "runs.csv"):
+        assert (tmp_path / "again" / name).read_bytes() == (published / name).read_bytes(), name
+    assert again["table_md"].parent == tmp_path / "again"
+    # regenerating a published folder in place reads its runs and copies nothing onto them
+    before = (published / "runs" / "hopper" / "sac" / "seed-0" / "episodes.csv").read_bytes()
+    assert safex("report", published / "runs", "--out", published, "--keep-runs").code == 0
+    assert (published / "runs/hopper/sac/seed-0/episodes.csv").read_bytes() == before
+
+
+def test_keep_runs_refuses_copies_that_would_mix_with_other_runs(safex, fake_results, tmp_path):
+    one_sentence_error(
+        safex("report", fake_results, "--out", fake_results / "pub", "--keep-runs"),
+        "read them as more runs",
+    )
+    assert not (fake_results / "pub").exists()  # refused before anything is written
+    stray = tmp_path / "pub" / "runs" / "walker2d" / "sac" / "seed-9"
+    stray.mkdir(parents=True)
+    (stray / "config.json").write_text("{}")
+    one_sentence_error(
+        safex("report", fake_results, "--out", tmp_path / "pub", "--keep-runs"),
+        "already holds 1 run(s)",
+        "seed-9",
+    )
+    assert sorted(p.name for p in (tmp_path / "pub").iterdir()) == ["runs"]
+
+
+def test_every_published_experiment_regenerates_from_its_committed_runs(tmp_path, monkeypatch):
+    """Each published folder's regenerate.sh, run from its committed runs into a fresh folder,
+    gives its tables byte for byte (the figures are images and are not compared)."""
+    import shlex
+    import sys
+
+    from safex_cli import cli
+
+    root = Path(__file__).parents[1]
+    scripts = sorted((root / "docs" / "results").rglob("regenerate.sh"))
+    assert any(s.parent.name == "medium" for s in scripts)
+    monkeypatch.chdir(root)
+    compared = 0
+    for script in scripts:
+        commands = [ln for ln in script.read_text().splitlines() if ln.startswith("safex ")]
+        assert commands, script
+        for k, line in enumerate(commands):
+            args = shlex.split(line)[1:]
+            published = Path(args[args.index("--out") + 1])
+            fresh = tmp_path / f"{script.parent.name}-{k}"
+            args[args.index("--out") + 1] = str(fresh)
+            monkeypatch.setattr(sys, "argv", ["safex", *args])
+            try:
+                cli.main()
+            except SystemExit as stop:
+                assert stop.code in (0, None), line
+            for name in ("table1.md", "exploration_stats.csv", "comparison.md", "comparison.csv"):
+                if (fresh / name).exists():
+                    assert (fresh / name).read_text() == (published / name).read_text(), (
+                        line,
+                        name,
+                    )
+                    compared += 1
+    assert compared >= 2

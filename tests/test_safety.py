@@ -14,8 +14,15 @@ import torch
 
 from safex_cli.demos.store import read_attrs, read_demos
 from safex_cli.safety.labels import safety_of_steps
-from safex_cli.safety.model import SafetyLearner, SafetyModel, load_safety_model, pretrain
+from safex_cli.safety.model import (
+    SafetyLearner,
+    SafetyModel,
+    load_safety_model,
+    pretrain,
+    rank_corr,
+)
 from safex_cli.safety.shaping import alpha_at, shape
+from safex_cli.scalars import OwnStates
 from tests.conftest import one_sentence_error
 from tests.test_train import kill_and_resume, rows
 
@@ -73,6 +80,25 @@ def test_pretrained_model_ranks_early_states_above_late(pretrained, demos):
         rhos.append(pd.Series(pred).corr(pd.Series(ep.safety), method="spearman"))
     assert np.mean(rhos) > 0.8, rhos
     assert not set(meta["val_episodes"]) & set(meta["train_episodes"])
+    # pretrain.csv's and the model's rank correlation is this one: theta against -i
+    assert meta["best_val_rank_corr"] == pytest.approx(np.mean(rhos))
+    assert pretrained.val_rank_corr == pytest.approx(np.mean(rhos))
+
+
+def test_rank_corr_says_how_the_model_orders_an_episodes_states():
+    assert rank_corr(np.array([0.9, 0.5, 0.4, 0.1])) == pytest.approx(1.0)  # as the labels do
+    assert rank_corr(np.array([0.1, 0.2, 0.3, 0.4])) == pytest.approx(-1.0)  # rising to the fall
+    assert rank_corr(np.array([0.3, 0.1, 0.2])) == pytest.approx(0.5)
+    assert np.isnan(rank_corr(np.array([0.2]))) and np.isnan(rank_corr(np.full(5, 0.2)))
+    own = OwnStates()
+    assert own.take() == ["", "", ""]  # a window with no finished episode
+    own.add(np.array([0.9, 0.5, 0.1]))
+    own.add(np.array([0.7]))  # no rank correlation, but its prediction counts in the extremes
+    own.add(np.array([0.1, 0.2, 0.3]))
+    copy = OwnStates()
+    copy.load_state_dict(own.state_dict())
+    assert own.take() == pytest.approx([0.0, 0.1, 0.9]) and own.take() == ["", "", ""]
+    assert copy.take() == pytest.approx([0.0, 0.1, 0.9])  # what a checkpoint restores
 
 
 def test_kept_checkpoint_is_the_best_validation_one(pretrained):
@@ -82,6 +108,8 @@ def test_kept_checkpoint_is_the_best_validation_one(pretrained):
     assert len(history) == 150
     val = {int(r["epoch"]): float(r["val_loss"]) for r in history if r["val_loss"]}
     assert sorted(val) == list(range(10, 151, 10))
+    ranks = {int(r["epoch"]): float(r["val_rank_corr"]) for r in history if r["val_rank_corr"]}
+    assert sorted(ranks) == sorted(val) and all(-1 <= v <= 1 for v in ranks.values())
     best_epoch = min(val, key=val.get)
     assert pretrained.best_epoch == best_epoch
     assert pretrained.best_val_loss == pytest.approx(val[best_epoch])

@@ -64,6 +64,20 @@ def test_scalars_in_tensorboard_and_csv_then_resume_without_gap(safex, args, tmp
     alphas = [float(r["losses/alpha"]) for r in rows if r["losses/alpha"]]
     assert 0 < alphas[-1] < alphas[0] <= 1.0
     assert all(float(r["losses/critic"]) >= 0 for r in rows if r["losses/critic"])
+    # the safety model on the agent's own states: each window's extremes hold the mean
+    # prediction of every episode that ended in it (the episode ending on a window's last step
+    # is counted at its end, after that step's row), and nothing where none ended
+    ends = episodes.env_steps.to_numpy()
+    for r in rows:
+        step = int(r["step"])
+        inside = episodes[(ends >= step - LOG_EVERY) & (ends < step)]
+        assert (r["safety/pred_min"] != "") == (len(inside) > 0), step
+        if len(inside):
+            low, high = float(r["safety/pred_min"]), float(r["safety/pred_max"])
+            assert low - 1e-6 <= inside.mean_safety.min() <= inside.mean_safety.max() <= high + 1e-6
+        if r["safety/rank_corr"] != "":
+            assert -1 <= float(r["safety/rank_corr"]) <= 1
+    assert sum(r["safety/rank_corr"] != "" for r in rows) >= len(rows) // 2
     # updates start after the 64 warm-up steps; the intrinsic reward is the exploration phase's
     switch = int(episodes.env_steps[episodes.phase == "explore"].iloc[-1])
     for r in rows:

@@ -29,6 +29,7 @@ COLUMNS = [
     ("task_length", "Task Length"),
 ]
 TASK_ORDER = ["hopper", "humanoid", "idp", "walker2d"]
+FLOAT = "%.10g"  # CSV digits: a last-bit difference of a sum does not change a published file
 
 
 def _write(path: Path, text: str) -> None:
@@ -311,14 +312,17 @@ def make_report(
     window: int = 10,
     scalars: list[str] | None = None,
     name: str | None = None,
+    keep_runs: bool = False,
 ) -> Report:
     """Render everything for the runs under ``results``; plus a figure of each training scalar
     in ``scalars`` (tags of ``scalars.csv``). ``results`` may be a storage URI: its runs' logs
-    are fetched first, and the report goes to ``out`` (default ``./report``)."""
+    are fetched first, and the report goes to ``out`` (default ``./report``). With
+    ``keep_runs``, each finished run's ``config.json``, ``episodes.csv`` and ``done`` are copied
+    under ``out/runs/`` in their layout, so that ``out`` holds what regenerates its tables."""
     from safex_cli.storage import is_uri
 
     if is_uri(str(results)):
-        return _report_from_storage(str(results), out, compare_paper, window, scalars)
+        return _report_from_storage(str(results), out, compare_paper, window, scalars, keep_runs)
     results = Path(results)
     if not results.is_dir():
         raise SafexError(f"{results} is not a folder of runs.")
@@ -334,7 +338,12 @@ def make_report(
                 "losses/alpha, explore/intrinsic_mean)."
             )
     out = Path(out) if out is not None else results / "report"
+    copies = _run_copies(results, runs, out / "runs", name or str(results)) if keep_runs else {}
     out.mkdir(parents=True, exist_ok=True)
+    for source, dest in copies.items():
+        dest.mkdir(parents=True, exist_ok=True)
+        for file in RUN_LOGS:
+            atomic_write(dest / file, (source / file).read_bytes())
     per_run = per_run_table(runs)
     summary = summary_table(per_run)
     gain = exploration_stats(per_run)
@@ -355,9 +364,9 @@ def make_report(
     md = table_markdown(summary, compare_paper)
     _write(files["table_md"], md)
     _write(files["table_tex"], table_latex(summary))
-    _write(files["table_csv"], summary.to_csv(index=False))
-    _write(files["runs_csv"], per_run.to_csv(index=False))
-    _write(files["stats_csv"], gain.to_csv(index=False))
+    _write(files["table_csv"], summary.to_csv(index=False, float_format=FLOAT))
+    _write(files["runs_csv"], per_run.to_csv(index=False, float_format=FLOAT))
+    _write(files["stats_csv"], gain.to_csv(index=False, float_format=FLOAT))
     fig2 = figure(
         runs,
         "return",
@@ -408,7 +417,35 @@ def make_report(
     return Report(files, notes)
 
 
-def _report_from_storage(uri, out, compare_paper, window, scalars) -> Report:
+RUN_LOGS = ("config.json", "episodes.csv", "done")  # what the tables are computed from
+
+
+def _run_copies(results: Path, runs: list[Run], dest: Path, source_name: str) -> dict:
+    """Where ``keep_runs`` copies each run: the same layout under ``dest``. Refused, before
+    anything is written, where ``dest`` lies inside ``results`` (the copies would be read as
+    more runs) or already holds a run that is not among these (it would join their tables)."""
+    if dest.resolve() == results.resolve():
+        return {}  # regenerating a published folder from its own runs
+    if dest.resolve().is_relative_to(results.resolve()):
+        raise SafexError(
+            f"--keep-runs copies the runs to {dest}, inside {source_name}, where a later "
+            "report would read them as more runs: choose an --out outside it."
+        )
+    copies = {r.path: dest / r.path.relative_to(results) for r in runs}
+    kept = {c.resolve() for c in copies.values()}
+    strays = sorted(
+        str(c.parent) for c in dest.rglob("config.json") if c.parent.resolve() not in kept
+    )
+    if strays:
+        raise SafexError(
+            f"{dest} already holds {len(strays)} run(s) that are not finished runs of "
+            f"{source_name} ({strays[0]}{', ...' if len(strays) > 1 else ''}): remove them or "
+            "choose another --out, so the copies are exactly the runs of this report."
+        )
+    return copies
+
+
+def _report_from_storage(uri, out, compare_paper, window, scalars, keep_runs) -> Report:
     import tempfile
 
     from safex_cli.storage import Storage
@@ -417,7 +454,9 @@ def _report_from_storage(uri, out, compare_paper, window, scalars) -> Report:
     with tempfile.TemporaryDirectory() as tmp:
         if store.pull_logs(Path(tmp)) == 0:
             raise SafexError(f"{uri} holds no run (config.json, episodes.csv, done).")
-        return make_report(Path(tmp), Path(out or "report"), compare_paper, window, scalars, uri)
+        return make_report(
+            Path(tmp), Path(out or "report"), compare_paper, window, scalars, uri, keep_runs
+        )
 
 
 def make_comparison(baseline: str, arms: list[str], out: Path) -> Path:
@@ -471,6 +510,6 @@ def make_comparison(baseline: str, arms: list[str], out: Path) -> Path:
         )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    _write(out / "comparison.csv", result.to_csv(index=False))
+    _write(out / "comparison.csv", result.to_csv(index=False, float_format=FLOAT))
     _write(out / "comparison.md", "\n".join(lines) + "\n")
     return out / "comparison.md"

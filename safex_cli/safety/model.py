@@ -41,6 +41,29 @@ class SafetyModel(torch.nn.Module):
         return self.mlp(self.normalise(obs))[0][0, :, 0]
 
 
+def rank_corr(pred: np.ndarray) -> float:
+    """How well an episode's predictions ``pred[i] = theta(s_i)`` order its states by how far
+    they are from the end: the Spearman correlation between ``theta(s_i)`` and ``-i``. 1 where
+    every state is predicted safer than the next (as the labels are), near 0 where the model
+    cannot tell them apart; NaN for an episode of one state or constant predictions."""
+    pred = np.asarray(pred, dtype=np.float64)
+    if len(pred) < 2 or np.ptp(pred) == 0:
+        return float("nan")
+    from scipy.stats import spearmanr
+
+    return float(spearmanr(pred, -np.arange(len(pred))).statistic)
+
+
+def mean_rank_corr(model: SafetyModel, episodes: list[np.ndarray]) -> float:
+    """:func:`rank_corr` averaged over episodes (arrays of observations), NaNs left out."""
+    with torch.no_grad():
+        values = [
+            rank_corr(model(torch.from_numpy(o.astype(np.float32))).numpy()) for o in episodes
+        ]
+    values = [v for v in values if not np.isnan(v)]
+    return float(np.mean(values)) if values else float("nan")
+
+
 class SafetyLearner:
     """The model and its optimiser: one L2 step per call, gradients written by hand (no
     autograd), so that learning alongside the agent stays cheap and free of host syncs."""
@@ -99,6 +122,7 @@ class PretrainResult:
     best_epoch: int
     best_val_loss: float
     reused: bool = False
+    val_rank_corr: float = float("nan")  # the kept model's, on the validation episodes
 
 
 def _states(demos: DemoSet, episodes: list[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -163,7 +187,13 @@ def _pretrain(
         try:
             saved = torch.load(out, weights_only=True)
             if saved.get("demo_sha256") == digest and saved.get("options") == options:
-                return PretrainResult(out, saved["best_epoch"], saved["best_val_loss"], True)
+                return PretrainResult(
+                    out,
+                    saved["best_epoch"],
+                    saved["best_val_loss"],
+                    True,
+                    saved.get("best_val_rank_corr", float("nan")),
+                )
         except Exception:
             pass  # not reusable: train anew
     n = len(demos.episodes)
@@ -189,8 +219,9 @@ def _pretrain(
     xt, yt = torch.from_numpy(x_train), torch.from_numpy(y_train)
     xv, yv = torch.from_numpy(x_val), torch.from_numpy(y_val)
     gen = torch.Generator().manual_seed(seed)
-    history: list[tuple[int, float, float | None]] = []
-    best: tuple[float, int, dict] | None = None
+    val_obs = [demos.episodes[k].observations for k in val_ids]
+    history: list[tuple[int, float, float | None, float | None]] = []
+    best: tuple[float, int, dict, float] | None = None
     with progress_bar(progress) as bar:
         job = bar.add_task("pretrain safety", total=epochs, stats="", unit="epoch")
         for epoch in range(1, epochs + 1):
@@ -201,13 +232,14 @@ def _pretrain(
                 _, loss = learner.step(xt[idx], yt[idx], with_loss=True)
                 total += loss * len(idx)
             train_loss = float(total) / len(xt)
-            val_loss = None
+            val_loss = val_rank = None
             if epoch % val_every == 0 or epoch == epochs:
                 with torch.no_grad():
                     val_loss = float((model(xv) - yv).square().mean())
+                val_rank = mean_rank_corr(model, val_obs)
                 if best is None or val_loss < best[0]:
-                    best = (val_loss, epoch, copy.deepcopy(model.state_dict()))
-            history.append((epoch, train_loss, val_loss))
+                    best = (val_loss, epoch, copy.deepcopy(model.state_dict()), val_rank)
+            history.append((epoch, train_loss, val_loss, val_rank))
             bar.update(
                 job,
                 advance=1,
@@ -229,6 +261,7 @@ def _pretrain(
         "val_episodes": val_ids,
         "best_epoch": best[1],
         "best_val_loss": best[0],
+        "best_val_rank_corr": best[3],
         "safety_c": float(demos.attrs["safety_c"]),
         "safety_eps": float(demos.attrs["safety_eps"]),
     }
@@ -240,18 +273,21 @@ def _pretrain(
         _plot(w.tmp, history, model, demos, val_ids)
     with replacing(out) as w:
         torch.save(payload, w.tmp)
-    return PretrainResult(out, best[1], best[0])
+    return PretrainResult(out, best[1], best[0], val_rank_corr=best[3])
 
 
-def _write_history(path: Path, history: list[tuple[int, float, float | None]]) -> None:
+def _write_history(path: Path, history: list[tuple]) -> None:
+    """A row per epoch: the losses, and at each validation the validation episodes' mean
+    :func:`rank_corr` (empty between validations)."""
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["epoch", "train_loss", "val_loss"])
-        for epoch, tr, va in history:
-            w.writerow([epoch, repr(tr), "" if va is None else repr(va)])
+        w.writerow(["epoch", "train_loss", "val_loss", "val_rank_corr"])
+        for epoch, tr, va, rank in history:
+            w.writerow([epoch, repr(tr), *("" if v is None else repr(v) for v in (va, rank))])
 
 
 def _plot(path: Path, history, model: SafetyModel, demos: DemoSet, val_ids: list[int]) -> None:
+    val_obs = [demos.episodes[k].observations for k in val_ids]
     import matplotlib
 
     matplotlib.use("Agg")
@@ -263,14 +299,23 @@ def _plot(path: Path, history, model: SafetyModel, demos: DemoSet, val_ids: list
     val = [(h[0], h[2]) for h in history if h[2] is not None]
     ax1.plot([v[0] for v in val], [v[1] for v in val], "o-", label="validation")
     ax1.set(xlabel="epoch", ylabel="L2 loss", yscale="log", title="Safety model pretraining")
-    ax1.legend()
+    ax1.legend(loc="upper left")
+    ranks = [(h[0], h[3]) for h in history if h[3] is not None]
+    twin = ax1.twinx()  # does the model order the validation states as the labels do?
+    twin.plot([r[0] for r in ranks], [r[1] for r in ranks], "s:", color="C3")
+    twin.set_ylabel("validation rank correlation with -i", color="C3")
+    twin.set_ylim(-1.05, 1.05)
     for k, color in zip(val_ids[:3], ("C0", "C1", "C2"), strict=False):
         ep = demos.episodes[k]
         with torch.no_grad():
             pred = model(torch.from_numpy(ep.observations.astype(np.float32))).numpy()
         ax2.plot(ep.safety, color=color, label=f"episode {k}: true")
         ax2.plot(pred, color=color, linestyle="--", label=f"episode {k}: predicted")
-    ax2.set(xlabel="step in episode", ylabel="safety", title="Validation episodes")
+    ax2.set(
+        xlabel="step in episode",
+        ylabel="safety",
+        title=f"Validation episodes (rank correlation {mean_rank_corr(model, val_obs):+.2f})",
+    )
     ax2.legend(fontsize=7)
     fig.tight_layout()
     try:

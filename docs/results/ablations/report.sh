@@ -1,20 +1,26 @@
 #!/bin/bash
-# Reports of the ablations that have finished (run from anywhere): each ablation's safety runs
-# beside the reference's plain SAC runs, then summary.md.
+# Publish the ablations that have finished (run from anywhere): each arm's report and runs in its
+# folder beside this script (`safex report --keep-runs`), regenerate.sh (each arm's tables and the
+# many-arm comparison, from the committed runs alone; the tests run it), then summary.md.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 OUT=docs/results/ablations
+ARMS=""
+{
+    echo "# The ablations' tables from their committed runs, from the repository root (written by"
+    echo "# report.sh; the tests run every line into a fresh folder and compare the tables)."
+} > $OUT/regenerate.sh.tmp
 for name in reference frozen random-demos c100 longer-demonstrator expert-demonstrator; do
     exp=results/ablations/$name
     [ -d $exp/hopper/sac+safety ] || continue
-    if [ $name != reference ]; then  # the same plain runs for every comparison
-        for run in results/ablations/reference/hopper/sac/seed-*; do
-            dest=$exp/hopper/sac/$(basename $run)
-            mkdir -p $dest
-            cp $run/config.json $run/episodes.csv $run/done $dest/
-        done
-    fi
-    .venv/bin/safex report $exp --out $OUT/$name > /dev/null
+    rm -rf $OUT/$name/runs  # the copies are exactly the finished runs of this grid
+    .venv/bin/safex report $exp --out $OUT/$name --keep-runs > /dev/null
     rm -f $OUT/$name/*.pdf $OUT/$name/table1.tex
+    echo "safex report $OUT/$name/runs --out $OUT/$name" >> $OUT/regenerate.sh.tmp
+    ARMS="$ARMS $name=$OUT/$name/runs/hopper/sac+safety"
 done
+echo "safex compare plain=$OUT/reference/runs/hopper/sac$ARMS --out $OUT" >> $OUT/regenerate.sh.tmp
+mv $OUT/regenerate.sh.tmp $OUT/regenerate.sh
+PATH=.venv/bin:$PATH bash $OUT/regenerate.sh > /dev/null
+rm -f $OUT/*/*.pdf $OUT/*/table1.tex
 .venv/bin/python $OUT/summarise.py

@@ -1,14 +1,16 @@
 #!/bin/bash
-# The Hopper ablations at the medium scale, one grid after another, from the repository root:
-#   bash docs/results/ablations/run.sh        (about 3.5 hours on 2 cores; rerunning resumes)
-# then the reports and summary.md beside this script. Every ablation's safety runs are compared
-# with the same plain SAC runs (the reference grid's), copied into its results folder.
+# The Hopper ablations at the medium scale, every arm paired with the reference's plain SAC runs
+# by common random numbers, one grid after another, from the repository root:
+#   bash docs/results/ablations/run.sh        (about 2.5 hours on 2 cores; rerunning resumes)
+# then `bash docs/results/ablations/report.sh` publishes them. Run every grid on one machine:
+# seed by seed the arms share their random numbers with the reference, and the pairing is exact
+# only where one CPU computed them all.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 S=".venv/bin/safex"
 G=docs/results/ablations/grids
 D=data/demos
-$S grid --config $G/reference.toml --workers 2
+$S grid --config $G/reference.toml --workers 2  # records data/demos/medium as reproduce does
 $S grid --config $G/frozen.toml --workers 2
 mkdir -p $D/ablation-random-demos $D/ablation-c100 $D/ablation-longer-demonstrator \
     $D/ablation-expert-demonstrator
