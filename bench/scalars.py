@@ -30,7 +30,7 @@ from safex_cli.envs import make_env, random_transitions
 from safex_cli.machine import cpu_model
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
-from safex_cli.scalars import SAC_SUMS, StepStats
+from safex_cli.scalars import SAC_SUMS, OwnStates, StepStats
 from safex_cli.train import Rewards
 
 TARGET = 0.02
@@ -145,6 +145,28 @@ def main() -> None:
         print(
             f"{name:8s}{step:8.2f}ms{step + extra:8.2f}ms{extra / step:+8.1%}   "
             f"(SB3's SAC step: {ref:.2f} ms; safex's with scalars {(step + extra) / ref:.2f}x)"
+        )
+        if name == "safety":
+            own_states_cost(buffer, obs_dim, step)
+
+
+def own_states_cost(buffer: ReplayBuffer, obs_dim: int, step_ms: float) -> None:
+    """What ``safety/rank_corr``, ``pred_min`` and ``pred_max`` add: once per episode, at its
+    end, on the predictions the episode's ``mean_safety`` already made (their copy to the host,
+    a Spearman correlation, a min and a max), per step of an episode of ``n`` states."""
+    model = SafetyModel(obs_dim)
+    for n in (20, 100, 500):
+        with torch.no_grad():
+            pred = model(buffer.sample(n).obs)
+        own, times = OwnStates(), []
+        for _ in range(300):
+            t0 = time.perf_counter()
+            own.add(pred.cpu().numpy())
+            times.append(time.perf_counter() - t0)
+        per_step = statistics.median(times) * 1e3 / n
+        print(
+            f"  own-states diagnostics, episodes of {n:3d} states: {per_step * 1e3:6.1f} us per "
+            f"step ({per_step / step_ms:+.2%} of the safety step)"
         )
 
 

@@ -21,7 +21,7 @@ from safex_cli.agents.base import make_module
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.algorithms import label
 from safex_cli.buffer import ReplayBuffer
-from safex_cli.config import PROFILES, RunConfig
+from safex_cli.config import RunConfig, make_config
 from safex_cli.envs import episode_cap, make_env, random_transitions, resolve_task
 from safex_cli.grid import DEMOS, GridSpec
 from safex_cli.report.paper import PAPER_TABLE1
@@ -71,21 +71,22 @@ def _state_bytes(obj) -> int:
     return 0
 
 
-def calibrate(task: str, algo: str, safety: bool, batch_size: int, steps: int = 150) -> tuple:
-    """(training steps per second on one thread, bytes of the networks and optimisers)."""
+def calibrate(cfg: RunConfig, steps: int = 150) -> tuple:
+    """(training steps per second on one thread, bytes of the networks and optimisers) of a run
+    with the settings of ``cfg`` (its batch, networks and modules as the grid would run them)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        env = make_env(task)
+        batch_size = cfg.batch_size
+        env = make_env(cfg.task)
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-        agent = SAC(
-            obs_dim, act_dim, env.action_space.low, env.action_space.high, batch_size=batch_size
-        )
-        module = make_module(RunConfig(algo=algo), obs_dim, act_dim, torch.device("cpu"))
+        low, high = env.action_space.low, env.action_space.high
+        agent = SAC(obs_dim, act_dim, low, high, cfg.sac, batch_size=batch_size)
+        module = make_module(cfg, obs_dim, act_dim, torch.device("cpu"))
         reward_fn = (lambda b: module.reward(b, learn=True)) if module is not None else extrinsic
         learner = None
-        if safety:
-            learner = SafetyLearner(SafetyModel(obs_dim))
+        if cfg.safety:
+            learner = SafetyLearner(SafetyModel(obs_dim), lr=cfg.shaping.lr)
             reward_fn = SafetyShaping(learner, reward_fn, torch.tensor(1.0))
         buffer = ReplayBuffer(steps + 2 * batch_size, obs_dim, act_dim)
         for *transition, ended in random_transitions(env, 2 * batch_size):
@@ -117,18 +118,21 @@ def calibrate(task: str, algo: str, safety: bool, batch_size: int, steps: int = 
 
 def grid_cost(spec: GridSpec, calibration_steps: int = 150) -> list[RunCost]:
     """The cost of each kind of run of ``spec``, with its speed measured here."""
-    prof = PROFILES[spec.profile]
-    episodes = spec.episodes_per_phase or prof["episodes_per_phase"]
     out = []
     for task in spec.tasks:
         t = resolve_task(task)
         per_transition = 4 * (2 * t.obs_dim + t.act_dim + 5) + 2 * 8  # buffer.py's fields
         for algo in spec.algos:
             for safety in spec.variants:
+                # the grid's own settings: the profile, then its [set] table
+                cfg = make_config(t.name, algo, safety, 0, spec.profile, spec.set)
+                episodes = spec.episodes_per_phase or cfg.episodes_per_phase
                 exp_length, task_length = expected_length(t.name, algo, safety)
                 steps = round(episodes * (exp_length + task_length))
-                sps, nets = calibrate(t.name, algo, safety, prof["batch_size"], calibration_steps)
-                kept = min(steps, prof["buffer_size"])
+                if cfg.max_env_steps is not None:
+                    steps = min(steps, cfg.max_env_steps)
+                sps, nets = calibrate(cfg, calibration_steps)
+                kept = min(steps, cfg.buffer_size)
                 out.append(
                     RunCost(
                         t.name,
@@ -138,7 +142,7 @@ def grid_cost(spec: GridSpec, calibration_steps: int = 150) -> list[RunCost]:
                         steps,
                         sps,
                         CHECKPOINTS_ON_DISK * (kept * per_transition + nets),
-                        prof["buffer_size"] * per_transition,
+                        cfg.buffer_size * per_transition,
                     )
                 )
     return out

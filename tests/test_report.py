@@ -237,6 +237,14 @@ def test_dry_run_prices_the_grid_and_runs_nothing(safex, tmp_path):
     # quick profile: 20 episodes per phase at the paper's Hopper lengths (SAC 241 + 486)
     assert f"{20 * (241 + 486):,}" in r.out
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no results, no demonstrations
+    # the grid's own settings are priced, --set and episodes included: a buffer of 1000
+    # transitions of 4 * (2 * 11 + 3 + 5) + 16 = 136 bytes is 136 kB per running run
+    r = safex("grid", "--tasks", "hopper", "--algos", "sac", "--dry-run",
+              "--set", "buffer_size=1000", "--episodes-per-phase", "3")  # fmt: skip
+    assert r.code == 0, r.err
+    text = " ".join(r.out.split())
+    assert "136 kB of replay buffer per running run" in text, text
+    assert f"{3 * (241 + 486):,}" in r.out
 
 
 class ConstantReward(torch.nn.Module):

@@ -118,4 +118,6 @@ def test_scalars_in_tensorboard_and_csv_then_resume_without_gap(safex, args, tmp
     assert r.code == 0, r.err
     for name in ("scalar-losses-critic.png", "scalar-safety-loss.png"):
         assert (results / "report" / name).read_bytes()[:4] == b"\x89PNG"
-    assert "scalar-safety-loss.png" in (results / "report" / "report.md").read_text()
+    report_md = (results / "report" / "report.md").read_text()
+    assert "scalar-safety-loss.png" in report_md
+    assert report_md.startswith(f"# safex report: {results}\n")  # not a figure's name

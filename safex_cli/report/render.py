@@ -385,8 +385,8 @@ def make_report(
     )
     files.update(figure2=fig2[0], figure3=fig3[0])
     for tag, data in scalar_data.items():
-        name = "scalar-" + tag.replace("/", "-")
-        files[name] = scalar_figure(data, tag, out / name)[0]
+        stem = "scalar-" + tag.replace("/", "-")
+        files[stem] = scalar_figure(data, tag, out / stem)[0]
     gain_lines = stats_lines(gain, compare_paper)
     report = [
         f"# safex report: {name or results}",
