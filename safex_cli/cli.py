@@ -497,9 +497,9 @@ def report_cmd(
     ),
     keep_runs: bool = typer.Option(
         False,
-        help="Also copy each finished run's config.json, episodes.csv and done to <out>/runs/ "
-        "(their layout kept), so that `safex report <out>/runs` regenerates the tables: how a "
-        "result is published.",
+        help="Also copy each finished run's config.json, episodes.csv, scalars.csv and done to "
+        "<out>/runs/ (their layout kept), so that `safex report <out>/runs` regenerates the "
+        "tables and figures: how a result is published.",
     ),
 ) -> None:
     """Table 1 (md, tex, csv), the exploration-length change, Figures 2-3, and report.md."""

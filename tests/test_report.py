@@ -287,7 +287,15 @@ def test_the_published_reanalysis_is_what_the_committed_runs_give():
 
 def test_keep_runs_publishes_exactly_what_regenerates_the_tables(safex, fake_results, tmp_path):
     published = tmp_path / "published"
+    (fake_results / "hopper/sac/seed-0/scalars.csv").write_text("step,safety/rank_corr\n50,0.5\n")
     assert safex("report", fake_results, "--out", published, "--keep-runs").code == 0
+    assert sorted(p.name for p in (published / "runs/hopper/sac/seed-0").iterdir()) == [
+        "config.json",
+        "done",
+        "episodes.csv",
+        "scalars.csv",
+    ]
+    assert not (published / "runs/hopper/sac/seed-1/scalars.csv").exists()
     copied = sorted(str(p.parent.relative_to(published / "runs")) for p in published.rglob("done"))
     assert copied == [  # the unfinished Proto run is not published
         "hopper/sac+safety/seed-0",

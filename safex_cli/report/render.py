@@ -317,8 +317,9 @@ def make_report(
     """Render everything for the runs under ``results``; plus a figure of each training scalar
     in ``scalars`` (tags of ``scalars.csv``). ``results`` may be a storage URI: its runs' logs
     are fetched first, and the report goes to ``out`` (default ``./report``). With
-    ``keep_runs``, each finished run's ``config.json``, ``episodes.csv`` and ``done`` are copied
-    under ``out/runs/`` in their layout, so that ``out`` holds what regenerates its tables."""
+    ``keep_runs``, each finished run's ``config.json``, ``episodes.csv``, ``scalars.csv`` and
+    ``done`` are copied under ``out/runs/`` in their layout, so that ``out`` holds what
+    regenerates its tables and figures."""
     from safex_cli.storage import is_uri
 
     if is_uri(str(results)):
@@ -343,7 +344,8 @@ def make_report(
     for source, dest in copies.items():
         dest.mkdir(parents=True, exist_ok=True)
         for file in RUN_LOGS:
-            atomic_write(dest / file, (source / file).read_bytes())
+            if (source / file).exists():  # scalars.csv: only where the run logged scalars
+                atomic_write(dest / file, (source / file).read_bytes())
     per_run = per_run_table(runs)
     summary = summary_table(per_run)
     gain = exploration_stats(per_run)
@@ -417,7 +419,8 @@ def make_report(
     return Report(files, notes)
 
 
-RUN_LOGS = ("config.json", "episodes.csv", "done")  # what the tables are computed from
+# what the tables and the scalar figures are drawn from (not checkpoints, buffers or events)
+RUN_LOGS = ("config.json", "episodes.csv", "scalars.csv", "done")
 
 
 def _run_copies(results: Path, runs: list[Run], dest: Path, source_name: str) -> dict:

@@ -1,16 +1,17 @@
 #!/bin/bash
-# The Hopper ablations at the medium scale, every arm paired with the reference's plain SAC runs
-# by common random numbers, one grid after another, from the repository root:
-#   bash docs/results/ablations/run.sh        (about 2.5 hours on 2 cores; rerunning resumes)
-# then `bash docs/results/ablations/report.sh` publishes them. Run every grid on one machine:
-# seed by seed the arms share their random numbers with the reference, and the pairing is exact
-# only where one CPU computed them all.
+# The Hopper ablations at the medium scale, every arm paired with the medium experiment's plain
+# Hopper runs by common random numbers, one grid after another, from the repository root:
+#   bash docs/results/ablations/run.sh     (about 1 hour on 2 cores after the medium experiment,
+#                                           1.5 hours without it; rerunning resumes)
+# then report.sh publishes them. Run every grid on the machine that ran the medium experiment:
+# seed by seed the arms share their random numbers with its runs, and the pairing is exact only
+# where one CPU computed them all.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 S=".venv/bin/safex"
 G=docs/results/ablations/grids
 D=data/demos
-$S grid --config $G/reference.toml --workers 2  # records data/demos/medium as reproduce does
+$S grid --config $G/reference.toml --workers 2  # the medium experiment's Hopper half
 $S grid --config $G/frozen.toml --workers 2
 mkdir -p $D/ablation-random-demos $D/ablation-c100 $D/ablation-longer-demonstrator \
     $D/ablation-expert-demonstrator
