@@ -33,4 +33,3 @@ $S grid --config $G/random-demos.toml --workers 2
     $S record-demos hopper --policy sac --demonstrator-steps 100000 --episodes 100 \
         --out $D/ablation-expert-demonstrator/hopper.h5
 $S grid --config $G/expert-demonstrator.toml --workers 2
-bash docs/results/ablations/report.sh
