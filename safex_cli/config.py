@@ -87,6 +87,11 @@ class ShapingConfig:
         "safety model shapes nothing, the run draws the plain run's numbers).",
         min=0,
     )
+    clip: bool = setting(
+        False,
+        "Clip the model's prediction to the range of the labels it was pretrained on before it "
+        "shapes the reward (false: unbounded, as the paper leaves it).",
+    )
 
 
 @dataclass

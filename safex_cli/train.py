@@ -281,6 +281,14 @@ class Rewards:
             self.safety = SafetyLearner(model.to(device), lr=cfg.shaping.lr)
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))
+            self.clip = None
+            if cfg.shaping.clip:
+                if "label_range" not in saved:
+                    raise SafexError(
+                        f"{cfg.safety_model} keeps no range of its labels (an older safex "
+                        "pretrained it): pretrain it again to use shaping.clip."
+                    )
+                self.clip = tuple(float(v) for v in saved["label_range"])
 
     def _learn(self, batch: Batch) -> torch.Tensor:
         """The module's training step and intrinsic reward, its statistics kept on the device."""
@@ -312,7 +320,7 @@ class Rewards:
         if self.safety is None:
             return base
         learn = self.cfg.shaping.learn
-        return SafetyShaping(self.safety, base, self.alpha, learn, self.safety_stats)
+        return SafetyShaping(self.safety, base, self.alpha, learn, self.safety_stats, self.clip)
 
     def set_episode(self, episode: int) -> None:
         self.alpha.fill_(self.alpha_at(episode))

@@ -308,3 +308,37 @@ def test_a_run_of_the_older_single_generator_is_not_resumed(safex, tmp_path):
     Path("old/config.json").write_text(json.dumps(config))
     one_sentence_error(safex("train", *args, "--resume"), "older safex", "--force")
     assert safex("train", *args, "--force").code == 0
+
+
+def test_clip_bounds_the_prediction_that_shapes_the_reward(safex, pretrained, demos):
+    """shaping.clip: the prediction that scales the reward stays inside the pretraining
+    labels' range (kept in the model); the model still learns from, and the statistics still
+    see, its own prediction."""
+    from safex_cli.buffer import Batch
+    from safex_cli.safety.shaping import SafetyShaping
+
+    model, saved = load_safety_model(pretrained.model_path)
+    low, high = saved["label_range"]
+    labels = np.concatenate([ep.safety for ep in read_demos(demos).episodes])
+    assert low == 0 < high <= labels.max()  # the training split's: a final state's 0 included
+    n = 256
+    obs = torch.from_numpy(np.random.default_rng(0).normal(0, 3, (n, 11)).astype(np.float32))
+    zeros = torch.zeros(n)
+    batch = Batch(obs, torch.zeros(n, 3), torch.ones(n), obs, zeros, zeros, zeros)
+    with torch.no_grad():
+        pred = model(obs)
+    assert (pred < low).any() and (pred > high).any()  # far from the demonstrations
+    stats = torch.zeros(2)
+    alpha = torch.tensor(0.5)
+    frozen = SafetyShaping(
+        SafetyLearner(model), lambda b: b.reward, alpha, False, stats, (low, high)
+    )
+    torch.testing.assert_close(frozen(batch), 1 + 0.5 * pred.clamp(low, high))
+    assert float(stats[1]) == pytest.approx(float(pred.sum()), rel=1e-5)  # unclipped
+    # a run with it; a model without the range (an older safex's) is refused in one sentence
+    args = ["train", "--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "3"]
+    args += ["--safety", "--set", "shaping.clip=true"]
+    assert safex(*args, "--safety-model", pretrained.model_path, "--out", "clip").code == 0
+    del saved["label_range"]
+    torch.save(saved, "old.pt")
+    one_sentence_error(safex(*args, "--safety-model", "old.pt"), "old.pt", "pretrain it again")

@@ -262,6 +262,7 @@ def _pretrain(
         "best_epoch": best[1],
         "best_val_loss": best[0],
         "best_val_rank_corr": best[3],
+        "label_range": [float(y_train.min()), float(y_train.max())],  # for shaping.clip
         "safety_c": float(demos.attrs["safety_c"]),
         "safety_eps": float(demos.attrs["safety_eps"]),
     }

@@ -42,11 +42,14 @@ class SafetyShaping:
         alpha: torch.Tensor,
         learn: bool = True,
         stats: torch.Tensor | None = None,
+        clip: tuple[float, float] | None = None,
     ):
         """``stats``, if given, gets (loss, summed prediction) added per call, on the device
-        (``scalars.safety_row``)."""
+        (``scalars.safety_row``); ``clip``, if given, bounds the prediction that shapes the
+        reward (``shaping.clip``: the pretraining labels' range), not the one the model learns
+        from or the statistics."""
         self.learner, self.base, self.alpha, self.learn = learner, base, alpha, learn
-        self.stats = stats
+        self.stats, self.clip = stats, clip
         self._slots = None if stats is None else list(stats.unbind())  # views into stats
 
     def __call__(self, batch: Batch) -> torch.Tensor:
@@ -60,4 +63,6 @@ class SafetyShaping:
                 pred = self.learner.model(batch.obs)
             if self.stats is not None:
                 self.stats[1:].add_(pred.sum())
+        if self.clip is not None:
+            pred = pred.clamp(*self.clip)
         return shape(self.base(batch), self.alpha, pred)
