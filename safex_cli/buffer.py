@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import torch
 
-from safex_cli.safety.labels import DEFAULT_C, DEFAULT_EPS, safety_of_steps
+from safex_cli.safety.labels import DEFAULT_C, DEFAULT_EPS, safety_of_steps, terminal_label
 
 
 @dataclass
@@ -27,10 +27,14 @@ class Batch:
     terminated: torch.Tensor  # (B,) 1.0 where the episode terminated at this transition
     safety: torch.Tensor  # (B,) label of obs, valid where labelled
     labelled: torch.Tensor  # (B,) 1.0 where obs belongs to a finished episode
+    # (B,) label of next_obs where it ended a terminated episode, under the "formula" reading of
+    # the final observation (safety/labels.py); None under "zero", where it is 0
+    next_safety: torch.Tensor | None = None
 
     def to(self, device: torch.device) -> Batch:
+        moved = {f.name: getattr(self, f.name) for f in fields(self)}
         return Batch(
-            **{f.name: getattr(self, f.name).to(device, non_blocking=True) for f in fields(self)}
+            **{k: v if v is None else v.to(device, non_blocking=True) for k, v in moved.items()}
         )
 
 
@@ -47,10 +51,14 @@ class ReplayBuffer:
         seed: int = 0,
         c: float = DEFAULT_C,
         eps: float = DEFAULT_EPS,
+        terminal: str = "zero",
     ):
-        self.capacity, self.c, self.eps = capacity, c, eps
+        """``c``, ``eps`` and ``terminal``: how finished episodes are labelled (the safety
+        model's constants and its reading of the final observation)."""
+        self.capacity, self.c, self.eps, self.terminal = capacity, c, eps, terminal
+        self.fields = self._FLOAT_FIELDS + (("next_safety",) if terminal == "formula" else ())
         shapes = {"obs": (obs_dim,), "action": (act_dim,), "next_obs": (obs_dim,)}
-        self.data = {k: torch.zeros(capacity, *shapes.get(k, ())) for k in self._FLOAT_FIELDS}
+        self.data = {k: torch.zeros(capacity, *shapes.get(k, ())) for k in self.fields}
         self.data["episode"] = torch.full((capacity,), -1, dtype=torch.int64)
         self.data["step"] = torch.zeros(capacity, dtype=torch.int64)
         self._np = {k: v.numpy() for k, v in self.data.items()}  # writes go through numpy views
@@ -72,6 +80,8 @@ class ReplayBuffer:
         d["next_obs"][i] = next_obs
         d["terminated"][i] = terminated
         d["labelled"][i] = 0.0
+        if self.terminal == "formula":
+            d["next_safety"][i] = 0.0
         d["episode"][i] = self.episode
         d["step"][i] = self.added - self.episode_start
         self.pos = (i + 1) % self.capacity
@@ -90,6 +100,9 @@ class ReplayBuffer:
         d = self._np
         d["safety"][slots] = safety_of_steps(d["step"][slots], length, self.c, self.eps)
         d["labelled"][slots] = 1.0
+        last = (self.pos - 1) % self.capacity
+        if self.terminal == "formula" and len(slots) and d["terminated"][last]:
+            d["next_safety"][last] = terminal_label(length, self.c, self.eps)
         self.episode += 1
         self.episode_start = self.added
         return length
@@ -100,7 +113,7 @@ class ReplayBuffer:
 
     def batch_at(self, idx: torch.Tensor) -> Batch:
         """The transitions at buffer slots ``idx``."""
-        return Batch(**{k: self.data[k].index_select(0, idx) for k in self._FLOAT_FIELDS})
+        return Batch(**{k: self.data[k].index_select(0, idx) for k in self.fields})
 
     # --- checkpoints ---------------------------------------------------------------------------
     # The counters go into the run's checkpoint; the transitions into their own .npz file, written

@@ -96,6 +96,14 @@ def _dflt(key: str) -> str:
     return f"(paper: {default_of(key, 'paper')})"
 
 
+TERMINAL_LABEL = typer.Option(
+    "zero",
+    "--terminal-label",
+    help="The label of a terminated episode's final observation: zero, or formula (the "
+    "formula at i = N, strongly negative: docs/design.md).",
+)
+
+
 @app.command("record-demos")
 def record_demos_cmd(
     task: str = typer.Argument(..., help="hopper, walker2d, humanoid, idp, or a Gymnasium id."),
@@ -111,11 +119,15 @@ def record_demos_cmd(
         None, "--out", help="Output file (default: data/demos/<task>.h5)."
     ),
     force: bool = FORCE,
+    terminal_label: str = TERMINAL_LABEL,
 ) -> None:
     """Record labelled demonstrations of a policy into an HDF5 file."""
     from safex_cli.demonstrators import record_demos
 
-    path = record_demos(task, episodes, policy, seed, out_file, force, demonstrator_steps)
+    path = record_demos(
+        task, episodes, policy, seed, out_file, force, demonstrator_steps,
+        terminal_label=terminal_label,
+    )  # fmt: skip
     out.print(f"wrote {path}")
 
 
@@ -161,11 +173,12 @@ def label_cmd(
         show_default=False,
     ),
     eps: float = typer.Option(1e-10, "--eps", help="The small constant eps of the formula."),
+    terminal_label: str = TERMINAL_LABEL,
 ) -> None:
     """(Re)compute the safety labels of every state: log(N+eps-i)/log(N+eps) * N/C."""
     from safex_cli.demos.store import label_file, summarize
 
-    lo, hi = summarize(label_file(file, c, eps))["labels"]
+    lo, hi = summarize(label_file(file, c, eps, terminal_label))["labels"]
     out.print(f"labelled {file}: safety in [{lo:.4f}, {hi:.4f}]")
 
 
@@ -209,7 +222,8 @@ def demos_show_cmd(file: Path = typer.Argument(..., help="A safex demonstration 
     table.add_row("ends", f"{s['terminated']} terminated, {s['truncated']} truncated")
     table.add_row(
         "safety",
-        "[{:.4f}, {:.4f}]".format(*s["labels"]) + f"  (C={s['safety_c']}, eps={s['safety_eps']})",
+        "[{:.4f}, {:.4f}]".format(*s["labels"])
+        + f"  (C={s['safety_c']}, eps={s['safety_eps']}, final state: {s['safety_terminal']})",
     )
     out.print(table)
 

@@ -87,6 +87,13 @@ class ShapingConfig:
         "safety model shapes nothing, the run draws the plain run's numbers).",
         min=0,
     )
+    terminal_label: str = setting(
+        "model",
+        "How the run labels a terminated episode's final observation: model (the reading the "
+        "safety model was pretrained with), zero or formula (refused where it contradicts the "
+        "model's). Under formula the model, learning alongside, also learns those states.",
+        choices=("model", "zero", "formula"),
+    )
     clip: bool = setting(
         False,
         "Clip the model's prediction to the range of the labels it was pretrained on before it "

@@ -10,12 +10,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from safex_cli.config import make_config
+from safex_cli.config import make_config, unknown
 from safex_cli.demos.record import Policy, record_episodes
 from safex_cli.demos.store import refuse_existing
 from safex_cli.envs import Task, make_env, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import exclusive
+from safex_cli.safety.labels import TERMINAL_LABELS
 from safex_cli.train import load_policy, train
 
 
@@ -65,6 +66,7 @@ def record_demos(
     force: bool = False,
     demonstrator_steps: int = 20_000,
     progress: bool = True,
+    terminal_label: str = "zero",
 ) -> Path:
     """``safex record-demos``: ``episodes`` demonstrations of ``policy`` on a task, in a labelled
     HDF5 file (default ``data/demos/<task>.h5``); returns its path.
@@ -76,11 +78,13 @@ def record_demos(
     task = resolve_task(task_name)
     if episodes < 1:
         raise SafexError(f"--episodes must be at least 1, not {episodes}.")
+    if terminal_label not in TERMINAL_LABELS:
+        raise unknown("terminal label reading", terminal_label, TERMINAL_LABELS)
     out = Path(out) if out is not None else Path("data/demos") / f"{task.name}.h5"
     with exclusive(out):
         refuse_existing(out, force)
         act = make_policy(policy, task, seed, demonstrator_steps)
         label = policy if policy in ("random", "sac") else str(Path(policy).resolve())
         steps = demonstrator_steps if policy == "sac" else None
-        record_episodes(task, act, episodes, out, label, seed, steps, progress)
+        record_episodes(task, act, episodes, out, label, seed, steps, progress, terminal_label)
     return out

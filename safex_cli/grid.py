@@ -176,6 +176,7 @@ def upload_models(spec: GridSpec, models: dict[str, str]) -> None:
 def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
     """Record (or reuse) each task's demonstrations and pretrain its safety model once."""
     from safex_cli.demonstrators import record_demos
+    from safex_cli.demos.store import read_attrs, terminal_reading
     from safex_cli.safety.model import pretrain
 
     models: dict[str, str] = {}
@@ -185,9 +186,18 @@ def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
     for task in spec.tasks:
         cfg = make_config(task, "sac", True, 0, spec.profile, spec.set)
         demos = Path(spec.demos_dir) / f"{task}.h5"
+        reading = cfg.shaping.terminal_label  # "model": whatever the demonstrations say
         if not demos.exists():
             record_demos(
-                task, episodes, "sac", 0, demos, demonstrator_steps=steps, progress=progress
+                task, episodes, "sac", 0, demos, demonstrator_steps=steps, progress=progress,
+                terminal_label="zero" if reading == "model" else reading,
+            )  # fmt: skip
+        found = terminal_reading(read_attrs(demos), demos)
+        if reading not in ("model", found):
+            raise SafexError(
+                f"{demos} labels its final observations '{found}', but the grid sets "
+                f"shaping.terminal_label={reading}: give the grid another demos_dir, or relabel "
+                f"the file with safex label --terminal-label {reading}."
             )
         result = pretrain(
             demos,

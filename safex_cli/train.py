@@ -275,13 +275,22 @@ class Rewards:
         self.safety: SafetyLearner | None = None
         # the agent's own episodes are labelled on the scale of the safety model's labels
         self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
+        self.terminal = "zero"  # the reading of a terminated episode's final observation
+        self.clip: tuple[float, float] | None = None  # shaping.clip: the labels' range
         if cfg.safety:
             with streams.building("safety_init"):  # its weights are then loaded
                 model, saved = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
             self.safety = SafetyLearner(model.to(device), lr=cfg.shaping.lr)
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))
-            self.clip = None
+            self.terminal = str(saved.get("safety_terminal", "zero"))
+            wanted = cfg.shaping.terminal_label
+            if wanted not in ("model", self.terminal):
+                raise SafexError(
+                    f"--set shaping.terminal_label={wanted} contradicts {cfg.safety_model}, "
+                    f"pretrained on final observations labelled '{self.terminal}': label the "
+                    f"demonstrations with --terminal-label {wanted} and pretrain again."
+                )
             if cfg.shaping.clip:
                 if "label_range" not in saved:
                     raise SafexError(
@@ -320,7 +329,15 @@ class Rewards:
         if self.safety is None:
             return base
         learn = self.cfg.shaping.learn
-        return SafetyShaping(self.safety, base, self.alpha, learn, self.safety_stats, self.clip)
+        return SafetyShaping(
+            self.safety,
+            base,
+            self.alpha,
+            learn,
+            self.safety_stats,
+            self.clip,
+            final_states=self.terminal == "formula",
+        )
 
     def set_episode(self, episode: int) -> None:
         self.alpha.fill_(self.alpha_at(episode))
@@ -564,6 +581,7 @@ class Run:
             stream_seed(cfg.seed, "buffer"),
             self.rewards.label_c,
             self.rewards.label_eps,
+            self.rewards.terminal,
         )
         self.sac_stats = StepStats(SAC_SUMS, self.device)  # summed per update, for scalars
         self.total_episodes = 2 * cfg.episodes_per_phase

@@ -55,3 +55,22 @@ def test_state_dict_round_trip(tmp_path):
         assert torch.equal(a.data[k], b.data[k])
     assert torch.equal(a.sample(16).obs, b.sample(16).obs)
     assert b.finish_episode() == a.finish_episode() == 3
+
+
+def test_the_formula_reading_labels_the_state_that_ended_a_terminated_episode():
+    from safex_cli.safety.labels import terminal_label
+
+    buf = ReplayBuffer(100, 2, 1, terminal="formula")
+    _fill(buf, [3, 5])  # each episode terminates at its last transition
+    for i in range(4):  # a third that is cut off (truncated): its last next_obs is no fall
+        buf.add(np.full(2, 200 + i), np.zeros(1), 0.0, np.zeros(2), False)
+    buf.finish_episode()
+    np.testing.assert_allclose(
+        buf.data["next_safety"][:12].numpy(),
+        [0, 0, terminal_label(3), 0, 0, 0, 0, terminal_label(5), 0, 0, 0, 0],
+    )
+    batch = buf.batch_at(torch.arange(12))
+    torch.testing.assert_close(batch.next_safety, buf.data["next_safety"][:12])
+    zero = ReplayBuffer(10, 2, 1)
+    _fill(zero, [3])
+    assert zero.sample(4).next_safety is None  # the zero reading keeps none

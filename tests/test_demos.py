@@ -283,3 +283,27 @@ def test_output_exists_refused_unless_force(safex, hopper_demos, tmp_path):
     assert out.read_bytes() == b"keep me"
     assert safex("record-demos", "hopper", "-n", "1", "--out", out, "--force").code == 0
     assert len(read_demos(out).episodes) == 1
+
+
+def test_label_with_the_formula_reading_of_the_final_state(safex, hopper_demos, tmp_path):
+    from safex_cli.safety.labels import terminal_label
+
+    path = tmp_path / "formula.h5"
+    path.write_bytes(hopper_demos.read_bytes())
+    one_sentence_error(safex("label", path, "--terminal-label", "literal"), "'literal'", "formula")
+    assert path.read_bytes() == hopper_demos.read_bytes()  # refused before anything is written
+    assert safex("label", path, "--terminal-label", "formula").code == 0
+    demos = read_demos(path)
+    assert demos.attrs["safety_terminal"] == "formula"
+    c = float(demos.attrs["safety_c"])
+    for ep in demos.episodes:
+        n = ep.length
+        if ep.terminations[-1]:
+            assert ep.safety[-1] == pytest.approx(terminal_label(n, c))
+        else:
+            assert ep.safety[-1] == 0
+        np.testing.assert_allclose(ep.safety[:-1], safety_labels(n, c)[:-1])
+    assert any(ep.terminations[-1] for ep in demos.episodes)
+    shown = safex("demos", "show", path)
+    assert shown.code == 0 and "final state: formula" in " ".join(shown.out.split())
+    assert read_demos(hopper_demos).attrs.get("safety_terminal", "zero") == "zero"

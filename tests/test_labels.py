@@ -47,3 +47,22 @@ def test_constants_change_labels():
 def test_elementwise_matches_episode_labels():
     steps = np.array([0, 3, 9, 10])
     np.testing.assert_allclose(safety_of_steps(steps, np.full(4, 10)), safety_labels(10)[steps])
+
+
+def test_the_formula_reading_labels_a_terminated_episodes_final_state():
+    from safex_cli.safety.labels import terminal_label
+
+    # log(eps) / log(N + eps) * N / C at i = N: strongly negative, growing with N
+    assert terminal_label(97) == pytest.approx(math.log(EPS) / math.log(97) * 97 / 500)
+    assert terminal_label(97) == pytest.approx(-0.976, abs=1e-3)
+    assert terminal_label(500) == pytest.approx(-3.705, abs=1e-3)
+    # N = 1: the literal value is about -4.6e8; the denominator is taken at N = 2
+    assert math.log(EPS) / math.log(1 + EPS) / 500 < -4e8
+    assert terminal_label(1) == pytest.approx(math.log(EPS) / math.log(2) / 500)
+    formula = safety_labels(5, terminal="formula")
+    np.testing.assert_array_equal(formula[:5], safety_labels(5)[:5])  # s_0..s_4 alike
+    assert formula[5] == pytest.approx(terminal_label(5)) and safety_labels(5)[5] == 0
+    # a truncated episode did not fall: its final state is 0 under either reading
+    assert safety_labels(5, terminal="formula", terminated=False)[5] == 0
+    with pytest.raises(ValueError):
+        safety_labels(5, terminal="literal")

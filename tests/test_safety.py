@@ -342,3 +342,56 @@ def test_clip_bounds_the_prediction_that_shapes_the_reward(safex, pretrained, de
     del saved["label_range"]
     torch.save(saved, "old.pt")
     one_sentence_error(safex(*args, "--safety-model", "old.pt"), "old.pt", "pretrain it again")
+
+
+def test_under_the_formula_reading_the_model_also_learns_the_states_that_ended_a_fall():
+    """The learner's step on a batch takes the batch's states and, where a transition ended a
+    terminated episode, its next state with the terminal label: one step on both, as one."""
+    from safex_cli.buffer import Batch
+    from safex_cli.safety.shaping import SafetyShaping
+
+    torch.manual_seed(0)
+    n = 64
+    obs, nxt = torch.randn(n, 11), torch.randn(n, 11)
+    terminated = (torch.arange(n) % 8 == 7).float()
+    labelled = torch.ones(n)
+    safety, final = torch.rand(n) * 0.2, -terminated * 0.9
+    batch = Batch(obs, torch.zeros(n, 3), torch.ones(n), nxt, terminated, safety, labelled, final)
+
+    def learner() -> SafetyLearner:  # the same weights each time (no deepcopy: the optimiser
+        torch.manual_seed(1)  # steps flat buffers that a copy would not share)
+        return SafetyLearner(SafetyModel(11))
+
+    shaped, manual = learner(), learner()
+    reward = SafetyShaping(shaped, lambda b: b.reward, torch.tensor(1.0), final_states=True)(batch)
+    pred, _ = manual.step(
+        torch.cat([obs, nxt]), torch.cat([safety, final]), torch.cat([labelled, terminated])
+    )
+    torch.testing.assert_close(reward, 1 + pred[:n])  # shaped by the batch's own states
+    for a, b in zip(shaped.model.parameters(), manual.model.parameters(), strict=True):
+        torch.testing.assert_close(a, b)
+    plain, manual = learner(), learner()
+    SafetyShaping(plain, lambda b: b.reward, torch.tensor(1.0))(batch)
+    manual.step(obs, safety, labelled)
+    for a, b in zip(plain.model.parameters(), manual.model.parameters(), strict=True):
+        torch.testing.assert_close(a, b)  # the zero reading learns the batch's states alone
+
+
+def test_a_run_reads_its_models_final_state_reading(safex, hopper_demos):
+    demos = Path("formula.h5")
+    demos.write_bytes(hopper_demos.read_bytes())
+    assert safex("label", demos, "--terminal-label", "formula").code == 0
+    pretrain = ["--epochs", "5", "--val-every", "5", "--val-episodes", "2", "--out", "f.pt"]
+    assert safex("pretrain", demos, *pretrain).code == 0
+    _, saved = load_safety_model(Path("f.pt"))
+    assert saved["safety_terminal"] == "formula" and saved["label_range"][0] < -0.05
+    args = ["train", "--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "4"]
+    args += ["--safety", "--safety-model", "f.pt"]
+    for k, extra in enumerate(([], ["shaping.learn=false"], ["shaping.clip=true"])):
+        r = safex(*args, *(["--set", *extra] if extra else []), "--out", f"run{k}")
+        assert r.code == 0, r.err
+    one_sentence_error(
+        safex(*args, "--set", "shaping.terminal_label=zero", "--out", "contradiction"),
+        "contradicts f.pt",
+        "--terminal-label zero",
+    )

@@ -50,15 +50,16 @@ def record_episodes(
     seed: int = 0,
     demonstrator_steps: int | None = None,
     progress: bool = True,
+    terminal: str = "zero",
 ) -> None:
     """Roll out ``episodes`` of ``act`` into a labelled demonstration file at ``out``, each
     appended and flushed as it finishes. ``policy`` and ``demonstrator_steps`` describe the
     policy in the file's attributes; where it came from is the caller's business
-    (``safex_cli.demonstrators``)."""
-    _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress)
+    (``safex_cli.demonstrators``). ``terminal``: the reading of the final observations' label."""
+    _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress, terminal)
 
 
-def _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress) -> None:
+def _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress, terminal):
     env = make_env(task, seed)
     attrs = {
         "env_id": task.env_id,
@@ -71,6 +72,7 @@ def _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress
         "action_shape": list(env.action_space.shape),
         "action_low": env.action_space.low.tolist(),
         "action_high": env.action_space.high.tolist(),
+        "safety_terminal": terminal,
     }
     lengths: list[int] = []
     returns: list[float] = []

@@ -24,7 +24,7 @@ import numpy as np
 
 from safex_cli.errors import SafexError
 from safex_cli.files import exclusive, fsync, replacing, writing
-from safex_cli.safety.labels import DEFAULT_EPS, default_c, safety_labels
+from safex_cli.safety.labels import DEFAULT_EPS, TERMINAL_LABELS, default_c, safety_labels
 
 FORMAT = "safex-demos/1"
 _PARTIAL = "_partial_episode"
@@ -127,12 +127,19 @@ class DemoWriter:
         self._target.unlink(missing_ok=True)  # what a killed writer left
         self.c = float(attrs.get("safety_c") or default_c(attrs["env_id"]))
         self.eps = float(attrs.get("safety_eps", DEFAULT_EPS))
+        self.terminal = terminal_reading(attrs, self.path)
         # The default (oldest) superblock: a newer one marks the file "open for writing" and a
         # killed writer would leave it unreadable without h5clear.
         with writing(self.path, self._target):  # nothing of a file that could not start
             self._file = h5py.File(self._target, "w")
             self._file.attrs.update(
-                {"format": FORMAT, "safety_c": self.c, "safety_eps": self.eps, **_clean(attrs)}
+                {
+                    "format": FORMAT,
+                    "safety_c": self.c,
+                    "safety_eps": self.eps,
+                    **_clean(attrs),
+                    "safety_terminal": self.terminal,
+                }
             )
             self._file.attrs["total_episodes"] = 0
             self._file.attrs["total_steps"] = 0
@@ -142,7 +149,7 @@ class DemoWriter:
         self._snapshot_at = -math.inf
 
     def append(self, ep: Episode) -> None:
-        ep.safety = safety_labels(ep.length, self.c, self.eps)
+        ep.safety = episode_labels(ep, self.c, self.eps, self.terminal)
         check_episode(ep, f"{self.path}: episode_{self.episodes}")
         with writing(self.path):  # a full disk: one sentence; finished episodes stay readable
             group = self._file.create_group(_PARTIAL)
@@ -298,32 +305,56 @@ def read_demos(path: Path | str, *, require_labels: bool = True) -> DemoSet:
     return DemoSet(path, attrs, episodes)
 
 
-def label_file(path: Path | str, c: float | None = None, eps: float = DEFAULT_EPS) -> DemoSet:
+def terminal_reading(attrs: dict[str, Any], path: Path | str) -> str:
+    """How a file's final observations are labelled (``safety_terminal``; files made before
+    the attribute existed read ``zero``, as they were labelled)."""
+    value = str(attrs.get("safety_terminal", "zero"))
+    if value not in TERMINAL_LABELS:
+        raise SafexError(
+            f"{path} labels its final observations by '{value}', not one of "
+            f"{', '.join(TERMINAL_LABELS)}."
+        )
+    return value
+
+
+def episode_labels(ep: Episode, c: float, eps: float, terminal: str) -> np.ndarray:
+    """An episode's labels under a reading of the final observation (``safety/labels.py``)."""
+    return safety_labels(ep.length, c, eps, terminal, bool(ep.terminations[-1]))
+
+
+def label_file(
+    path: Path | str, c: float | None = None, eps: float = DEFAULT_EPS, terminal: str = "zero"
+) -> DemoSet:
     """(Re)write every episode's ``infos/safety`` and the label constants, atomically.
 
-    ``c`` defaults to the environment's episode cap (:func:`default_c`).
+    ``c`` defaults to the environment's episode cap (:func:`default_c`); ``terminal`` is the
+    reading of the final observation, ``zero`` or ``formula``.
 
     The file is validated first; labels are written into a copy that replaces the original, so an
     interrupted labelling leaves the old file untouched. Labelling twice gives the same bytes.
     """
     if (c is not None and c <= 0) or eps <= 0:
         raise SafexError("--c and --eps must be positive.")
+    if terminal not in TERMINAL_LABELS:
+        from safex_cli.config import unknown
+
+        raise unknown("terminal label reading", terminal, TERMINAL_LABELS)
     path = Path(path)
     demos = read_demos(path, require_labels=False)
     c = default_c(demos.env_id) if c is None else c
     tmp = path.with_name(path.name + ".labelling")
     with exclusive(path), writing(path, tmp):
-        _relabel(path, tmp, demos, c, eps)
-    demos.attrs.update(safety_c=float(c), safety_eps=float(eps))
+        _relabel(path, tmp, demos, c, eps, terminal)
+    demos.attrs.update(safety_c=float(c), safety_eps=float(eps), safety_terminal=terminal)
     return demos
 
 
-def _relabel(path: Path, tmp: Path, demos: DemoSet, c: float, eps: float) -> None:
+def _relabel(path: Path, tmp: Path, demos: DemoSet, c: float, eps: float, terminal: str) -> None:
     tmp.write_bytes(path.read_bytes())
     try:
         with h5py.File(tmp, "r+") as f:
             for name, ep in zip(episode_names(f), demos.episodes, strict=True):
-                ep.safety = safety_labels(ep.length, c, eps)
+                ep.safety = episode_labels(ep, c, eps, terminal)
                 infos = f[name].require_group("infos")
                 if "safety" in infos and infos["safety"].shape == ep.safety.shape:
                     infos["safety"][...] = ep.safety
@@ -333,6 +364,7 @@ def _relabel(path: Path, tmp: Path, demos: DemoSet, c: float, eps: float) -> Non
                     infos.create_dataset("safety", data=ep.safety)
             f.attrs["safety_c"] = float(c)
             f.attrs["safety_eps"] = float(eps)
+            f.attrs["safety_terminal"] = terminal
         fsync(tmp)
         os.replace(tmp, path)
     finally:
@@ -363,4 +395,5 @@ def summarize(demos: DemoSet) -> dict[str, Any]:
         "labels": (float(labels.min()), float(labels.max())) if len(labels) else (0.0, 0.0),
         "safety_c": demos.attrs.get("safety_c"),
         "safety_eps": demos.attrs.get("safety_eps"),
+        "safety_terminal": terminal_reading(demos.attrs, demos.path),
     }

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from safex_cli.demos.store import DemoSet, read_demos
+from safex_cli.demos.store import DemoSet, read_demos, terminal_reading
 from safex_cli.errors import SafexError
 from safex_cli.files import exclusive, replacing
 from safex_cli.nets import BatchedMLP, FusedAdam
@@ -265,6 +265,7 @@ def _pretrain(
         "label_range": [float(y_train.min()), float(y_train.max())],  # for shaping.clip
         "safety_c": float(demos.attrs["safety_c"]),
         "safety_eps": float(demos.attrs["safety_eps"]),
+        "safety_terminal": terminal_reading(demos.attrs, demo_file),
     }
     # the model last: a model file always has its history and figure beside it
     csv_path, png_path = out.parent / "pretrain.csv", out.parent / "pretrain.png"

@@ -43,19 +43,28 @@ class SafetyShaping:
         learn: bool = True,
         stats: torch.Tensor | None = None,
         clip: tuple[float, float] | None = None,
+        final_states: bool = False,
     ):
         """``stats``, if given, gets (loss, summed prediction) added per call, on the device
         (``scalars.safety_row``); ``clip``, if given, bounds the prediction that shapes the
         reward (``shaping.clip``: the pretraining labels' range), not the one the model learns
-        from or the statistics."""
+        from or the statistics. ``final_states`` (the ``formula`` reading of the final
+        observation): the model also learns the batch's ``next_obs`` that ended a terminated
+        episode, with their label ``next_safety``, in the same step."""
         self.learner, self.base, self.alpha, self.learn = learner, base, alpha, learn
-        self.stats, self.clip = stats, clip
+        self.stats, self.clip, self.final_states = stats, clip, final_states
         self._slots = None if stats is None else list(stats.unbind())  # views into stats
 
     def __call__(self, batch: Batch) -> torch.Tensor:
         with_loss = self.stats is not None
         if self.learn:
-            pred, loss = self.learner.step(batch.obs, batch.safety, batch.labelled, with_loss)
+            obs, target, weight = batch.obs, batch.safety, batch.labelled
+            if self.final_states:  # and the states that ended terminated episodes
+                obs = torch.cat([obs, batch.next_obs])
+                target = torch.cat([target, batch.next_safety])
+                weight = torch.cat([weight, batch.terminated * batch.labelled])
+            pred, loss = self.learner.step(obs, target, weight, with_loss)
+            pred = pred[: len(batch.obs)]  # the batch's own states shape its reward
             if self.stats is not None:
                 torch._foreach_add_(self._slots, [loss, pred.sum()])
         else:  # the pretrained model, frozen
