@@ -120,13 +120,22 @@ def record_demos_cmd(
     ),
     force: bool = FORCE,
     terminal_label: str = TERMINAL_LABEL,
+    env_kwarg: list[str] = typer.Option(
+        None,
+        "--env-kwarg",
+        metavar="KEY=VALUE",
+        help="A keyword argument of the environment (gym.make), a TOML literal, e.g. "
+        "healthy_reward=0 (repeatable): kept in the file; a run uses these demonstrations only "
+        "with the same --set env_kwargs.KEY=VALUE.",
+    ),
 ) -> None:
     """Record labelled demonstrations of a policy into an HDF5 file."""
+    from safex_cli.config import env_kwargs_of
     from safex_cli.demonstrators import record_demos
 
     path = record_demos(
         task, episodes, policy, seed, out_file, force, demonstrator_steps,
-        terminal_label=terminal_label,
+        terminal_label=terminal_label, env_kwargs=env_kwargs_of(env_kwarg or [], "--env-kwarg"),
     )  # fmt: skip
     out.print(f"wrote {path}")
 
@@ -493,6 +502,13 @@ def settings_cmd(
     table = Table("key", "default" if profile is None else profile, "what it is")
     for s in settable():
         table.add_row(s.key, str(default_of(s.key, profile)), s.help)
+    table.add_row(
+        "env_kwargs.<name>",
+        "",
+        "A keyword argument of the environment (gym.make), a TOML literal (e.g. "
+        "env_kwargs.healthy_reward=0), checked against its constructor; the step cap is fixed. "
+        "Fixed on resume; the safety model's demonstrations must have been made with the same.",
+    )
     out.print(table)
 
 

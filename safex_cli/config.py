@@ -131,6 +131,9 @@ class RunConfig:
     proto: ProtoConfig = field(default_factory=ProtoConfig)
     l2e: L2EConfig = field(default_factory=L2EConfig)
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
+    # keyword arguments of gym.make (--set env_kwargs.healthy_reward=0): part of what the run
+    # computes, checked against the environment's signature (envs.check_env_kwargs)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
     rng: str = setting(
         RNG_SCHEME,
         "How the run draws its random numbers: one stream per purpose (streams.py), so that the "
@@ -140,6 +143,7 @@ class RunConfig:
 
 
 SECTIONS = ("sac", "proto", "l2e", "shaping")
+ENV_KWARGS = "env_kwargs"  # --set env_kwargs.<name>=<TOML literal>
 # the run's identity: its own options and its run directory's name, never --set; and what
 # the code decides (rng)
 IDENTITY = ("task", "env_id", "algo", "safety", "seed", "profile", "rng")
@@ -206,6 +210,8 @@ def _fields(cls: type, prefix: str = "") -> list[Setting]:
     hints = typing.get_type_hints(cls)
     out: list[Setting] = []
     for f in dataclasses.fields(cls):
+        if f.name == ENV_KWARGS:  # a free table, not a setting of its own
+            continue
         if f.name in SECTIONS and not prefix:
             out += _fields(hints[f.name], f"{f.name}.")
             continue
@@ -245,13 +251,14 @@ def flatten(values: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def parse_assignments(items: list[str]) -> dict[str, str]:
+def parse_assignments(items: list[str], option: str = "--set") -> dict[str, str]:
     """``["sac.lr=1e-3", ...]`` (repeated ``--set``) -> ``{"sac.lr": "1e-3"}``."""
     out: dict[str, str] = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise SafexError(f"--set takes KEY=VALUE (e.g. sac.lr=1e-3), not '{item}'.")
+            example = "sac.lr=1e-3" if option == "--set" else "healthy_reward=0"
+            raise SafexError(f"{option} takes KEY=VALUE (e.g. {example}), not '{item}'.")
         out[key.strip()] = value.strip()
     return out
 
@@ -301,7 +308,11 @@ def apply_settings(cfg: RunConfig, values: dict[str, Any], source: str = "--set"
     or a value of the wrong type is refused in one sentence naming it and ``source``."""
     sections = {name: {} for name in SECTIONS}
     top: dict[str, Any] = {}
+    env_kwargs = dict(cfg.env_kwargs)
     for key, value in values.items():
+        if key.startswith(ENV_KWARGS + "."):
+            env_kwargs[key.split(".", 1)[1]] = _literal(value, key, source)
+            continue
         if key in IDENTITY:
             raise SafexError(f"{key} ({source}) is part of the run's identity: use its own option.")
         if key not in SETTINGS or key in SECTIONS:
@@ -315,7 +326,31 @@ def apply_settings(cfg: RunConfig, values: dict[str, Any], source: str = "--set"
     changes = {
         name: dataclasses.replace(getattr(cfg, name), **kw) for name, kw in sections.items() if kw
     }
-    return dataclasses.replace(cfg, **top, **changes)
+    return dataclasses.replace(cfg, **top, **changes, env_kwargs=env_kwargs)
+
+
+def env_kwargs_of(items: list[str], source: str) -> dict[str, Any]:
+    """``["healthy_reward=0"]`` -> ``{"healthy_reward": 0}`` (values as TOML literals)."""
+    return {
+        key: _literal(value, f"{ENV_KWARGS}.{key}", source)
+        for key, value in parse_assignments(items, source).items()
+    }
+
+
+def _literal(value: Any, key: str, source: str) -> Any:
+    """An environment argument: a TOML value as it is, a command line's text read as a TOML
+    literal (``0``, ``1.5``, ``true``, ``"text"``, ``[0.2, 1.0]``)."""
+    if not isinstance(value, str):
+        return value
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        raise SafexError(
+            f'{key} ({source}) must be a TOML literal (0, 1.5, true, "text", [1, 2]), not '
+            f"{value!r}."
+        ) from None
 
 
 def check_config(cfg: RunConfig) -> None:
@@ -378,6 +413,10 @@ def make_config(
     cfg = apply_settings(cfg, settings or {}, settings_source)
     cfg = apply_settings(cfg, {k: v for k, v in overrides.items() if v is not None}, "options")
     check_config(cfg)
+    if cfg.env_kwargs:
+        from safex_cli.envs import check_env_kwargs
+
+        check_env_kwargs(cfg.env_id, cfg.env_kwargs, settings_source)
     return cfg
 
 
@@ -400,9 +439,12 @@ def config_from_dict(data: dict[str, Any]) -> RunConfig:
 def changed_settings(saved: RunConfig, given: RunConfig) -> list[tuple[str, Any, Any]]:
     """(key, saved, given) of each setting that differs and may not change on resume."""
     a, b = flatten(asdict(saved)), flatten(asdict(given))
-    return [
+    changed = [
         (k, a[k], b[k]) for k in SETTINGS if k not in MAY_CHANGE_ON_RESUME and a.get(k) != b.get(k)
     ]
+    if saved.env_kwargs != given.env_kwargs:
+        changed.append((ENV_KWARGS, saved.env_kwargs, given.env_kwargs))
+    return changed
 
 
 def _cuda() -> bool:

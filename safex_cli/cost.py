@@ -78,7 +78,7 @@ def calibrate(cfg: RunConfig, steps: int = 150) -> tuple:
     torch.set_num_threads(1)
     try:
         batch_size = cfg.batch_size
-        env = make_env(cfg.task)
+        env = make_env(cfg.task, env_kwargs=cfg.env_kwargs)
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
         low, high = env.action_space.low, env.action_space.high
         agent = SAC(obs_dim, act_dim, low, high, cfg.sac, batch_size=batch_size)

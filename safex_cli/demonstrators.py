@@ -8,26 +8,34 @@ path, the policy of that run directory or checkpoint.
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
+from typing import Any
 
 from safex_cli.config import make_config, unknown
 from safex_cli.demos.record import Policy, record_episodes
 from safex_cli.demos.store import refuse_existing
-from safex_cli.envs import Task, make_env, resolve_task
+from safex_cli.envs import Task, check_env_kwargs, env_kwargs_text, make_env, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import exclusive
 from safex_cli.safety.labels import TERMINAL_LABELS
 from safex_cli.train import load_policy, train
 
 
-def make_policy(name: str, task: Task, seed: int, demonstrator_steps: int = 20_000) -> Policy:
+def make_policy(
+    name: str,
+    task: Task,
+    seed: int,
+    demonstrator_steps: int = 20_000,
+    env_kwargs: dict[str, Any] | None = None,
+) -> Policy:
     """Look a policy up: ``random``, ``sac``, or a run directory / checkpoint."""
     if name == "random":
-        space = make_env(task).action_space
+        space = make_env(task, env_kwargs=env_kwargs).action_space
         space.seed(seed)
         return lambda obs: space.sample()
     if name == "sac":
-        return train_demonstrator(task.name, demonstrator_steps, seed)
+        return train_demonstrator(task.name, demonstrator_steps, seed, env_kwargs=env_kwargs)
     path = Path(name)
     if path.exists():
         return load_policy(path, task.env_id)
@@ -37,18 +45,28 @@ def make_policy(name: str, task: Task, seed: int, demonstrator_steps: int = 20_0
 
 
 def train_demonstrator(
-    task: str, steps: int, seed: int, root: Path = Path("data/demonstrators"), progress: bool = True
+    task: str,
+    steps: int,
+    seed: int,
+    root: Path = Path("data/demonstrators"),
+    progress: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
 ):
-    """Train SAC for ``steps`` environment steps (reused if already trained) and return its
-    stochastic policy: the paper's non-optimal demonstrator."""
+    """Train SAC for ``steps`` environment steps (reused if already trained in the same
+    environment) and return its stochastic policy: the paper's non-optimal demonstrator."""
     t = resolve_task(task)
-    out = root / f"{t.name}-sac-{steps}-seed-{seed}"
+    env_kwargs = env_kwargs or {}
+    name = f"{t.name}-sac-{steps}-seed-{seed}"
+    if env_kwargs:  # another environment: another demonstrator
+        name += "-" + hashlib.sha256(env_kwargs_text(env_kwargs).encode()).hexdigest()[:10]
+    out = root / name
     if not (out / "done").exists():
         cfg = make_config(
             t.name,
             "sac",
             seed=seed,
             profile="paper",
+            settings={f"env_kwargs.{k}": v for k, v in env_kwargs.items()},
             max_env_steps=steps,
             warmup_steps=min(5000, steps // 5),
             compile=False,
@@ -67,6 +85,7 @@ def record_demos(
     demonstrator_steps: int = 20_000,
     progress: bool = True,
     terminal_label: str = "zero",
+    env_kwargs: dict[str, Any] | None = None,
 ) -> Path:
     """``safex record-demos``: ``episodes`` demonstrations of ``policy`` on a task, in a labelled
     HDF5 file (default ``data/demos/<task>.h5``); returns its path.
@@ -80,11 +99,16 @@ def record_demos(
         raise SafexError(f"--episodes must be at least 1, not {episodes}.")
     if terminal_label not in TERMINAL_LABELS:
         raise unknown("terminal label reading", terminal_label, TERMINAL_LABELS)
+    env_kwargs = env_kwargs or {}
+    if env_kwargs:
+        check_env_kwargs(task.env_id, env_kwargs, "--env-kwarg")
     out = Path(out) if out is not None else Path("data/demos") / f"{task.name}.h5"
     with exclusive(out):
         refuse_existing(out, force)
-        act = make_policy(policy, task, seed, demonstrator_steps)
+        act = make_policy(policy, task, seed, demonstrator_steps, env_kwargs)
         label = policy if policy in ("random", "sac") else str(Path(policy).resolve())
         steps = demonstrator_steps if policy == "sac" else None
-        record_episodes(task, act, episodes, out, label, seed, steps, progress, terminal_label)
+        record_episodes(
+            task, act, episodes, out, label, seed, steps, progress, terminal_label, env_kwargs
+        )
     return out

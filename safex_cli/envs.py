@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -59,13 +60,52 @@ def episode_cap(env_id: str) -> int:
     return gym.spec(env_id).max_episode_steps or EPISODE_CAP
 
 
-def make_env(task: Task | str, seed: int | None = None) -> gym.Env:
-    """Make the task's environment with its step cap; seed its action space if asked."""
+def make_env(
+    task: Task | str, seed: int | None = None, env_kwargs: dict[str, Any] | None = None
+) -> gym.Env:
+    """Make the task's environment with its step cap and ``env_kwargs`` (keyword arguments of
+    ``gym.make``, checked by :func:`check_env_kwargs`); seed its action space if asked."""
     env_id = task.env_id if isinstance(task, Task) else resolve_task(task).env_id
-    env = gym.make(env_id, max_episode_steps=episode_cap(env_id))
+    env = gym.make(env_id, max_episode_steps=episode_cap(env_id), **(env_kwargs or {}))
     if seed is not None:
         env.action_space.seed(seed)
     return env
+
+
+def env_kwargs_text(env_kwargs: dict[str, Any]) -> str:
+    """``healthy_reward=0,ctrl_cost_weight=0.01``: how files, folders and reports name them."""
+    import json
+
+    return ",".join(f"{k}={json.dumps(v)}" for k, v in sorted(env_kwargs.items()))
+
+
+def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any], source: str = "--set") -> None:
+    """Refuse, in one sentence, an argument the environment's constructor does not take, or the
+    step cap (each task's, fixed: episode_cap)."""
+    import inspect
+
+    if "max_episode_steps" in env_kwargs:
+        raise SafexError(
+            f"env_kwargs.max_episode_steps ({source}) is not an environment argument: the step "
+            f"cap of {env_id} is fixed ({episode_cap(env_id)})."
+        )
+    entry = gym.spec(env_id).entry_point
+    creator = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
+    known: list[str] = []
+    # a constructor that passes **kwargs on takes its base class's arguments too
+    for cls in inspect.getmro(creator) if inspect.isclass(creator) else [creator]:
+        init = cls.__init__ if inspect.isclass(cls) else cls
+        params = inspect.signature(init).parameters.values()
+        known += [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+        if not any(p.kind is p.VAR_KEYWORD for p in params):
+            break
+    known = list(dict.fromkeys(k for k in known if k not in ("self", "render_mode")))
+    for name in env_kwargs:
+        if name not in known:
+            raise SafexError(
+                f"{env_id} takes no argument '{name}' (env_kwargs.{name}, {source})"
+                f"{did_you_mean(name, known)}; it takes {', '.join(known)}."
+            )
 
 
 def random_transitions(env: gym.Env, steps: int, seed: int = 0):

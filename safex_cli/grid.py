@@ -10,6 +10,7 @@ the runs were made here or on a Ray worker elsewhere.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import signal
 import tempfile
@@ -26,7 +27,7 @@ import tomllib
 
 from safex_cli.algorithms import REGISTRY
 from safex_cli.config import PROFILES, flatten, make_config, unknown
-from safex_cli.envs import resolve_task
+from safex_cli.envs import env_kwargs_text, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import Busy, remove_stale
 from safex_cli.progress import LineSink, PlainProgress, progress_bar
@@ -191,8 +192,18 @@ def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
             record_demos(
                 task, episodes, "sac", 0, demos, demonstrator_steps=steps, progress=progress,
                 terminal_label="zero" if reading == "model" else reading,
+                env_kwargs=cfg.env_kwargs,
             )  # fmt: skip
-        found = terminal_reading(read_attrs(demos), demos)
+        attrs = read_attrs(demos)
+        made_in = json.loads(attrs.get("env_kwargs") or "{}")
+        if made_in != cfg.env_kwargs:
+            raise SafexError(
+                f"{demos} holds demonstrations of {task} with "
+                f"{env_kwargs_text(made_in) or 'its default arguments'}, but the grid runs it with "
+                f"{env_kwargs_text(cfg.env_kwargs) or 'its default arguments'}: give the grid "
+                "another demos_dir."
+            )
+        found = terminal_reading(attrs, demos)
         if reading not in ("model", found):
             raise SafexError(
                 f"{demos} labels its final observations '{found}', but the grid sets "

@@ -42,7 +42,7 @@ from safex_cli.config import (
     make_config,
 )
 from safex_cli.demos.store import read_attrs
-from safex_cli.envs import make_env, resolve_task
+from safex_cli.envs import env_kwargs_text, make_env, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import RowLog, atomic_write, exclusive, remove_stale, replacing
 from safex_cli.progress import note, progress_bar
@@ -221,7 +221,11 @@ def refuse_changes(saved: RunConfig, given: RunConfig, out: Path) -> None:
     """Refuse, naming the option or setting, a value given for a resumed run that its config
     contradicts (only threads, device and checkpoint_every may change)."""
     for key, old, new in changed_settings(saved, given):
-        what = f"{key}={new}" if "." in key else f"--{key.replace('_', '-')} {new}"
+        if key == "env_kwargs":
+            what, old = f"env_kwargs {env_kwargs_text(new) or '(none)'}", env_kwargs_text(old)
+            old = old or "the environment's defaults"
+        else:
+            what = f"{key}={new}" if "." in key else f"--{key.replace('_', '-')} {new}"
         raise SafexError(f"{what} contradicts the run in {out}, which has {old}.")
 
 
@@ -284,6 +288,13 @@ class Rewards:
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))
             self.terminal = str(saved.get("safety_terminal", "zero"))
+            made_in = saved.get("env_kwargs", {})
+            if made_in != cfg.env_kwargs:
+                raise SafexError(
+                    f"{cfg.safety_model} was pretrained on demonstrations of {cfg.env_id} with "
+                    f"{env_kwargs_text(made_in) or 'its default arguments'}, not "
+                    f"{env_kwargs_text(cfg.env_kwargs) or 'its default arguments'} as this run."
+                )
             wanted = cfg.shaping.terminal_label
             if wanted not in ("model", self.terminal):
                 raise SafexError(
@@ -563,7 +574,7 @@ class Run:
         self.device = torch.device(cfg.device)
         self.streams = streams = Streams(cfg.seed, self.device)
         self.np_rng = streams.numpy("warmup")
-        self.env = env = make_env(cfg.env_id)
+        self.env = env = make_env(cfg.env_id, env_kwargs=cfg.env_kwargs)
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
         with streams.building("agent_init"):
             self.agent = SAC(
@@ -961,7 +972,7 @@ def load_agent(path: Path) -> tuple[SAC, RunConfig]:
     run = path.parent if path.is_file() else path
     cfg = read_config(run)
     state = load_checkpoint(run / "checkpoint.pt" if path.is_dir() else path)
-    env = make_env(cfg.env_id)
+    env = make_env(cfg.env_id, env_kwargs=cfg.env_kwargs)
     agent = SAC(
         env.observation_space.shape[0],
         env.action_space.shape[0],

@@ -364,3 +364,20 @@ def test_every_published_experiment_regenerates_from_its_committed_runs(tmp_path
                     )
                     compared += 1
     assert compared >= 2
+
+
+def test_a_grid_never_reuses_demonstrations_made_another_way(hopper_demos, tmp_path):
+    from safex_cli.errors import SafexError
+    from safex_cli.grid import prepare_tasks
+
+    (tmp_path / "demos").mkdir()
+    (tmp_path / "demos" / "hopper.h5").write_bytes(hopper_demos.read_bytes())
+    for setting, message in (
+        ({"env_kwargs.healthy_reward": 0}, "with its default arguments, but the grid runs it"),
+        ({"shaping.terminal_label": "formula"}, "labels its final observations 'zero'"),
+    ):
+        spec = GridSpec(["hopper"], ["sac"], profile="smoke", demos_dir=str(tmp_path / "demos"))
+        spec.set = setting
+        with pytest.raises(SafexError, match=message):
+            prepare_tasks(spec, progress=False)
+    assert sorted(p.name for p in (tmp_path / "demos").iterdir()) == ["hopper.h5"]

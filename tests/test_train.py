@@ -254,3 +254,46 @@ def test_gpu_run_resumes_to_the_same_log(safex, tmp_path):
     args = [*SMOKE, "--device", "cuda", "--algo", "proto"]
     assert safex("train", *args, "--out", tmp_path / "reference").code == 0
     assert kill_and_resume(safex, args, tmp_path / "killed") == rows(tmp_path / "reference")
+
+
+def test_env_kwargs_reach_the_environment_and_tell_runs_apart(safex, hopper_demos):
+    """--set env_kwargs.healthy_reward=0: checked against the environment's constructor, in
+    config.json, fixed on resume, and the report's task; the warm-up's random episodes draw the
+    same numbers as the default run's (common random numbers), so their returns differ exactly
+    by the alive bonus of each healthy step."""
+    args = ["train", "--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "2"]
+    one_sentence_error(
+        safex(*args, "--set", "env_kwargs.healthy_rewrd=0"), "no argument 'healthy_rewrd'",
+        "did you mean 'healthy_reward'?",
+    )  # fmt: skip
+    one_sentence_error(safex(*args, "--set", "env_kwargs.max_episode_steps=9"), "step cap")
+    one_sentence_error(safex(*args, "--set", "env_kwargs.healthy_reward=none"), "TOML literal")
+    assert safex(*args, "--out", "default").code == 0
+    assert safex(*args, "--set", "env_kwargs.healthy_reward=0", "--out", "unpaid").code == 0
+    assert json.loads(Path("unpaid/config.json").read_text())["env_kwargs"] == {"healthy_reward": 0}
+    default, unpaid = rows(Path("default")), rows(Path("unpaid"))
+    first, other = default[0], unpaid[0]
+    assert first["length"] == other["length"] and int(first["env_steps"]) <= 64  # in warm-up
+    bonus = float(first["return"]) - float(other["return"])
+    n = int(first["length"])
+    assert bonus == pytest.approx(n - int(first["terminated"]), abs=1e-6)  # the fall is unhealthy
+    (Path("unpaid") / "done").unlink()
+    one_sentence_error(
+        safex(*args, "--set", "env_kwargs.healthy_reward=2", "--out", "unpaid", "--resume"),
+        "env_kwargs healthy_reward=2 contradicts",
+        "healthy_reward=0",
+    )
+    # demonstrations made another way are never used silently
+    r = safex("record-demos", "hopper", "-n", "12", "--env-kwarg", "healthy_reward=0",
+              "--out", "unpaid.h5")  # fmt: skip
+    assert r.code == 0, r.err
+    pretrain = ["--epochs", "5", "--val-every", "5", "--val-episodes", "2"]
+    assert safex("pretrain", "unpaid.h5", *pretrain, "--out", "unpaid.pt").code == 0
+    safety = [*args, "--safety", "--safety-model", "unpaid.pt"]
+    one_sentence_error(safex(*safety, "--out", "mixed"), "unpaid.pt", "healthy_reward=0")
+    r = safex(*safety, "--set", "env_kwargs.healthy_reward=0", "--out", "results/e/hopper/x/s")
+    assert r.code == 0, r.err
+    from safex_cli.report.metrics import find_runs
+
+    runs, _ = find_runs(Path("results"))
+    assert [r.task for r in runs] == ["hopper[healthy_reward=0]"]

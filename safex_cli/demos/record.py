@@ -6,8 +6,10 @@ Which policy (random, a freshly trained demonstrator, a run) is decided above th
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,16 +53,15 @@ def record_episodes(
     demonstrator_steps: int | None = None,
     progress: bool = True,
     terminal: str = "zero",
+    env_kwargs: dict[str, Any] | None = None,
 ) -> None:
     """Roll out ``episodes`` of ``act`` into a labelled demonstration file at ``out``, each
     appended and flushed as it finishes. ``policy`` and ``demonstrator_steps`` describe the
     policy in the file's attributes; where it came from is the caller's business
-    (``safex_cli.demonstrators``). ``terminal``: the reading of the final observations' label."""
-    _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress, terminal)
-
-
-def _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress, terminal):
-    env = make_env(task, seed)
+    (``safex_cli.demonstrators``). ``terminal``: the reading of the final observations' label;
+    ``env_kwargs``: the environment's arguments, kept in the file (JSON)."""
+    env_kwargs = env_kwargs or {}
+    env = make_env(task, seed, env_kwargs)
     attrs = {
         "env_id": task.env_id,
         "task": task.name,
@@ -73,6 +74,7 @@ def _record(task, episodes, policy, seed, out, demonstrator_steps, act, progress
         "action_low": env.action_space.low.tolist(),
         "action_high": env.action_space.high.tolist(),
         "safety_terminal": terminal,
+        "env_kwargs": json.dumps(env_kwargs, sort_keys=True),
     }
     lengths: list[int] = []
     returns: list[float] = []

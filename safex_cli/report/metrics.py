@@ -17,6 +17,7 @@ import pandas as pd
 
 from safex_cli.algorithms import label
 from safex_cli.config import RNG_SCHEME  # one stream per purpose: the arms of a seed share them
+from safex_cli.envs import env_kwargs_text
 
 METRICS = ("acc_reward", "exp_length", "task_length")
 
@@ -52,10 +53,13 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
                 "episodes), left out"
             )
             continue
+        task = cfg["task"]
+        if cfg.get("env_kwargs"):  # another environment: its own task in every table
+            task += f"[{env_kwargs_text(cfg['env_kwargs'])}]"
         runs.append(
             Run(
                 run,
-                cfg["task"],
+                task,
                 cfg["algo"],
                 bool(cfg["safety"]),
                 int(cfg["seed"]),

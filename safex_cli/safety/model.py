@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import csv
 import hashlib
+import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -266,6 +267,7 @@ def _pretrain(
         "safety_c": float(demos.attrs["safety_c"]),
         "safety_eps": float(demos.attrs["safety_eps"]),
         "safety_terminal": terminal_reading(demos.attrs, demo_file),
+        "env_kwargs": json.loads(demos.attrs.get("env_kwargs") or "{}"),  # its environment's
     }
     # the model last: a model file always has its history and figure beside it
     csv_path, png_path = out.parent / "pretrain.csv", out.parent / "pretrain.png"
