@@ -162,7 +162,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "pretrain_epochs": 1000,
         "val_every": 100,
     },
-    # sized on 2 cores: the most seeds of SAC with and without safety in 100 minutes (README)
+    # sized on 2 cores: the most seeds of SAC with and without safety in 100 minutes (docs/grids.md)
     "medium": {
         "episodes_per_phase": 100,
         "warmup_steps": 300,
@@ -172,7 +172,7 @@ PROFILES: dict[str, dict[str, Any]] = {
         "pretrain_epochs": 1000,
         "val_every": 100,
     },
-    # the whole pipeline within 8 minutes on the slowest 2-core machine (README)
+    # the whole pipeline within 8 minutes on the slowest 2-core machine (docs/grids.md)
     "quick": {
         "episodes_per_phase": 20,
         "warmup_steps": 100,
