@@ -381,3 +381,17 @@ def test_a_grid_never_reuses_demonstrations_made_another_way(hopper_demos, tmp_p
         with pytest.raises(SafexError, match=message):
             prepare_tasks(spec, progress=False)
     assert sorted(p.name for p in (tmp_path / "demos").iterdir()) == ["hopper.h5"]
+
+
+def test_the_iqm_of_lengths_is_on_each_tasks_own_step_cap(fake_results):
+    """A task with its own cap (InvertedPendulum-v5 keeps its registered 1000 steps): its IQM
+    of lengths is over that cap, not over the paper's 500."""
+    for cfg_path in fake_results.rglob("config.json"):
+        cfg = json.loads(cfg_path.read_text())
+        cfg.update(task="InvertedPendulum-v5", env_id="InvertedPendulum-v5")
+        cfg_path.write_text(json.dumps(cfg))
+    runs, _ = find_runs(fake_results)
+    assert {r.cap for r in runs} == {1000}
+    stats = exploration_stats(per_run_table(runs)).set_index(["algo", "task"])
+    row = stats.loc[("sac", "InvertedPendulum-v5")]
+    assert row.iqm_plain == pytest.approx(25 / 1000) and row.iqm_safety == pytest.approx(40 / 1000)

@@ -17,7 +17,7 @@ import pandas as pd
 
 from safex_cli.algorithms import label
 from safex_cli.config import RNG_SCHEME  # one stream per purpose: the arms of a seed share them
-from safex_cli.envs import env_kwargs_text
+from safex_cli.envs import EPISODE_CAP, env_kwargs_text, episode_cap
 
 METRICS = ("acc_reward", "exp_length", "task_length")
 
@@ -33,6 +33,7 @@ class Run:
     log: pd.DataFrame
     finished: bool
     crn: bool = False  # shares its seed's random numbers with its other arm (RNG_SCHEME)
+    cap: int = EPISODE_CAP  # its task's step cap
 
 
 def find_runs(root: Path) -> tuple[list[Run], list[str]]:
@@ -67,6 +68,7 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
                 log,
                 finished,
                 cfg.get("rng") == RNG_SCHEME,
+                episode_cap(cfg["env_id"]) if cfg.get("env_id") else EPISODE_CAP,
             )
         )
     return runs, notes
@@ -90,6 +92,7 @@ def per_run_table(runs: list[Run]) -> pd.DataFrame:
                 "safety": r.safety,
                 "seed": r.seed,
                 "crn": r.crn,
+                "cap": r.cap,
                 **run_metrics(r.log),
             }
             for r in runs

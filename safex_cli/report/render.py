@@ -243,7 +243,7 @@ def stats_lines(gain: pd.DataFrame, compare_paper: bool = False) -> list[str]:
     lines += [
         "| algorithm | task | Exp. Length without -> with | change [95% CI] | permutation p "
         "| paired: change [95% CI], correlation | bootstrap 95% | P(improvement) [95% CI] "
-        "| IQM of length / 500, without -> with | seeds | paper | seeds needed |",
+        "| IQM of length / step cap, without -> with | seeds | paper | seeds needed |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for _, g in gain.iterrows():

@@ -234,6 +234,7 @@ class Cell:
     plain: np.ndarray
     safe: np.ndarray
     paired: bool
+    cap: int = EPISODE_CAP  # the task's step cap, the scale of the IQM
 
 
 def _cells(per_run: pd.DataFrame, algo: str) -> list[Cell]:
@@ -250,8 +251,15 @@ def _cells(per_run: pd.DataFrame, algo: str) -> list[Cell]:
         )  # fmt: skip
         if is_paired:
             plain, safe = plain.loc[both], safe.loc[both]
+        cap = int(g.cap.iloc[0]) if "cap" in g else EPISODE_CAP  # runs.csv of an older safex
         cells.append(
-            Cell(task, plain.exp_length.to_numpy(float), safe.exp_length.to_numpy(float), is_paired)
+            Cell(
+                task,
+                plain.exp_length.to_numpy(float),
+                safe.exp_length.to_numpy(float),
+                is_paired,
+                cap,
+            )
         )
     return cells
 
@@ -292,8 +300,8 @@ def _row(algo: str, task: str, cells: list[Cell], boots, paper) -> dict:
         "prob_improvement": float(np.mean([prob_improvement(s, p) for p, s in pairs])),
         "poi_low": float(np.percentile(boots_poi, 2.5)),
         "poi_high": float(np.percentile(boots_poi, 97.5)),
-        "iqm_plain": iqm(plains / EPISODE_CAP),
-        "iqm_safety": iqm(safes / EPISODE_CAP),
+        "iqm_plain": iqm(np.concatenate([c.plain / c.cap for c in cells])),
+        "iqm_safety": iqm(np.concatenate([c.safe / c.cap for c in cells])),
         "paper_change_pct": paper,
         "seeds_needed": None if paper is None else seeds_needed(pairs, paper, is_paired),
     }
