@@ -12,7 +12,10 @@ resumes with no missing or repeated episode and the same rows as an uninterrupte
 from __future__ import annotations
 
 import contextlib
+import csv
 import dataclasses
+import io
+import itertools
 import json
 import os
 import shutil
@@ -241,9 +244,18 @@ def refuse_older_scheme(saved: RunConfig, out: Path) -> None:
 
 
 def trim_log(path: Path, episodes: int) -> None:
-    """Keep the header and the first ``episodes`` rows (those the checkpoint knows about)."""
+    """Keep the first ``episodes`` rows (those the checkpoint knows about), under this safex's
+    header: a log an older safex began gets the columns it lacked, empty in its rows, so that
+    the rows the resumed run appends match their header."""
     lines = path.read_text().splitlines(keepends=True) if path.exists() else []
-    atomic_write(path, "".join(lines[: episodes + 1]) if lines else "")
+    if not lines or next(csv.reader(lines[:1])) == COLUMNS:
+        atomic_write(path, "".join(lines[: episodes + 1]))
+        return
+    text = io.StringIO()  # csv's own line ends, as RowLog writes them
+    writer = csv.DictWriter(text, COLUMNS, restval="", extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(itertools.islice(csv.DictReader(lines), episodes))
+    atomic_write(path, text.getvalue())
 
 
 # --- rewards: what the agent maximises in each phase ---------------------------------------
@@ -637,27 +649,27 @@ class Run:
             self.sac_stats.add(self.update(batch, self.reward_fn, noise=noise))
         return terminated, truncated
 
-    def end_episode(self, terminated: bool, truncated: bool) -> list:
+    def end_episode(self, terminated: bool, truncated: bool) -> dict[str, Any]:
         """Label the episode, append its row to ``episodes.csv``, move to the next episode and
-        switch phase after the last exploration episode; returns the row."""
+        switch phase after the last exploration episode; returns the row, by column name."""
         cfg = self.cfg
         slots = self.buffer.episode_slots()
         self.buffer.finish_episode()
         intrinsic_return, mean_safety = self.rewards.episode_stats(self.buffer, slots)
-        row = [
-            self.episode,
-            self.phase,
-            self.ep_len,
-            repr(self.ep_ret),
-            intrinsic_return,
-            int(terminated),
-            int(truncated),
-            self.rewards.alpha_at(self.episode),
-            self.env_steps,
-            round(self.wall_s(), 3),
-            mean_safety,
-        ]
-        self.log.append(row)
+        row = {
+            "episode": self.episode,
+            "phase": self.phase,
+            "length": self.ep_len,
+            "return": repr(self.ep_ret),
+            "intrinsic_return": intrinsic_return,
+            "terminated": int(terminated),
+            "truncated": int(truncated),
+            "alpha": self.rewards.alpha_at(self.episode),
+            "env_steps": self.env_steps,
+            "wall_s": round(self.wall_s(), 3),
+            "mean_safety": mean_safety,
+        }
+        self.log.append([row[c] for c in COLUMNS])  # a KeyError here: a column without a value
         self.episode += 1
         self.ep_len, self.ep_ret = 0, 0.0
         if self.episode == cfg.episodes_per_phase:
@@ -747,7 +759,7 @@ class Callback:
 
     def on_step(self, run: Run) -> None: ...
 
-    def on_episode(self, run: Run, row: list) -> None: ...
+    def on_episode(self, run: Run, row: dict[str, Any]) -> None: ...
 
     def on_checkpoint(self, run: Run) -> None: ...
 
@@ -797,10 +809,10 @@ class ScalarsCallback(Callback):
         if self.mirror is not None:
             self.mirror.scalars(run.env_steps, values)
 
-    def on_episode(self, run: Run, row: list) -> None:
-        self.log.episode(run.env_steps, row[2], float(row[3]))
+    def on_episode(self, run: Run, row: dict[str, Any]) -> None:
+        self.log.episode(run.env_steps, row["length"], float(row["return"]))
         if self.mirror is not None:
-            self.mirror.episode(run.env_steps, dict(zip(COLUMNS, row, strict=True)))
+            self.mirror.episode(run.env_steps, row)
 
     def on_checkpoint(self, run: Run) -> None:
         self.log.flush()
@@ -824,8 +836,8 @@ class ProgressCallback(Callback):
         self.recent: deque[tuple[int, float]] = deque(maxlen=10)
         self.since, self.steps = time.perf_counter(), 0
 
-    def on_episode(self, run: Run, row: list) -> None:
-        length, ret = row[2], float(row[3])
+    def on_episode(self, run: Run, row: dict[str, Any]) -> None:
+        length, ret = row["length"], float(row["return"])
         self.recent.append((length, ret))
         self.steps += length
         now = time.perf_counter()

@@ -297,3 +297,28 @@ def test_env_kwargs_reach_the_environment_and_tell_runs_apart(safex, hopper_demo
 
     runs, _ = find_runs(Path("results"))
     assert [r.task for r in runs] == ["hopper[healthy_reward=0]"]
+
+
+def test_a_log_begun_by_an_older_safex_is_resumed_under_this_ones_header(safex, tmp_path):
+    """A run whose episodes.csv lacks a column this safex writes (mean_safety, as before it
+    existed) resumes with the column added, empty in the old rows, so the rows it appends match
+    their header and the report still reads the run."""
+    import pandas as pd
+
+    from safex_cli.report.metrics import find_runs
+
+    args = [*SMOKE, "--episodes-per-phase", "6", "--checkpoint-every", "2"]
+    assert safex("train", *args, "--out", "whole").code == 0
+
+    def as_an_older_safex_wrote_it() -> None:
+        log = pd.read_csv(run / "episodes.csv", keep_default_na=False)
+        log.drop(columns="mean_safety").to_csv(run / "episodes.csv", index=False)
+
+    run = tmp_path / "results" / "e" / "hopper" / "sac" / "seed-0"
+    resumed = kill_and_resume(
+        safex, args, run, after_rows=7, before_resume=as_an_older_safex_wrote_it
+    )
+    assert list(resumed[0]) == [c for c in COLUMNS if c != "wall_s"]  # rows() drops wall_s
+    assert resumed == rows(Path("whole"))
+    runs, notes = find_runs(tmp_path / "results")
+    assert len(runs) == 1 and not notes
