@@ -1,0 +1,29 @@
+#!/bin/bash
+# Publish the readings that have finished (run from anywhere): each arm's report and runs in its
+# folder beside this script (`safex report --keep-runs`), then regenerate.sh (each arm's tables,
+# and per task the arms against the medium experiment's plain runs; the tests run it).
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+OUT=docs/results/readings
+MEDIUM=docs/results/medium/runs
+{
+    echo "# The readings' tables from their committed runs, from the repository root (written by"
+    echo "# report.sh; the tests run every line into a fresh folder and compare the tables)."
+} > $OUT/regenerate.sh.tmp
+for name in formula formula-frozen clip unpaid; do
+    exp=results/readings/$name
+    [ -d $exp ] || continue
+    rm -rf $OUT/$name/runs
+    .venv/bin/safex report $exp --out $OUT/$name --keep-runs > /dev/null
+    echo "safex report $OUT/$name/runs --out $OUT/$name" >> $OUT/regenerate.sh.tmp
+done
+for task in hopper walker2d; do  # the readings of one environment against its plain runs
+    ARMS="reference=$MEDIUM/$task/sac+safety"
+    for name in formula formula-frozen clip; do
+        [ -d $OUT/$name/runs/$task/sac+safety ] && ARMS="$ARMS $name=$OUT/$name/runs/$task/sac+safety"
+    done
+    echo "safex compare plain=$MEDIUM/$task/sac $ARMS --out $OUT/compare-$task" >> $OUT/regenerate.sh.tmp
+done
+mv $OUT/regenerate.sh.tmp $OUT/regenerate.sh
+PATH=.venv/bin:$PATH bash $OUT/regenerate.sh > /dev/null
+rm -f $OUT/*/*.pdf $OUT/*/table1.tex
