@@ -553,13 +553,19 @@ def compare_cmd(
     out_dir: Path = typer.Option(
         Path("comparison"), "--out", help="Where comparison.md and comparison.csv go."
     ),
+    scalar: list[str] = typer.Option(
+        None,
+        metavar="TAG",
+        help="Add one figure of a training scalar of every arm that logged it, e.g. "
+        "safety/rank_corr (repeatable).",
+    ),
 ) -> None:
     """Several arms against one baseline (ablations), adjusted for the many comparisons:
     Dunnett's test, or paired t tests with Holm's adjustment where the arms share their
     random numbers with the baseline."""
     from safex_cli.report.render import make_comparison
 
-    path = make_comparison(baseline, arms, out_dir)
+    path = make_comparison(baseline, arms, out_dir, scalar or [])
     out.print(path.read_text(), highlight=False, markup=False)
     out.print(f"wrote {path} and {path.with_suffix('.csv')}")
 

@@ -274,6 +274,7 @@ def test_arms_paired_with_the_baseline_get_paired_t_tests_with_holms_adjustment(
 
 def test_safex_compare_sets_arms_of_real_runs_against_a_baseline(safex):
     smoke = ["train", "--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "3"]
+    smoke += ["--log-every", "20"]
     for seed in (0, 1, 2):
         assert safex(*smoke, "--seed", seed, "--out", f"base/seed-{seed}").code == 0
     for arm, gamma in (("low-gamma", "0.9"), ("lower-gamma", "0.8")):
@@ -287,5 +288,13 @@ def test_safex_compare_sets_arms_of_real_runs_against_a_baseline(safex):
     assert list(table.arm) == ["g0.9", "lower-gamma"] and set(table.method) == {"dunnett"}
     assert (table.seeds == 2).all() and (table.baseline_seeds == 3).all()
     assert "Dunnett" in Path("cmp/comparison.md").read_text()
+    # a training scalar of every arm in one figure
+    r = safex("compare", "base", "g0.9=low-gamma", "--out", "fig", "--scalar", "losses/critic")
+    assert r.code == 0, r.err
+    assert Path("fig/comparison-losses-critic.png").read_bytes()[:4] == b"\x89PNG"
+    assert "comparison-losses-critic.png" in Path("fig/comparison.md").read_text()
+    one_sentence_error(
+        safex("compare", "base", "low-gamma", "--scalar", "safety/rank_corr"), "safety/rank_corr"
+    )
     one_sentence_error(safex("compare", "base", "nothing"), "nothing holds no finished run")
     one_sentence_error(safex("compare", "base", "base/seed-0"), "needs at least 2 seeds")

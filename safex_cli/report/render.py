@@ -462,14 +462,19 @@ def _report_from_storage(uri, out, compare_paper, window, scalars, keep_runs) ->
         )
 
 
-def make_comparison(baseline: str, arms: list[str], out: Path) -> Path:
+def make_comparison(
+    baseline: str, arms: list[str], out: Path, scalars: list[str] | None = None
+) -> Path:
     """``safex compare``: several arms against one baseline (``comparison.md`` and ``.csv`` in
     ``out``). Each argument is a folder of finished runs of one task, an arm optionally named
-    ``NAME=FOLDER``; the statistics are ``stats.compare_arms``'s."""
+    ``NAME=FOLDER``; the statistics are ``stats.compare_arms``'s. Each training scalar in
+    ``scalars`` gets one figure with every arm that logged it (``comparison-<tag>.png``)."""
+    arm_runs: dict[str, list[Run]] = {}
 
     def load(spec: str) -> tuple[str, pd.DataFrame]:
         name, _, folder = spec.rpartition("=") if "=" in spec else ("", "", spec)
         runs, _ = find_runs(Path(folder))
+        arm_runs[name or folder] = runs
         if not runs:
             raise SafexError(f"{folder} holds no finished run (config.json, episodes.csv, done).")
         table = per_run_table(runs)
@@ -513,6 +518,39 @@ def make_comparison(baseline: str, arms: list[str], out: Path) -> Path:
         )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    for tag in scalars or []:
+        curves = {
+            name: curve
+            for name, runs in arm_runs.items()
+            for by_task in scalar_curves(runs, tag).values()
+            for curve in by_task.values()
+        }
+        if not curves:
+            raise SafexError(f"No arm's runs have the training scalar '{tag}' in scalars.csv.")
+        stem = "comparison-" + tag.replace("/", "-")
+        arms_figure(curves, tag, out / stem)
+        lines += ["", f"![{tag} of each arm]({stem}.png)"]
+        if len(curves) < len(arm_runs):
+            missing = ", ".join(n for n in arm_runs if n not in curves)
+            lines.append(f"\n({missing}: no {tag} in their scalars.csv.)")
     _write(out / "comparison.csv", result.to_csv(index=False, float_format=FLOAT))
     _write(out / "comparison.md", "\n".join(lines) + "\n")
     return out / "comparison.md"
+
+
+def arms_figure(curves: dict[str, tuple], tag: str, path: Path) -> list[Path]:
+    """One training scalar of several arms (``{arm: scalar_curves' tuple}``) in one figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for k, (name, (x, mean, lo, hi, n)) in enumerate(curves.items()):
+        ax.plot(x, mean, color=f"C{k}", label=f"{name} (n={n})", lw=1.4)
+        ax.fill_between(x, lo, hi, color=f"C{k}", alpha=0.12, lw=0)
+    ax.set(xlabel="environment step", ylabel=tag, title=f"{tag}: mean over seeds per arm")
+    ax.legend(fontsize=7)
+    fig.suptitle("shaded: 95% bootstrap interval of the mean", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -41,8 +41,7 @@ ABLATIONS = {  # name: (what the safety runs read differently, their demonstrati
 def mean_prediction(name: str) -> float:
     """Mean predicted safety of the exploration phase's states over the arm's committed safety
     runs (what multiplies the reward: r * (1 + alpha * safety))."""
-    folder = HERE.parent / "medium" if name == "reference" else HERE / name
-    runs = sorted((folder / "runs" / "hopper" / "sac+safety").glob("seed-*"))
+    runs = sorted((HERE / name / "runs" / "hopper" / "sac+safety").glob("seed-*"))
     logs = [pd.read_csv(p / "episodes.csv") for p in runs]
     return float(np.mean([v[v.phase == "explore"].mean_safety.mean() for v in logs]))
 
@@ -77,7 +76,8 @@ def main() -> None:
         "",
         f"Hopper-v5, medium profile (100 + 100 episodes, 300 warm-up steps), seeds "
         f"{int(comparison.seeds.min())} per arm. Every row compares its safety runs with the "
-        "same plain SAC runs (the medium experiment's); the statistics are comparison.md's ("
+        "same plain SAC runs (the reference's, the medium experiment's Hopper runs); the "
+        "statistics are comparison.md's ("
         + (
             "paired t tests of the per-seed log ratio, Holm-adjusted, intervals at the "
             "Bonferroni level"

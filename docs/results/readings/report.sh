@@ -5,12 +5,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 OUT=docs/results/readings
-MEDIUM=docs/results/medium/runs
+REF=docs/results/readings/reference/runs
 {
     echo "# The readings' tables from their committed runs, from the repository root (written by"
     echo "# report.sh; the tests run every line into a fresh folder and compare the tables)."
 } > $OUT/regenerate.sh.tmp
-for name in formula formula-frozen clip unpaid; do
+for name in reference formula formula-frozen clip unpaid; do
     exp=results/readings/$name
     [ -d $exp ] || continue
     rm -rf $OUT/$name/runs
@@ -18,11 +18,12 @@ for name in formula formula-frozen clip unpaid; do
     echo "safex report $OUT/$name/runs --out $OUT/$name" >> $OUT/regenerate.sh.tmp
 done
 for task in hopper walker2d; do  # the readings of one environment against its plain runs
-    ARMS="reference=$MEDIUM/$task/sac+safety"
+    ARMS="reference=$REF/$task/sac+safety"
     for name in formula formula-frozen clip; do
         [ -d $OUT/$name/runs/$task/sac+safety ] && ARMS="$ARMS $name=$OUT/$name/runs/$task/sac+safety"
     done
-    echo "safex compare plain=$MEDIUM/$task/sac $ARMS --out $OUT/compare-$task" >> $OUT/regenerate.sh.tmp
+    echo "safex compare plain=$REF/$task/sac $ARMS --out $OUT/compare-$task" \
+        "--scalar safety/rank_corr" >> $OUT/regenerate.sh.tmp
 done
 mv $OUT/regenerate.sh.tmp $OUT/regenerate.sh
 PATH=.venv/bin:$PATH bash $OUT/regenerate.sh > /dev/null
