@@ -150,47 +150,90 @@ IDENTITY = ("task", "env_id", "algo", "safety", "seed", "profile", "rng")
 # what a resumed run may change: how it runs, not what it computes
 MAY_CHANGE_ON_RESUME = ("threads", "device", "checkpoint_every")
 
-# Profiles: named values of the settings above (keys as for --set).
-PROFILES: dict[str, dict[str, Any]] = {
-    "paper": {
-        "episodes_per_phase": 2500,
-        "warmup_steps": 5000,
-        "buffer_size": 1_000_000,
-        "batch_size": 256,
-        "checkpoint_every": 100,
-        "compile": True,
-        "pretrain_epochs": 1000,
-        "val_every": 100,
-    },
+# Profiles: named budgets, each in one place: the settings it gives a run (keys as for --set),
+# the demonstrations its grids record, and what `safex reproduce` runs with it.
+PAPER_ALGOS = ("sac", "proto", "l2e")  # the paper's three, whatever else is registered
+PAPER_TASKS = ("hopper", "walker2d", "humanoid", "idp")
+
+
+@dataclass(frozen=True)
+class Profile:
+    settings: dict[str, Any]
+    demo_episodes: int  # demonstrations a grid records for a task
+    demonstrator_steps: int  # environment steps their SAC demonstrator trains for
+    tasks: tuple[str, ...]  # what `safex reproduce --profile <name>` runs: tasks x algos x
+    algos: tuple[str, ...]  # seeds, with and without the safety model
+    seeds: tuple[int, ...]
+
+
+PROFILES: dict[str, Profile] = {
+    "paper": Profile(
+        {
+            "episodes_per_phase": 2500,
+            "warmup_steps": 5000,
+            "buffer_size": 1_000_000,
+            "batch_size": 256,
+            "checkpoint_every": 100,
+            "compile": True,
+            "pretrain_epochs": 1000,
+            "val_every": 100,
+        },
+        100,
+        20_000,
+        PAPER_TASKS,
+        PAPER_ALGOS,
+        (0, 1, 2, 3, 4),
+    ),
     # sized on 2 cores: the most seeds of SAC with and without safety in 100 minutes (docs/grids.md)
-    "medium": {
-        "episodes_per_phase": 100,
-        "warmup_steps": 300,
-        "buffer_size": 100_000,
-        "batch_size": 256,
-        "checkpoint_every": 20,
-        "pretrain_epochs": 1000,
-        "val_every": 100,
-    },
+    "medium": Profile(
+        {
+            "episodes_per_phase": 100,
+            "warmup_steps": 300,
+            "buffer_size": 100_000,
+            "batch_size": 256,
+            "checkpoint_every": 20,
+            "pretrain_epochs": 1000,
+            "val_every": 100,
+        },
+        100,
+        5000,
+        ("hopper", "walker2d"),
+        ("sac",),
+        (0, 1, 2, 3, 4),
+    ),
     # the whole pipeline within 8 minutes on the slowest 2-core machine (docs/grids.md)
-    "quick": {
-        "episodes_per_phase": 20,
-        "warmup_steps": 100,
-        "buffer_size": 100_000,
-        "batch_size": 256,
-        "checkpoint_every": 20,
-        "pretrain_epochs": 200,
-        "val_every": 20,
-    },
-    "smoke": {
-        "episodes_per_phase": 3,
-        "warmup_steps": 64,
-        "buffer_size": 10_000,
-        "batch_size": 32,
-        "checkpoint_every": 2,
-        "pretrain_epochs": 10,
-        "val_every": 5,
-    },
+    "quick": Profile(
+        {
+            "episodes_per_phase": 20,
+            "warmup_steps": 100,
+            "buffer_size": 100_000,
+            "batch_size": 256,
+            "checkpoint_every": 20,
+            "pretrain_epochs": 200,
+            "val_every": 20,
+        },
+        20,
+        3000,
+        ("hopper",),
+        PAPER_ALGOS,
+        (0, 1),
+    ),
+    "smoke": Profile(
+        {
+            "episodes_per_phase": 3,
+            "warmup_steps": 64,
+            "buffer_size": 10_000,
+            "batch_size": 32,
+            "checkpoint_every": 2,
+            "pretrain_epochs": 10,
+            "val_every": 5,
+        },
+        12,
+        300,
+        ("hopper",),
+        PAPER_ALGOS,
+        (0,),
+    ),
 }
 
 
@@ -230,8 +273,8 @@ def settable() -> list[Setting]:
 
 def default_of(key: str, profile: str | None = None) -> Any:
     """The default of a setting, in ``profile`` if it sets it (for help texts: never a copy)."""
-    if profile is not None and key in PROFILES[profile]:
-        return PROFILES[profile][key]
+    if profile is not None and key in PROFILES[profile].settings:
+        return PROFILES[profile].settings[key]
     return SETTINGS[key].default
 
 
@@ -409,7 +452,7 @@ def make_config(
     t = resolve_task(task)
     cfg = RunConfig(task=t.name, env_id=t.env_id, algo=algo, safety=safety, seed=seed)
     cfg = dataclasses.replace(cfg, profile=profile)
-    cfg = apply_settings(cfg, PROFILES[profile], f"profile {profile}")
+    cfg = apply_settings(cfg, PROFILES[profile].settings, f"profile {profile}")
     cfg = apply_settings(cfg, settings or {}, settings_source)
     cfg = apply_settings(cfg, {k: v for k, v in overrides.items() if v is not None}, "options")
     check_config(cfg)

@@ -21,9 +21,9 @@ from safex_cli.agents.base import make_module
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.algorithms import label
 from safex_cli.buffer import ReplayBuffer
-from safex_cli.config import RunConfig, make_config
+from safex_cli.config import PROFILES, RunConfig, make_config
 from safex_cli.envs import episode_cap, make_env, random_transitions, resolve_task
-from safex_cli.grid import DEMOS, GridSpec
+from safex_cli.grid import GridSpec
 from safex_cli.report.paper import PAPER_TABLE1
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
@@ -158,4 +158,5 @@ def size(n: float) -> str:
 
 def demo_steps(spec: GridSpec) -> int:
     """Environment steps of the demonstrators each safety task trains first."""
-    return DEMOS[spec.profile][1] * len(spec.tasks) if True in spec.variants else 0
+    steps = PROFILES[spec.profile].demonstrator_steps
+    return steps * len(spec.tasks) if True in spec.variants else 0

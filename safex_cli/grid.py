@@ -33,9 +33,6 @@ from safex_cli.files import Busy, remove_stale
 from safex_cli.progress import LineSink, PlainProgress, progress_bar
 from safex_cli.train import run_dir
 
-# Demonstrations per profile: episodes to record and steps to train their SAC demonstrator.
-DEMOS = {"paper": (100, 20_000), "medium": (100, 5000), "quick": (20, 3000), "smoke": (12, 300)}
-
 
 @dataclass
 class GridSpec:
@@ -53,24 +50,15 @@ class GridSpec:
     wandb: str | None = None  # a Weights & Biases project each run is mirrored to
 
 
-# What `safex reproduce` runs: the tasks, algorithms and seeds of each profile, both variants.
-PAPER_ALGOS = ["sac", "proto", "l2e"]  # the paper's three, whatever else is registered
-REPRODUCE = {
-    "paper": (["hopper", "walker2d", "humanoid", "idp"], PAPER_ALGOS, [0, 1, 2, 3, 4]),
-    "medium": (["hopper", "walker2d"], ["sac"], [0, 1, 2, 3, 4]),
-    "quick": (["hopper"], PAPER_ALGOS, [0, 1]),
-    "smoke": (["hopper"], PAPER_ALGOS, [0]),
-}
-
-
 def reproduce_spec(profile: str) -> GridSpec:
-    if profile not in REPRODUCE:
-        raise unknown("profile", profile, REPRODUCE)
-    tasks, algos, seeds = REPRODUCE[profile]
+    """What ``safex reproduce --profile <name>`` runs (the profile's tasks, algorithms, seeds)."""
+    if profile not in PROFILES:
+        raise unknown("profile", profile, PROFILES)
+    p = PROFILES[profile]
     return GridSpec(
-        tasks=tasks,
-        algos=algos,
-        seeds=seeds,
+        tasks=list(p.tasks),
+        algos=list(p.algos),
+        seeds=list(p.seeds),
         profile=profile,
         experiment=profile,
         demos_dir=f"data/demos/{profile}",  # each profile's demonstrations are its own
@@ -183,7 +171,8 @@ def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
     models: dict[str, str] = {}
     if True not in spec.variants:
         return models
-    episodes, steps = DEMOS[spec.profile]
+    episodes = PROFILES[spec.profile].demo_episodes
+    steps = PROFILES[spec.profile].demonstrator_steps
     for task in spec.tasks:
         cfg = make_config(task, "sac", True, 0, spec.profile, spec.set)
         demos = Path(spec.demos_dir) / f"{task}.h5"

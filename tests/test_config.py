@@ -85,9 +85,9 @@ def test_old_config_files_read_with_section_defaults():
 
 
 def test_profiles_are_values_of_the_configuration():
-    for name, values in PROFILES.items():
+    for name, profile in PROFILES.items():
         cfg = make_config("hopper", profile=name)
-        for key, value in values.items():
+        for key, value in profile.settings.items():
             assert getattr(cfg, key) == value, (name, key)
     with pytest.raises(SafexError, match="Unknown setting"):
         make_config("hopper", settings={"episodes": 3})
