@@ -12,6 +12,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from safex_cli.errors import SafexError
+from safex_cli.tasks import TASK_HELP
 
 app = typer.Typer(
     help="Safe exploration using demonstrations: demos -> safety labels -> safety model -> "
@@ -106,7 +107,7 @@ TERMINAL_LABEL = typer.Option(
 
 @app.command("record-demos")
 def record_demos_cmd(
-    task: str = typer.Argument(..., help="hopper, walker2d, humanoid, idp, or a Gymnasium id."),
+    task: str = typer.Argument(..., help=TASK_HELP),
     episodes: int = typer.Option(100, "--episodes", "-n", min=1, help="Episodes to record."),
     policy: str = typer.Option(
         "random", help="random, sac (train a demonstrator first), or a run directory/checkpoint."
@@ -251,7 +252,7 @@ def demos_validate_cmd(
 @app.command("train")
 def train_cmd(
     algo: str = typer.Option("sac", help=f"{_algos()} (the registry, algorithms.py)."),
-    task: str = typer.Option(..., help="hopper, walker2d, humanoid, idp, or a Gymnasium id."),
+    task: str = typer.Option(..., help=TASK_HELP),
     seed: int = typer.Option(0, min=0, help="Seed of everything random in the run."),
     safety: bool = typer.Option(
         False, "--safety", help="Shape the reward with the safety model: r * (1 + alpha * safety)."

@@ -18,6 +18,7 @@ from typing import Any
 
 from safex_cli.algorithms import REGISTRY
 from safex_cli.errors import SafexError, did_you_mean
+from safex_cli.tasks import TASK_HELP, TASKS
 
 
 def setting(default: Any, help: str, **bounds: Any) -> Any:
@@ -105,7 +106,7 @@ class ShapingConfig:
 class RunConfig:
     """Everything that defines a run; saved as ``config.json``."""
 
-    task: str = setting("", "The task's short name (hopper, walker2d, humanoid, idp) or id.")
+    task: str = setting("", f"The task's short name or Gymnasium id: {TASK_HELP}")
     env_id: str = setting("", "The Gymnasium id the task resolves to.")
     algo: str = setting("sac", "The learner: a name in the registry (algorithms.py).")
     safety: bool = setting(False, "Shape the reward with the safety model.")
@@ -153,7 +154,7 @@ MAY_CHANGE_ON_RESUME = ("threads", "device", "checkpoint_every")
 # Profiles: named budgets, each in one place: the settings it gives a run (keys as for --set),
 # the demonstrations its grids record, and what `safex reproduce` runs with it.
 PAPER_ALGOS = ("sac", "proto", "l2e")  # the paper's three, whatever else is registered
-PAPER_TASKS = ("hopper", "walker2d", "humanoid", "idp")
+PAPER_TASKS = tuple(TASKS)
 
 
 @dataclass(frozen=True)

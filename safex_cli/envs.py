@@ -9,14 +9,9 @@ import gymnasium as gym
 import numpy as np
 
 from safex_cli.errors import SafexError, did_you_mean
+from safex_cli.tasks import TASKS
 
-EPISODE_CAP = 500  # the paper's C: the longest episode of every MuJoCo task used
-TASKS: dict[str, str] = {
-    "hopper": "Hopper-v5",
-    "walker2d": "Walker2d-v5",
-    "humanoid": "Humanoid-v5",
-    "idp": "InvertedDoublePendulum-v5",
-}
+EPISODE_CAP = 500  # the cap of an id registered without a step limit (the paper's C)
 
 
 @dataclass(frozen=True)
@@ -35,7 +30,8 @@ def resolve_task(name: str) -> Task:
     Raises:
         SafexError: if the name is neither a known task nor a registered Box-space Gymnasium id.
     """
-    env_id = TASKS.get(name.lower(), name)
+    spec = TASKS.get(name.lower())
+    env_id = spec.env_id if spec is not None else name
     if env_id not in gym.registry:
         hint = did_you_mean(name, [*TASKS, *gym.registry])
         raise SafexError(
@@ -49,14 +45,16 @@ def resolve_task(name: str) -> Task:
         env.close()
     if not isinstance(obs_space, gym.spaces.Box) or not isinstance(act_space, gym.spaces.Box):
         raise SafexError(f"Task '{name}' ({env_id}) needs Box observation and action spaces.")
-    short = next((k for k, v in TASKS.items() if v == env_id), env_id)
+    short = next((k for k, v in TASKS.items() if v.env_id == env_id), env_id)
     return Task(short, env_id, int(np.prod(obs_space.shape)), int(np.prod(act_space.shape)))
 
 
 def episode_cap(env_id: str) -> int:
-    """500 steps for the paper's four tasks; another id keeps its registered limit (or 500)."""
-    if env_id in TASKS.values():
-        return EPISODE_CAP
+    """A task's own cap (tasks.py: 500 for the paper's four); another id keeps its registered
+    limit (or 500)."""
+    for spec in TASKS.values():
+        if spec.env_id == env_id:
+            return spec.cap
     return gym.spec(env_id).max_episode_steps or EPISODE_CAP
 
 

@@ -22,13 +22,14 @@ from safex_cli.report.metrics import (
 )
 from safex_cli.report.paper import IDP_NOTE, PAPER_TABLE1, PAPER_TEXT_GAIN, exp_length_gains
 from safex_cli.report.stats import compare_arms, conclusion, exploration_stats
+from safex_cli.tasks import TASKS
 
 COLUMNS = [
     ("acc_reward", "Acc Reward"),
     ("exp_length", "Exp. Length"),
     ("task_length", "Task Length"),
 ]
-TASK_ORDER = ["hopper", "humanoid", "idp", "walker2d"]
+TASK_ORDER = list(TASKS)  # the paper's Table 1 order
 FLOAT = "%.10g"  # CSV digits: a last-bit difference of a sum does not change a published file
 
 
