@@ -167,6 +167,17 @@ class Profile:
     seeds: tuple[int, ...]
 
 
+MEDIUM = {
+    "episodes_per_phase": 100,
+    "warmup_steps": 300,
+    "buffer_size": 100_000,
+    "batch_size": 256,
+    "checkpoint_every": 20,
+    "pretrain_epochs": 1000,
+    "val_every": 100,
+}
+
+
 PROFILES: dict[str, Profile] = {
     "paper": Profile(
         {
@@ -187,21 +198,15 @@ PROFILES: dict[str, Profile] = {
     ),
     # sized on 2 cores: the most seeds of SAC with and without safety in 100 minutes (docs/grids.md)
     "medium": Profile(
-        {
-            "episodes_per_phase": 100,
-            "warmup_steps": 300,
-            "buffer_size": 100_000,
-            "batch_size": 256,
-            "checkpoint_every": 20,
-            "pretrain_epochs": 1000,
-            "val_every": 100,
-        },
+        MEDIUM,
         100,
         5000,
         ("hopper", "walker2d"),
         ("sac",),
         (0, 1, 2, 3, 4),
     ),
+    # the paper's whole Table 1 (its three algorithms on its four tasks) at the medium scale
+    "medium-table1": Profile(MEDIUM, 100, 5000, PAPER_TASKS, PAPER_ALGOS, (0, 1, 2, 3, 4)),
     # the whole pipeline within 8 minutes on the slowest 2-core machine (docs/grids.md)
     "quick": Profile(
         {

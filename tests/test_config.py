@@ -135,3 +135,12 @@ def test_frozen_safety_model_is_left_as_pretrained(safex, hopper_demos):
 
     assert torch.equal(after("frozen"), before)
     assert not torch.equal(after("learning"), before)
+
+
+def test_the_whole_table_at_the_medium_scale_is_a_profile_of_reproduce():
+    from safex_cli.grid import reproduce_spec
+
+    spec = reproduce_spec("medium-table1")
+    assert (len(spec.tasks), len(spec.algos), len(spec.seeds), len(spec.variants)) == (4, 3, 5, 2)
+    assert PROFILES["medium-table1"].settings == PROFILES["medium"].settings  # what runs compute
+    assert spec.demos_dir == "data/demos/medium-table1" and spec.experiment == "medium-table1"

@@ -281,8 +281,7 @@ def test_the_published_reanalysis_is_what_the_committed_runs_give():
 
     script = Path(__file__).parents[1] / "docs" / "results" / "reanalyse.py"
     module = runpy.run_path(str(script))
-    for folder, make in (("medium", module["medium"]), ("ablations", module["ablations"])):
-        assert (script.parent / folder / "reanalysis.md").read_text() == make()
+    assert (script.parent / "ablations" / "reanalysis.md").read_text() == module["ablations"]()
 
 
 def test_keep_runs_publishes_exactly_what_regenerates_the_tables(safex, fake_results, tmp_path):

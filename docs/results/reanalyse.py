@@ -1,11 +1,12 @@
-"""The published medium and ablation runs re-analysed with docs/statistics.md's methods, from
-the per-run summaries committed beside them (each folder's runs.csv):
+"""The first published ablation runs (one generator for everything, before common random
+numbers) re-analysed with docs/statistics.md's methods, from the per-run summaries committed
+beside them (each folder's runs.csv):
 
     .venv/bin/python docs/results/reanalyse.py
 
-writes medium/reanalysis.md (Welch t intervals, permutation p, seeds needed) and
-ablations/reanalysis.md (Dunnett's many-to-one test of the six readings against the shared
-plain runs), the figures the README and the results READMEs quote.
+writes ablations/reanalysis.md (Dunnett's many-to-one test of the six readings against the
+shared plain runs). The medium experiment, rerun under common random numbers, is published
+from its committed runs (docs/results/medium/regenerate.sh).
 """
 
 from __future__ import annotations
@@ -14,25 +15,11 @@ from pathlib import Path
 
 import pandas as pd
 
-from safex_cli.report.stats import compare_arms, exploration_stats
+from safex_cli.report.stats import compare_arms
 
 HERE = Path(__file__).parent
 ABLATIONS = ["reference", "frozen", "random-demos", "longer-demonstrator",
              "expert-demonstrator", "c100"]  # fmt: skip
-
-
-def medium() -> str:
-    stats = exploration_stats(pd.read_csv(HERE / "medium" / "runs.csv"))
-    lines = [
-        "| task | change [95% Welch t] | permutation p | seeds needed per arm |",
-        "|---|---|---|---|",
-    ]
-    for _, r in stats.iterrows():
-        lines.append(
-            f"| {r.task} | {r.change_pct:+.1f}% [{r.ci_low:+.1f}%, {r.ci_high:+.1f}%] "
-            f"| {r.p_permutation:.2f} | {r.seeds_needed} |"
-        )
-    return "\n".join(lines) + "\n"
 
 
 def ablations() -> str:
@@ -51,7 +38,5 @@ def ablations() -> str:
 
 
 if __name__ == "__main__":
-    (HERE / "medium" / "reanalysis.md").write_text(medium())
     (HERE / "ablations" / "reanalysis.md").write_text(ablations())
-    print((HERE / "medium" / "reanalysis.md").read_text())
     print((HERE / "ablations" / "reanalysis.md").read_text())
