@@ -122,6 +122,13 @@ class RunConfig:
     threads: int = setting(2, "Torch threads.", min=1)
     device: str = setting("cpu", "Where the networks run.", choices=("cpu", "cuda"))
     compile: bool = setting(False, "torch.compile the update (~40 s once, ~1.5x faster after).")
+    impl: str = setting(
+        "auto",
+        "Which implementation of the learners runs: auto (the hand-written one where there is "
+        "one), or reference (autograd and torch.optim, agents/reference.py: slower, for reading "
+        "and changing a method).",
+        choices=("auto", "reference"),
+    )
     safety_model: str | None = setting(None, "The pretrained safety model (with safety).")
     demos: str | None = setting(None, "Demonstrations to pretrain it on first (with safety).")
     pretrain_epochs: int = setting(1000, "Pretraining epochs (with demos).", min=1)

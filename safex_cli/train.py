@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from safex_cli.agents.base import make_module
+from safex_cli.agents.reference import ReferenceSAC, ReferenceSafetyLearner
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import Batch, ReplayBuffer
 from safex_cli.config import (
@@ -220,6 +221,13 @@ def read_config(run: Path) -> RunConfig:
         raise SafexError(f"{path} is damaged and cannot be read.") from e
 
 
+# the settings `safex train` has an option of its own for (the others are --set KEY=VALUE)
+OPTIONS = (
+    "demos", "safety_model", "episodes_per_phase", "warmup_steps", "batch_size", "buffer_size",
+    "checkpoint_every", "max_env_steps", "log_every", "threads", "device", "compile",
+)  # fmt: skip
+
+
 def refuse_changes(saved: RunConfig, given: RunConfig, out: Path) -> None:
     """Refuse, naming the option or setting, a value given for a resumed run that its config
     contradicts (only threads, device and checkpoint_every may change)."""
@@ -227,8 +235,10 @@ def refuse_changes(saved: RunConfig, given: RunConfig, out: Path) -> None:
         if key == "env_kwargs":
             what, old = f"env_kwargs {env_kwargs_text(new) or '(none)'}", env_kwargs_text(old)
             old = old or "the environment's defaults"
+        elif "." in key or key not in OPTIONS:
+            what = f"--set {key}={new}"
         else:
-            what = f"{key}={new}" if "." in key else f"--{key.replace('_', '-')} {new}"
+            what = f"--{key.replace('_', '-')} {new}"
         raise SafexError(f"{what} contradicts the run in {out}, which has {old}.")
 
 
@@ -288,7 +298,7 @@ class Rewards:
         self._explore = None if self.explorer is None else torch.compiler.disable(self._learn)
         self.safety_stats = torch.zeros(2, device=device)  # summed by SafetyShaping
         self.own_states = OwnStates()  # the model on the agent's finished episodes
-        self.safety: SafetyLearner | None = None
+        self.safety: SafetyLearner | ReferenceSafetyLearner | None = None
         # the agent's own episodes are labelled on the scale of the safety model's labels
         self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
         self.terminal = "zero"  # the reading of a terminated episode's final observation
@@ -296,7 +306,8 @@ class Rewards:
         if cfg.safety:
             with streams.building("safety_init"):  # its weights are then loaded
                 model, saved = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
-            self.safety = SafetyLearner(model.to(device), lr=cfg.shaping.lr)
+            learner = ReferenceSafetyLearner if cfg.impl == "reference" else SafetyLearner
+            self.safety = learner(model.to(device), lr=cfg.shaping.lr)
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))
             self.terminal = str(saved.get("safety_terminal", "zero"))
@@ -589,7 +600,8 @@ class Run:
         self.env = env = make_env(cfg.env_id, env_kwargs=cfg.env_kwargs)
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
         with streams.building("agent_init"):
-            self.agent = SAC(
+            sac = ReferenceSAC if cfg.impl == "reference" else SAC
+            self.agent = sac(
                 obs_dim, act_dim, env.action_space.low, env.action_space.high, cfg.sac,
                 cfg.device, cfg.batch_size,
             )  # fmt: skip

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import copy
 import math
 
 import numpy as np
 import torch
 
-from safex_cli.agents.sac import LOG_STD_MAX, LOG_STD_MIN, SAC, SACConfig
+from safex_cli.agents.sac import SAC, SACConfig
 from safex_cli.buffer import Batch
 from safex_cli.nets import BatchedMLP, FusedAdam
 
@@ -44,65 +43,24 @@ def _batch(n: int, obs_dim: int, act_dim: int, seed: int = 0) -> Batch:
     )
 
 
-def _reference_update(agent: SAC, batch: Batch, noise: torch.Tensor) -> None:
-    """The textbook SAC update with autograd and torch.optim.Adam (CleanRL's order)."""
-    actor, critic, target = agent.actor, agent.critic, agent.critic_target
-    n, cfg = batch.obs.shape[0], agent.cfg
+def test_update_matches_its_reference_twin():
+    """The hand-written update and the reference twin (autograd, torch.optim.Adam: CleanRL's
+    textbook update) take one whole step from the same weights with the same noise: the same
+    weights after it, and the same training scalars."""
+    from safex_cli.agents.reference import ReferenceSAC
+    from safex_cli.scalars import sac_means
 
-    def policy(obs, eps):
-        out = actor.mlp(obs)[0][0]
-        mean, raw = out.split(agent.act_dim, -1)
-        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(raw) + 1)
-        u = mean + log_std.exp() * eps
-        s = torch.tanh(u)
-        logp = (
-            torch.distributions.Normal(mean, log_std.exp()).log_prob(u)
-            - torch.log(actor.scale * (1 - s.pow(2)) + 1e-6)
-        ).sum(-1)
-        return s * actor.scale + actor.center, logp
-
-    critic_opt = torch.optim.Adam(critic.parameters(), lr=cfg.lr)
-    actor_opt = torch.optim.Adam(actor.parameters(), lr=cfg.lr)
-    alpha_opt = torch.optim.Adam([agent.log_alpha], lr=cfg.lr)
-    with torch.no_grad():
-        a2, logp2 = policy(batch.next_obs, noise[:n])
-        qn = target(torch.cat([batch.next_obs, a2], -1))[0].squeeze(-1).min(0).values
-        alpha = agent.log_alpha.exp()
-        y = batch.reward + cfg.gamma * (1 - batch.terminated) * (qn - alpha * logp2)
-    with torch.enable_grad():
-        q = critic(torch.cat([batch.obs, batch.action], -1))[0].squeeze(-1)
-        loss = ((q[0] - y) ** 2).mean() + ((q[1] - y) ** 2).mean()
-        critic_opt.zero_grad()
-        loss.backward()
-    critic_opt.step()
-    with torch.enable_grad():
-        pi, logp = policy(batch.obs, noise[n:])
-        q_pi = critic(torch.cat([batch.obs, pi], -1))[0].squeeze(-1).min(0).values
-        actor_loss = (alpha * logp - q_pi).mean()
-        actor_opt.zero_grad()
-        actor_loss.backward()
-        alpha_loss = -(agent.log_alpha * (logp.detach() + agent.target_entropy)).mean()
-        alpha_opt.zero_grad()
-        alpha_loss.backward()
-    actor_opt.step()
-    alpha_opt.step()
-    with torch.no_grad():
-        for t, p in zip(target.parameters(), critic.parameters(), strict=True):
-            t.lerp_(p, cfg.tau)
-
-
-def test_update_matches_textbook_sac():
     torch.manual_seed(1)
     obs_dim, act_dim, n = 5, 2, 32
     low, high = np.array([-1.0, -2.0]), np.array([1.0, 0.5])
     agent = SAC(obs_dim, act_dim, low, high, SACConfig(hidden=32), batch_size=n)
-    ref = copy.deepcopy(agent)
+    ref = ReferenceSAC(obs_dim, act_dim, low, high, SACConfig(hidden=32), batch_size=n)
+    for mod in ("actor", "critic", "critic_target"):
+        getattr(ref, mod).load_state_dict(getattr(agent, mod).state_dict())
     batch = _batch(n, obs_dim, act_dim)
-    torch.manual_seed(7)
-    agent.update(batch)
-    torch.manual_seed(7)
-    noise = torch.empty(2 * n, act_dim).normal_()
-    _reference_update(ref, batch, noise)
+    noise = torch.empty(2 * n, act_dim).normal_(generator=torch.Generator().manual_seed(7))
+    fast_stats = agent.update(batch, noise=noise.clone())
+    ref_stats = ref.update(batch, noise=noise.clone())
     for mod in ("actor", "critic", "critic_target"):
         for a, b in zip(
             getattr(agent, mod).parameters(), getattr(ref, mod).parameters(), strict=True
@@ -110,6 +68,16 @@ def test_update_matches_textbook_sac():
             torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
     torch.testing.assert_close(agent.log_alpha, ref.log_alpha)
     assert not torch.equal(agent.log_alpha, torch.tensor(math.log(1.0)))  # it did learn
+    means = [
+        sac_means([float(v) for v in s], n, agent.target_entropy) for s in (fast_stats, ref_stats)
+    ]
+    np.testing.assert_allclose(means[0], means[1], rtol=1e-4, atol=1e-6)
+    # and the next step, from the optimisers' states after the first
+    batch2 = _batch(n, obs_dim, act_dim, seed=1)
+    agent.update(batch2, noise=noise.clone(), diagnostics=False)
+    ref.update(batch2, noise=noise.clone(), diagnostics=False)
+    for a, b in zip(agent.actor.parameters(), ref.actor.parameters(), strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
 
 
 def test_fused_adam_matches_torch_adam():

@@ -127,21 +127,28 @@ def test_transform_and_alpha_schedule():
     torch.testing.assert_close(shape(r, torch.tensor(0.0), s), r)
 
 
-def test_learner_step_matches_autograd_and_ignores_unlabelled():
+def test_learner_step_matches_its_reference_twin_and_ignores_unlabelled():
+    """The hand-written step and the reference twin (autograd, torch.optim.Adam), two steps
+    from the same weights: the same weights, predictions and losses; a batch of no labelled
+    state moves neither."""
+    from safex_cli.agents.reference import ReferenceSafetyLearner
+
     torch.manual_seed(0)
     model = SafetyModel(4, hidden=16)
     ref = SafetyModel(4, hidden=16)
     ref.load_state_dict(model.state_dict())
-    learner = SafetyLearner(model, lr=1e-2)
+    learner, twin = SafetyLearner(model, lr=1e-2), ReferenceSafetyLearner(ref, lr=1e-2)
     obs, target = torch.randn(8, 4), torch.rand(8)
     weight = torch.tensor([1.0, 1, 0, 1, 0, 1, 1, 1])
-    learner.step(obs, target, weight)
-    opt = torch.optim.Adam(ref.parameters(), lr=1e-2)
-    loss = ((ref(obs) - target) ** 2 * weight).sum() / weight.sum()
-    loss.backward()
-    opt.step()
-    for a, b in zip(model.parameters(), ref.parameters(), strict=True):
-        torch.testing.assert_close(a, b)
+    for w in (weight, torch.zeros(8), weight):
+        (pred, loss), (ref_pred, ref_loss) = (
+            x.step(obs, target, w, with_loss=True) for x in (learner, twin)
+        )
+        torch.testing.assert_close(pred, ref_pred)
+        torch.testing.assert_close(loss, ref_loss)
+        for a, b in zip(model.parameters(), ref.parameters(), strict=True):
+            torch.testing.assert_close(a, b)
+    assert learner.opt.steps[0] == 2 and twin.opt.state[ref.mlp.weights[0]]["step"] == 2
 
 
 @pytest.mark.parametrize("compiled", [False, True])
@@ -395,3 +402,22 @@ def test_a_run_reads_its_models_final_state_reading(safex, hopper_demos):
         "contradicts f.pt",
         "--terminal-label zero",
     )
+
+
+def test_a_run_on_the_reference_twins(safex, pretrained):
+    """--set impl=reference: SAC and the safety model learning alongside run the autograd
+    twins; the run is told apart in config.json and resumes only as it began."""
+    args = ["train", "--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "6"]
+    args += ["--safety", "--safety-model", pretrained.model_path, "--checkpoint-every", "3"]
+    assert safex(*args, "--set", "impl=reference", "--out", "ref").code == 0
+    assert json.loads(Path("ref/config.json").read_text())["impl"] == "reference"
+    assert safex(*args, "--out", "fast").code == 0
+    ref, fast = pd.read_csv("ref/episodes.csv"), pd.read_csv("fast/episodes.csv")
+    # the warm-up's random episodes are the same numbers; learning then differs in the last bits
+    first = int((ref.env_steps <= 64).sum())
+    pd.testing.assert_frame_equal(ref[SHARED][:first], fast[SHARED][:first])
+    (Path("ref") / "done").unlink()
+    one_sentence_error(
+        safex(*args, "--set", "impl=auto", "--out", "ref", "--resume"), "impl=auto contradicts"
+    )
+    assert safex(*args, "--out", "ref", "--resume").code == 0  # as it began: its own config
