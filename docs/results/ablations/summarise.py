@@ -46,12 +46,26 @@ def mean_prediction(name: str) -> float:
     return float(np.mean([v[v.phase == "explore"].mean_safety.mean() for v in logs]))
 
 
+def rank_corr(name: str) -> str:
+    """Mean over the arm's safety runs of safety/rank_corr over the exploration phase: how well
+    the model orders the agent's own states by how far they are from the end (1: as the
+    labels do), with the smallest and largest run's; "" where the runs predate it."""
+    values = []
+    for run in sorted((HERE / name / "runs" / "hopper" / "sac+safety").glob("seed-*")):
+        scalars, log = pd.read_csv(run / "scalars.csv"), pd.read_csv(run / "episodes.csv")
+        if "safety/rank_corr" not in scalars:
+            return ""
+        switch = log[log.phase == "explore"].env_steps.iloc[-1]
+        values.append(scalars[scalars.step <= switch]["safety/rank_corr"].mean())
+    return f"{np.mean(values):.2f} ({min(values):.2f} to {max(values):.2f})"
+
+
 def main() -> None:
     comparison = pd.read_csv(HERE / "comparison.csv").set_index("arm")
     rows = []
     for name, (what, demos) in ABLATIONS.items():
         if name not in comparison.index:
-            rows.append(f"| {name} | {what} | not run yet | | | | |")
+            rows.append(f"| {name} | {what} | not run yet | | | | | |")
             continue
         c = comparison.loc[name]
         demo = read_demos(ROOT / demos)
@@ -63,14 +77,14 @@ def main() -> None:
             f"| {name} | {what} | {np.mean(lengths):.0f} / {np.mean(returns):.0f} / {top:.2f} "
             f"| {c.exp_length_baseline:.1f} -> {c.exp_length_arm:.1f} "
             f"| {mark}{c.change_pct:+.1f}%{mark} [{c.low:+.1f}%, {c.high:+.1f}%] "
-            f"| {c.p_adjusted:.3f} | {mean_prediction(name):.3f} |"
+            f"| {c.p_adjusted:.3f} | {mean_prediction(name):.3f} | {rank_corr(name)} |"
         )
     method = comparison.method.iloc[0]
     head = [
         "| ablation | safety runs differ in | demos: mean length / return / largest label "
         "| Exp. Length, SAC -> SAC+safety | change [95% simultaneous] | adjusted p "
-        "| mean predicted safety, exploration |",
-        "|---|---|---|---|---|---|---|",
+        "| mean predicted safety, exploration | rank correlation, exploration |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     note = [
         "",
@@ -85,7 +99,10 @@ def main() -> None:
             else "Dunnett's many-to-one test on log lengths"
         )
         + "). Mean predicted safety: over the exploration phase's states of the safety runs, "
-        "the factor of alpha in r * (1 + alpha * safety), alpha falling from 1 to 0.",
+        "the factor of alpha in r * (1 + alpha * safety), alpha falling from 1 to 0. Rank "
+        "correlation: safety/rank_corr over the exploration phase, the within-episode Spearman "
+        "correlation of the prediction with -i on the agent's own episodes (1: the model orders "
+        "them as the labels do), mean over seeds (smallest and largest seed's).",
         "",
     ]
     (HERE / "summary.md").write_text("\n".join(head + rows + note))
