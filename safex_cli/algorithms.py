@@ -39,12 +39,19 @@ def _l2e(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
     return Disagreement(obs_dim, act_dim, **asdict(cfg.l2e))
 
 
+def _rnd(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
+    from safex_cli.agents.rnd import RND
+
+    return RND(obs_dim, **asdict(cfg.rnd))
+
+
 REGISTRY: dict[str, Algorithm] = {
     a.name: a
     for a in (
         Algorithm("sac", "SAC", "C0"),
         Algorithm("proto", "Proto", "C1", _proto),
         Algorithm("l2e", "L2E", "C2", _l2e),
+        Algorithm("rnd", "RND", "C4", _rnd),  # not in the paper: reproduce and grids leave it out
     )
 }
 

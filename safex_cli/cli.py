@@ -448,7 +448,8 @@ def _csv(value: str | None, cast=str, option: str = "") -> list | None:
 def grid_cmd(
     tasks: str = typer.Option(None, help="Comma-separated tasks, e.g. hopper,walker2d."),
     algos: str = typer.Option(
-        None, help=f"Comma-separated algorithms, of {_algos()} (default: all)."
+        None,
+        help=f"Comma-separated algorithms, of {_algos()} (default: the paper's sac, proto, l2e).",
     ),
     seeds: str = typer.Option(None, help="Comma-separated seeds (0)."),
     profile: str = typer.Option(None, help=f"{_profiles()} (default: quick)."),

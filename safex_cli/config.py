@@ -73,6 +73,17 @@ class L2EConfig:
 
 
 @dataclass
+class RNDConfig:
+    """RND's settings (``--set rnd.<name>=...``); the defaults are URLB's ``rnd.yaml``."""
+
+    hidden: int = setting(1024, "Hidden units of the predictor and the target.", min=1)
+    rep_dim: int = setting(512, "Size of their output.", min=1)
+    lr: float = setting(1e-4, "Adam learning rate of the predictor.", gt=0)
+    scale: float = setting(1.0, "Factor of the normalised prediction error.", gt=0)
+    clip: float = setting(5.0, "Normalised states are clipped to [-clip, clip].", gt=0)
+
+
+@dataclass
 class ShapingConfig:
     """How the safety model shapes a run's reward (``--set shaping.<name>=...``)."""
 
@@ -138,6 +149,7 @@ class RunConfig:
     sac: SACConfig = field(default_factory=SACConfig)
     proto: ProtoConfig = field(default_factory=ProtoConfig)
     l2e: L2EConfig = field(default_factory=L2EConfig)
+    rnd: RNDConfig = field(default_factory=RNDConfig)
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
     # keyword arguments of gym.make (--set env_kwargs.healthy_reward=0): part of what the run
     # computes, checked against the environment's signature (envs.check_env_kwargs)
@@ -150,7 +162,7 @@ class RunConfig:
     )
 
 
-SECTIONS = ("sac", "proto", "l2e", "shaping")
+SECTIONS = ("sac", "proto", "l2e", "rnd", "shaping")
 ENV_KWARGS = "env_kwargs"  # --set env_kwargs.<name>=<TOML literal>
 # the run's identity: its own options and its run directory's name, never --set; and what
 # the code decides (rng)

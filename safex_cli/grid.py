@@ -26,7 +26,7 @@ from typing import Any
 import tomllib
 
 from safex_cli.algorithms import REGISTRY
-from safex_cli.config import PROFILES, flatten, make_config, unknown
+from safex_cli.config import PAPER_ALGOS, PROFILES, flatten, make_config, unknown
 from safex_cli.envs import env_kwargs_text, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import Busy, remove_stale
@@ -37,7 +37,7 @@ from safex_cli.train import run_dir
 @dataclass
 class GridSpec:
     tasks: list[str]
-    algos: list[str] = field(default_factory=lambda: list(REGISTRY))
+    algos: list[str] = field(default_factory=lambda: list(PAPER_ALGOS))  # the paper's three
     seeds: list[int] = field(default_factory=lambda: [0])
     profile: str = "quick"
     experiment: str = "default"

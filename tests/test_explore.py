@@ -273,7 +273,7 @@ def test_disagreement_models_learn_the_dynamics():
     assert after < before / 10
 
 
-@pytest.mark.parametrize("algo", ["proto", "l2e"])
+@pytest.mark.parametrize("algo", ["proto", "l2e", "rnd"])
 def test_smoke_run_has_intrinsic_returns_and_resumes(safex, tmp_path, algo):
     args = [
         "--algo",
@@ -291,3 +291,96 @@ def test_smoke_run_has_intrinsic_returns_and_resumes(safex, tmp_path, algo):
     log = rows(tmp_path / "ref")
     assert all(float(r["intrinsic_return"]) > 0 for r in log)
     assert kill_and_resume(safex, args, tmp_path / "killed") == log
+
+
+class _UrlbRMS:
+    """URLB's ``utils.RMS``, as it is written there."""
+
+    def __init__(self, epsilon=1e-4, shape=(1,)):
+        self.M, self.S, self.n = torch.zeros(shape), torch.ones(shape), epsilon
+
+    def __call__(self, x):
+        bs = x.size(0)
+        delta = torch.mean(x, dim=0) - self.M
+        new_M = self.M + delta * bs / (self.n + bs)
+        new_S = (
+            self.S * self.n
+            + torch.var(x, dim=0) * bs
+            + torch.square(delta) * self.n * bs / (self.n + bs)
+        ) / (self.n + bs)
+        self.M, self.S = new_M, new_S
+        self.n += bs
+        return self.M, self.S
+
+
+class _UrlbRND(torch.nn.Module):
+    """URLB's ``agent/rnd.py`` RND on states (no encoder, no augmentation)."""
+
+    def __init__(self, obs_dim, hidden_dim, rnd_rep_dim, clip_val=5.0):
+        super().__init__()
+        self.clip_val = clip_val
+        self.normalize_obs = torch.nn.BatchNorm1d(obs_dim, affine=False)
+
+        def mlp():
+            return torch.nn.Sequential(
+                torch.nn.Linear(obs_dim, hidden_dim), torch.nn.ReLU(),
+                torch.nn.Linear(hidden_dim, hidden_dim), torch.nn.ReLU(),
+                torch.nn.Linear(hidden_dim, rnd_rep_dim),
+            )  # fmt: skip
+
+        self.predictor, self.target = mlp(), mlp()
+        for param in self.target.parameters():
+            param.requires_grad = False
+
+    def forward(self, obs):
+        obs = self.normalize_obs(obs)
+        obs = torch.clamp(obs, -self.clip_val, self.clip_val)
+        prediction, target = self.predictor(obs), self.target(obs)
+        return torch.square(target.detach() - prediction).mean(dim=-1, keepdim=True)
+
+
+def test_rnd_step_is_urlbs_update_rnd_and_compute_intr_reward():
+    """From the same weights, three learning steps on three batches: the same rewards, the
+    same predictor and the same running statistics as URLB's RNDAgent's update_rnd followed
+    by compute_intr_reward; a score outside a learning step moves nothing."""
+    from safex_cli.agents.rnd import RND
+
+    torch.manual_seed(0)
+    mine = RND(6, hidden=32, rep_dim=16, lr=1e-3)
+    theirs = _UrlbRND(6, 32, 16)
+    theirs.predictor.load_state_dict(mine.predictor.state_dict())
+    theirs.target.load_state_dict(mine.target.state_dict())
+    theirs.train()
+    rms, opt = _UrlbRMS(), torch.optim.Adam(theirs.parameters(), lr=1e-3)
+    for k in range(3):
+        obs = torch.randn(64, 6) * (k + 1) + k
+        reward = mine.reward(_batch(obs), learn=True)
+        loss = theirs(obs).mean()  # update_rnd
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        with torch.no_grad():  # compute_intr_reward
+            error = theirs(obs)
+            _, var = rms(error)
+            expected = 1.0 * error / (torch.sqrt(var) + 1e-8)
+        torch.testing.assert_close(reward, expected.squeeze(-1))
+        torch.testing.assert_close(mine.loss, loss.detach())
+    for a, b in zip(mine.predictor.parameters(), theirs.predictor.parameters(), strict=True):
+        torch.testing.assert_close(a, b)
+    torch.testing.assert_close(mine.err_var, rms.S)
+    before = copy.deepcopy(mine.state_dict())
+    mine.reward(_batch(torch.randn(5, 6)))  # an episode's score at its end
+    after = mine.state_dict()
+    for key, value in before["module"].items():
+        torch.testing.assert_close(after["module"][key], value, rtol=0, atol=0)
+
+
+def test_rnd_networks_start_orthogonal_and_rnd_is_left_out_of_the_papers_grids():
+    from safex_cli.agents.rnd import RND
+    from safex_cli.grid import GridSpec, reproduce_spec
+
+    net = RND(11, hidden=64, rep_dim=32)
+    w = net.predictor[0].weight  # (64, 11): orthonormal columns
+    torch.testing.assert_close(w.T @ w, torch.eye(11), atol=1e-5, rtol=0)
+    assert all(float(layer.bias.abs().sum()) == 0 for layer in net.target if hasattr(layer, "bias"))
+    assert "rnd" not in GridSpec(["hopper"]).algos and "rnd" not in reproduce_spec("paper").algos

@@ -18,7 +18,11 @@ if TYPE_CHECKING:
 
 
 class RewardModule(Protocol):
-    """What Proto and L2E provide to the SAC update."""
+    """What Proto, L2E and RND provide to the SAC update.
+
+    ``reward`` runs inside the update, without autograd (a module that trains with it opens
+    ``torch.enable_grad()`` itself), and with ``learn=False`` also at each episode's end, where
+    it must change nothing (running statistics move only when it learns)."""
 
     def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
         """Intrinsic reward of each transition, shape (B,); with ``learn`` also train on it."""
