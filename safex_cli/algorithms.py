@@ -35,8 +35,10 @@ def _proto(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
 
 def _l2e(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
     from safex_cli.agents.l2e import Disagreement
+    from safex_cli.agents.reference import ReferenceDisagreement
 
-    return Disagreement(obs_dim, act_dim, **asdict(cfg.l2e))
+    twin = ReferenceDisagreement if cfg.impl == "reference" else Disagreement
+    return twin(obs_dim, act_dim, **asdict(cfg.l2e))
 
 
 def _rnd(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:

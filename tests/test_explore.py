@@ -216,9 +216,15 @@ def test_forward_models_backward_matches_autograd():
         torch.testing.assert_close(mine.grad, ref.grad)
 
 
-def test_disagreement_step_is_urlbs_update_disagreement_and_reward():
+@pytest.mark.parametrize("twin", ["hand-written", "reference"])
+def test_disagreement_step_is_urlbs_update_disagreement_and_reward(twin):
+    """Both implementations of L2E's step (the hand-written one and its autograd twin) against
+    URLB's, from the same weights."""
+    from safex_cli.agents.reference import ReferenceDisagreement
+
     torch.manual_seed(0)
-    model = Disagreement(obs_dim=4, act_dim=2, hidden=32, lr=1e-3).double()
+    kind = Disagreement if twin == "hand-written" else ReferenceDisagreement
+    model = kind(obs_dim=4, act_dim=2, hidden=32, lr=1e-3).double()
     batch = _batch(torch.randn(50, 4, dtype=torch.float64))
     batch.action = torch.randn(50, 2, dtype=torch.float64)
     batch.next_obs = torch.randn(50, 4, dtype=torch.float64)

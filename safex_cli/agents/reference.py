@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import torch
 
+from safex_cli.agents.l2e import Disagreement
 from safex_cli.agents.sac import SAC, RewardFn, extrinsic
 from safex_cli.buffer import Batch
 from safex_cli.safety.model import SafetyModel
@@ -145,3 +146,30 @@ class ReferenceSafetyLearner:
     def load_state_dict(self, state: dict) -> None:
         self.model.load_state_dict(state["model"])
         self.opt.load_state_dict(state["opt"])
+
+
+class ReferenceDisagreement(Disagreement):
+    """L2E's step with autograd and torch.optim.Adam, on the same five forward models: URLB's
+    ``update_disagreement`` (the mean L2 norm of every model's error), then its
+    ``compute_intr_reward`` (the unbiased variance of the updated models' predictions, averaged
+    over the state dimensions)."""
+
+    def _optimiser(self) -> torch.optim.Adam:
+        if self._opt is None:
+            self._opt = torch.optim.Adam(self.models.parameters(), lr=self._lr)
+        return self._opt
+
+    @torch.no_grad()
+    def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
+        inputs = torch.cat([batch.obs, batch.action], -1)
+        if learn:
+            opt = self._optimiser()
+            with torch.enable_grad():  # the SAC update calls reward functions without grad
+                pred, _ = self.models(inputs)
+                loss = torch.norm(batch.next_obs - pred, dim=-1).mean()
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+            opt.step()
+            self.loss = loss.detach()
+        pred, _ = self.models(inputs)
+        return torch.var(pred, dim=0).mean(-1)
