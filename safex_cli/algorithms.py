@@ -29,8 +29,10 @@ class Algorithm:
 
 def _proto(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
     from safex_cli.agents.proto import Proto
+    from safex_cli.agents.reference import ReferenceProto
 
-    return Proto(obs_dim, **asdict(cfg.proto))
+    twin = ReferenceProto if cfg.impl == "reference" else Proto
+    return twin(obs_dim, **asdict(cfg.proto))
 
 
 def _l2e(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:

@@ -106,9 +106,15 @@ def _urlb_proto_step(ref: Proto, obs, next_obs, candidates) -> torch.Tensor:
     return reward
 
 
-def test_proto_step_is_urlbs_update_proto_and_compute_intr_reward():
+@pytest.mark.parametrize("twin", ["hand-written", "reference"])
+def test_proto_step_is_urlbs_update_proto_and_compute_intr_reward(twin):
+    """Both implementations of Proto's step (the hand-written one and its autograd twin)
+    against URLB's, from the same weights and queue."""
+    from safex_cli.agents.reference import ReferenceProto
+
     torch.manual_seed(0)
-    proto = Proto(obs_dim=6, num_protos=32, queue_size=128).double()
+    kind = Proto if twin == "hand-written" else ReferenceProto
+    proto = kind(obs_dim=6, num_protos=32, queue_size=128).double()
     with torch.no_grad():  # a queue with entries from earlier batches (and a fresh Adam)
         proto.queue.copy_(
             F.normalize(torch.randn(128, 6, dtype=torch.float64) @ proto.predictor.weight.T)
@@ -390,3 +396,12 @@ def test_rnd_networks_start_orthogonal_and_rnd_is_left_out_of_the_papers_grids()
     torch.testing.assert_close(w.T @ w, torch.eye(11), atol=1e-5, rtol=0)
     assert all(float(layer.bias.abs().sum()) == 0 for layer in net.target if hasattr(layer, "bias"))
     assert "rnd" not in GridSpec(["hopper"]).algos and "rnd" not in reproduce_spec("paper").algos
+
+
+@pytest.mark.parametrize("algo", ["proto", "l2e"])
+def test_a_run_on_the_reference_twins_of_the_modules(safex, tmp_path, algo):
+    args = ["--algo", algo, "--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "4"]
+    r = safex("train", *args, "--set", "impl=reference", "--checkpoint-every", "2", "--out", "ref")
+    assert r.code == 0, r.err
+    log = rows(tmp_path / "ref")
+    assert len(log) == 8 and all(float(r["intrinsic_return"]) > 0 for r in log)

@@ -12,8 +12,10 @@ checked against the fast path once it is derived there. They run on any device; 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 
 from safex_cli.agents.l2e import Disagreement
+from safex_cli.agents.proto import Proto, sinkhorn_knopp
 from safex_cli.agents.sac import SAC, RewardFn, extrinsic
 from safex_cli.buffer import Batch
 from safex_cli.safety.model import SafetyModel
@@ -173,3 +175,33 @@ class ReferenceDisagreement(Disagreement):
             self.loss = loss.detach()
         pred, _ = self.models(inputs)
         return torch.var(pred, dim=0).mean(-1)
+
+
+class ReferenceProto(Proto):
+    """Proto's prototype step with autograd and torch.optim.Adam (URLB's ``update_proto``);
+    the queue, the reward and the target's move are :class:`Proto`'s own."""
+
+    def _optimiser(self) -> torch.optim.Adam:
+        if self._opt is None:
+            params = [
+                *self.predictor.parameters(),
+                *self.projector.parameters(),
+                *self.protos.parameters(),
+            ]
+            self._opt = torch.optim.Adam(params, lr=self.lr)
+        return self._opt
+
+    def _learn(self, obs: torch.Tensor, next_obs: torch.Tensor) -> None:
+        self._normalise_protos()
+        opt = self._optimiser()
+        with torch.enable_grad():  # the SAC update calls reward functions without grad
+            s = F.normalize(self.projector(self.predictor(obs)), dim=1)
+            log_p = F.log_softmax(self.protos(s) / self.temperature, dim=1)
+            with torch.no_grad():
+                t = F.normalize(self.predictor_target(next_obs), dim=1)
+                codes = sinkhorn_knopp(self.protos(t) / self.temperature)
+            loss = -(codes * log_p).sum(dim=1).mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+        opt.step()
+        self.loss = loss.detach()
