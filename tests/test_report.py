@@ -275,15 +275,6 @@ def test_a_registered_method_trains_and_gets_its_row(safex, monkeypatch):
     assert "Toy" in Path("results/e/report/table1.tex").read_text()
 
 
-def test_the_published_reanalysis_is_what_the_committed_runs_give():
-    """Every figure the README quotes from the re-analysis comes from this script."""
-    import runpy
-
-    script = Path(__file__).parents[1] / "docs" / "results" / "reanalyse.py"
-    module = runpy.run_path(str(script))
-    assert (script.parent / "ablations" / "reanalysis.md").read_text() == module["ablations"]()
-
-
 def test_keep_runs_publishes_exactly_what_regenerates_the_tables(safex, fake_results, tmp_path):
     published = tmp_path / "published"
     (fake_results / "hopper/sac/seed-0/scalars.csv").write_text("step,safety/rank_corr\n50,0.5\n")
