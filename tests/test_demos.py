@@ -270,7 +270,7 @@ def test_import_size_mismatch_and_unknown_task(safex, tmp_path):
     one_sentence_error(
         safex("import-demos", src, "--task", "nosuchtask", "--out", "x.h5"),
         "Unknown task",
-        "hopper, walker2d",
+        "hopper, humanoid, idp, walker2d",
     )
     one_sentence_error(safex("record-demos", "nosuchtask"), "Unknown task")
     assert not Path("x.h5").exists() and not Path("x.h5.partial").exists()

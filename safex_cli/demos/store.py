@@ -364,7 +364,8 @@ def _relabel(path: Path, tmp: Path, demos: DemoSet, c: float, eps: float, termin
                     infos.create_dataset("safety", data=ep.safety)
             f.attrs["safety_c"] = float(c)
             f.attrs["safety_eps"] = float(eps)
-            f.attrs["safety_terminal"] = terminal
+            if f.attrs.get("safety_terminal") != terminal:  # a string rewritten moves in the
+                f.attrs["safety_terminal"] = terminal  # file: labelling twice keeps its bytes
         fsync(tmp)
         os.replace(tmp, path)
     finally:
