@@ -108,6 +108,9 @@ class OwnStates:
     correlation and count only in the extremes."""
 
     def __init__(self) -> None:
+        self.reset()
+
+    def reset(self) -> None:
         self.rank_sum, self.ranked = 0.0, 0
         self.low, self.high = math.inf, -math.inf
 
@@ -127,7 +130,7 @@ class OwnStates:
             self.low if self.low <= self.high else "",
             self.high if self.low <= self.high else "",
         ]
-        self.__init__()
+        self.reset()
         return row
 
     def state_dict(self) -> dict:

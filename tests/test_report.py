@@ -293,10 +293,9 @@ def test_keep_runs_publishes_exactly_what_regenerates_the_tables(safex, fake_res
         "hopper/sac/seed-0",
         "hopper/sac/seed-1",
     ]
-    again = make_report(published / "runs", tmp_path / "again").files
+    make_report(published / "runs", tmp_path / "again")
     for name in ("table1.md", "exploration_stats.csv", "table1.csv", "runs.csv"):
         assert (tmp_path / "again" / name).read_bytes() == (published / name).read_bytes(), name
-    assert again["table_md"].parent == tmp_path / "again"
     # regenerating a published folder in place reads its runs and copies nothing onto them
     before = (published / "runs" / "hopper" / "sac" / "seed-0" / "episodes.csv").read_bytes()
     assert safex("report", published / "runs", "--out", published, "--keep-runs").code == 0

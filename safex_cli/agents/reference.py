@@ -16,7 +16,7 @@ import torch.nn.functional as F
 
 from safex_cli.agents.l2e import Disagreement
 from safex_cli.agents.proto import Proto, sinkhorn_knopp
-from safex_cli.agents.sac import SAC, RewardFn, extrinsic
+from safex_cli.agents.sac import LOG_STD_MAX, LOG_STD_MIN, SAC, RewardFn, extrinsic
 from safex_cli.buffer import Batch
 from safex_cli.safety.model import SafetyModel
 
@@ -36,7 +36,7 @@ class ReferenceSAC(SAC):
         """Reparameterised tanh-Gaussian actions and their log-probabilities."""
         out = self.actor.mlp(obs)[0][0]
         mean, raw = out.split(self.act_dim, -1)
-        lo, hi = -5.0, 2.0  # sac.LOG_STD_MIN, LOG_STD_MAX
+        lo, hi = LOG_STD_MIN, LOG_STD_MAX
         log_std = lo + 0.5 * (hi - lo) * (torch.tanh(raw) + 1)
         u = mean + log_std.exp() * noise
         s = torch.tanh(u)
