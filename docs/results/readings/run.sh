@@ -1,7 +1,7 @@
 #!/bin/bash
 # The readings the paper leaves open, at the medium scale on Hopper and Walker2d, each arm paired
 # with the medium experiment's runs by common random numbers, from the repository root:
-#   bash docs/results/readings/run.sh     (about 2.5 hours on 2 cores; rerunning resumes)
+#   bash docs/results/readings/run.sh     (about 2.3 hours on 2 cores; rerunning resumes)
 # then report.sh publishes them. Run it on the machine that ran the medium experiment: the
 # pairing is exact only where one CPU computed every run.
 set -euo pipefail
@@ -9,9 +9,11 @@ cd "$(dirname "$0")/../../.."
 S=".venv/bin/safex"
 G=docs/results/readings/grids
 D=data/demos
-# the reference: the medium experiment's plain runs as published, its +safety runs again
-for run in docs/results/medium/runs/*/sac/seed-*; do
-    dest=results/readings/reference/${run#docs/results/medium/runs/}
+# the reference: the medium experiment's plain runs as published; its Hopper +safety runs as
+# the ablations reran them with the diagnostics (their episodes equal the medium's); Walker2d's
+# +safety runs again
+for run in docs/results/medium/runs/*/sac/seed-* docs/results/ablations/reference/runs/hopper/sac+safety/seed-*; do
+    dest=results/readings/reference/${run#docs/results/*/runs/}
     [ -f $dest/done ] || { mkdir -p $dest && cp $run/* $dest/; }
 done
 $S grid --config $G/reference.toml --workers 2  # also records data/demos/medium if missing
