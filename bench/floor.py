@@ -26,6 +26,7 @@ from collections.abc import Callable
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
+from safex_cli.agents.base import learning_reward
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import ReplayBuffer
 from safex_cli.config import RunConfig
@@ -155,7 +156,7 @@ def main() -> None:
             cfg = RunConfig("hopper", "Hopper-v5", algo=name, compile=args.compile)
             rewards = Rewards(cfg, obs_dim, act_dim, cpu)
             reward_fns[name] = rewards.reward_fn("explore")
-            alone[name] = lambda b, m=rewards.explorer: m.reward(b, learn=True)
+            alone[name] = lambda b, m=rewards.explorer: learning_reward(m, b)[0]
     if "safety" in modules:
         safety = SafetyLearner(SafetyModel(obs_dim))
         reward_fns["safety"] = SafetyShaping(safety, extrinsic, torch.tensor(0.5))

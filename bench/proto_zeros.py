@@ -29,7 +29,7 @@ def zero_fraction(
     fill = len(proto.queue) // proto.protos.out_features
     zeros = total = 0
     for i in range(fill + batches):
-        reward = proto.reward(buffer.sample(batch_size), learn=True)
+        reward = proto.update(buffer.sample(batch_size))["reward"]
         if i >= fill:
             zeros += int((reward == 0).sum())
             total += len(reward)

@@ -23,6 +23,7 @@ from collections.abc import Callable
 
 import torch
 
+from safex_cli.agents.base import learning_reward
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import ReplayBuffer
 from safex_cli.config import RunConfig
@@ -81,7 +82,7 @@ def main() -> None:
             rewards = Rewards(RunConfig("hopper", "Hopper-v5", algo=name), obs_dim, act_dim, "cpu")
             rewards.explorer.track_loss = on
             module = rewards.explorer
-            off = torch.compiler.disable(lambda b: module.reward(b, learn=True))
+            off = torch.compiler.disable(lambda b: learning_reward(module, b)[0])
             reward_fn = rewards.reward_fn("explore") if on else off
 
             def read() -> None:

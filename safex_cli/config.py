@@ -173,7 +173,7 @@ MAY_CHANGE_ON_RESUME = ("threads", "device", "checkpoint_every")
 # Profiles: named budgets, each in one place: the settings it gives a run (keys as for --set),
 # the demonstrations its grids record, and what `safex reproduce` runs with it.
 PAPER_ALGOS = ("sac", "proto", "l2e")  # the paper's three, whatever else is registered
-PAPER_TASKS = tuple(TASKS)
+PAPER_TASKS = tuple(name for name, spec in TASKS.items() if spec.paper)
 
 
 @dataclass(frozen=True)

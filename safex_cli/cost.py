@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import torch
 
-from safex_cli.agents.base import make_module
+from safex_cli.agents.base import learning_reward, make_module
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.algorithms import label
 from safex_cli.buffer import ReplayBuffer
@@ -83,7 +83,7 @@ def calibrate(cfg: RunConfig, steps: int = 150) -> tuple:
         low, high = env.action_space.low, env.action_space.high
         agent = SAC(obs_dim, act_dim, low, high, cfg.sac, batch_size=batch_size)
         module = make_module(cfg, obs_dim, act_dim, torch.device("cpu"))
-        reward_fn = (lambda b: module.reward(b, learn=True)) if module is not None else extrinsic
+        reward_fn = (lambda b: learning_reward(module, b)[0]) if module is not None else extrinsic
         learner = None
         if cfg.safety:
             learner = SafetyLearner(SafetyModel(obs_dim), lr=cfg.shaping.lr)

@@ -12,6 +12,8 @@ repeat.
 from __future__ import annotations
 
 import contextlib
+import csv
+import io
 import math
 import os
 import time
@@ -33,7 +35,6 @@ SAC_TAGS = (
     "reward/mean",  # mean reward the agent learns from (intrinsic and/or shaped)
 )
 SAC_SUMS = 8  # what SAC.update returns per step (sac_means)
-EXPLORE_TAGS = ("explore/intrinsic_mean", "explore/intrinsic_std", "explore/module_loss")
 SAFETY_TAGS = (
     "safety/loss",  # the safety model's L2 loss on the batches it learns from
     "safety/mean_prediction",  # its mean prediction on those batches
@@ -87,10 +88,21 @@ def sac_means(m: list[float], batch: int, target_entropy: float) -> list[float]:
     return [critic, actor, alpha, alpha_loss, g + target_entropy, q_sum / (2 * n), r_sum / n]
 
 
+def explore_tags(module: object | None) -> tuple[str, ...]:
+    """The exploration module's tags: the intrinsic reward's mean and standard deviation over
+    the batches it scored, then each of its own metrics (``RewardModule.metrics``); none
+    without a module."""
+    if module is None:
+        return ()
+    names = tuple(getattr(module, "metrics", ()))
+    return ("explore/intrinsic_mean", "explore/intrinsic_std", *(f"explore/{n}" for n in names))
+
+
 def explore_row(m: list[float], batch: int) -> list[float]:
-    """(sum r, sum r^2, module loss) per step -> intrinsic mean and std over the window, loss."""
-    mean, square, loss = m[0] / batch, m[1] / batch, m[2]
-    return [mean, math.sqrt(max(square - mean * mean, 0.0)), loss]
+    """(sum r, sum r^2, metrics...) per step, averaged over the steps -> the values of
+    :func:`explore_tags`: the intrinsic mean and std over the window, then the metrics."""
+    mean, square = m[0] / batch, m[1] / batch
+    return [mean, math.sqrt(max(square - mean * mean, 0.0)), *m[2:]]
 
 
 def safety_row(sums: list[float], calls: int, batch: int, learns: bool) -> list[float | str]:
@@ -147,7 +159,7 @@ class ScalarLog:
         self.path = run / "scalars.csv"
         self.tags = tags
         if resume_step is not None:
-            trim_scalars(self.path, resume_step)
+            trim_scalars(self.path, resume_step, ["step", *tags])
             trim_events(run / "tb", resume_step)
         self.rows = RowLog(self.path, ["step", *tags])
         from torch.utils.tensorboard import SummaryWriter
@@ -178,13 +190,22 @@ def _cell(value: float | str) -> str:
     return value if isinstance(value, str) else repr(round(value, 8))
 
 
-def trim_scalars(path: Path, step: int) -> None:
-    """Keep the header and the rows up to ``step`` (those the checkpoint knows about)."""
+def trim_scalars(path: Path, step: int, header: list[str]) -> None:
+    """Keep the rows up to ``step`` (those the checkpoint knows about), under ``header``: a log
+    an older safex began gets the columns it lacked, empty in its rows, and loses those this
+    one no longer writes, so that the rows the resumed run appends match their header."""
     if not path.exists():
         return
     lines = path.read_text().splitlines(keepends=True)
-    kept = lines[:1] + [line for line in lines[1:] if int(line.split(",", 1)[0]) <= step]
-    atomic_write(path, "".join(kept))
+    kept = [line for line in lines[1:] if int(line.split(",", 1)[0]) <= step]
+    if lines and next(csv.reader(lines[:1])) == header:
+        atomic_write(path, "".join(lines[:1] + kept))
+        return
+    text = io.StringIO()  # csv's own line ends, as RowLog writes them
+    writer = csv.DictWriter(text, header, restval="", extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(csv.DictReader(lines[:1] + kept))
+    atomic_write(path, text.getvalue())
 
 
 def trim_events(folder: Path, step: int) -> None:

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from safex_cli.agents.base import make_module
+from safex_cli.agents.base import learning_reward, make_module
 from safex_cli.agents.reference import ReferenceSAC, ReferenceSafetyLearner
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import Batch, ReplayBuffer
@@ -54,7 +54,6 @@ from safex_cli.safety.labels import DEFAULT_EPS, default_c
 from safex_cli.safety.model import SafetyLearner, load_safety_model, pretrain
 from safex_cli.safety.shaping import SafetyShaping, alpha_at
 from safex_cli.scalars import (
-    EXPLORE_TAGS,
     SAC_SUMS,
     SAC_TAGS,
     SAFETY_TAGS,
@@ -62,6 +61,7 @@ from safex_cli.scalars import (
     ScalarLog,
     StepStats,
     explore_row,
+    explore_tags,
     sac_means,
     safety_row,
 )
@@ -292,7 +292,8 @@ class Rewards:
             self.explorer = make_module(cfg, obs_dim, act_dim, device)
         if self.explorer is not None and hasattr(self.explorer, "generator"):
             self.explorer.generator = streams.torch["explorer"]
-        self.explore_stats = StepStats(3, device)
+        self.explore_tags = explore_tags(self.explorer)
+        self.explore_stats = StepStats(len(self.explore_tags), device)
         self.batch = cfg.batch_size
         # Proto's queue pointer is Python state: keep the modules out of a compiled update.
         self._explore = None if self.explorer is None else torch.compiler.disable(self._learn)
@@ -335,10 +336,10 @@ class Rewards:
 
     def _learn(self, batch: Batch) -> torch.Tensor:
         """The module's training step and intrinsic reward, its statistics kept on the device."""
-        r = self.explorer.reward(batch, learn=True)
-        loss = getattr(self.explorer, "loss", None)
-        loss = torch.zeros((), device=r.device) if loss is None else loss
-        self.explore_stats.add([r.sum(), torch.dot(r, r), loss])
+        r, metrics = learning_reward(self.explorer, batch)
+        zero = r.new_zeros(())  # a metric the step did not compute (bench/ turns some off)
+        values = [metrics.get(name, zero) for name in self.explorer.metrics]
+        self.explore_stats.add([r.sum(), torch.dot(r, r), *values])
         return r
 
     def scalars(self, updates: int) -> dict[str, float | str]:
@@ -347,7 +348,7 @@ class Rewards:
         out: dict[str, float | str] = {}
         explore = self.explore_stats.take()
         if explore is not None:
-            out.update(zip(EXPLORE_TAGS, explore_row(explore, self.batch), strict=True))
+            out.update(zip(self.explore_tags, explore_row(explore, self.batch), strict=True))
         if self.safety is not None and updates > 0:
             sums = self.safety_stats.tolist()
             self.safety_stats.zero_()
@@ -390,7 +391,7 @@ class Rewards:
         batch = buffer.batch_at(torch.from_numpy(slots)).to(self.alpha.device)
         intrinsic = 0.0
         if self.explorer is not None:
-            intrinsic = float(self.explorer.reward(batch, learn=False).sum(dtype=torch.float64))
+            intrinsic = float(self.explorer.reward(batch).sum(dtype=torch.float64))
         if self.safety is None:
             return intrinsic, ""
         pred = self.safety.model(batch.obs)
@@ -798,7 +799,7 @@ class ScalarsCallback(Callback):
     def __init__(self, run: Run, mirror: WandbMirror | None = None):
         self.mirror = mirror  # Weights & Biases, when asked for (tracking.py)
         tags = list(SAC_TAGS)
-        tags += list(EXPLORE_TAGS) if run.rewards.explorer is not None else []
+        tags += list(run.rewards.explore_tags)
         tags += list(SAFETY_TAGS) if run.rewards.safety is not None else []
         resumed = run.env_steps if run.env_steps > 0 else None
         self.log = ScalarLog(run.out, [*tags, "charts/SPS"], resumed)

@@ -8,6 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from safex_cli.agents.base import learning_reward
 from safex_cli.agents.l2e import Disagreement, ForwardModels
 from safex_cli.agents.proto import Proto, kth_largest, sinkhorn_knopp
 from safex_cli.buffer import Batch, ReplayBuffer
@@ -48,7 +49,7 @@ def test_proto_rewards_novel_states_more():
     axis = torch.eye(6)
     seen = torch.randn(256, 6) * 0.1 + axis[0]
     for _ in range(20):
-        proto.reward(_batch(seen), learn=True)
+        proto.update(_batch(seen))
     familiar = proto.reward(_batch(seen[:64]))
     novel = proto.reward(_batch(torch.randn(64, 6) * 0.1 + axis[1]))
     assert novel.mean() > 2 * familiar.mean(), (novel.mean(), familiar.mean())
@@ -125,7 +126,8 @@ def test_proto_step_is_urlbs_update_proto_and_compute_intr_reward(twin):
     batch = _batch(torch.randn(64, 6, dtype=torch.float64))
     batch.next_obs = torch.randn(64, 6, dtype=torch.float64)
     ptr = proto.queue_ptr
-    reward = proto.reward(batch, learn=True)
+    reward, metrics = learning_reward(proto, batch)
+    assert set(metrics) == {"proto_loss"} and metrics["proto_loss"] > 0
     # which state each prototype queued: the batch row its new queue entry equals
     z = F.normalize(proto.predictor(batch.next_obs), dim=1)
     candidates = torch.cdist(proto.queue[ptr : ptr + 32], z).argmin(1)
@@ -163,10 +165,8 @@ def test_proto_rewards_are_not_zeroed_by_a_batchs_own_copies(hopper_buffer, excl
     torch.manual_seed(0)
     proto = Proto(obs_dim=11, exclude_own_copies=exclude)  # 512 prototypes, a queue of 2048
     for _ in range(4):  # fills the queue
-        proto.reward(hopper_buffer.sample(256), learn=True)
-    zeros = torch.cat(
-        [(proto.reward(hopper_buffer.sample(256), learn=True) == 0) for _ in range(8)]
-    )
+        proto.update(hopper_buffer.sample(256))
+    zeros = torch.cat([(proto.update(hopper_buffer.sample(256))["reward"] == 0) for _ in range(8)])
     if exclude:
         assert zeros.float().mean() < 0.02
     else:  # the copies a batch queues of itself: a state picked 3 times is its own 3rd neighbour
@@ -190,7 +190,7 @@ def test_proto_reward_is_the_distance_to_the_kth_nearest_queue_entry():
     obs = torch.randn(64, 6)
     for steps in (1, 8):  # a queue with entries still zero, then a full one
         for _ in range(steps):
-            proto.reward(_batch(torch.randn(256, 6)), learn=True)
+            proto.update(_batch(torch.randn(256, 6)))
         z = F.normalize(proto.predictor(obs), dim=1).detach()
         expected = torch.cdist(z, proto.queue).sort(dim=1).values[:, proto.topk - 1]
         torch.testing.assert_close(proto.reward(_batch(obs)), expected, atol=1e-5, rtol=1e-4)
@@ -235,7 +235,7 @@ def test_disagreement_step_is_urlbs_update_disagreement_and_reward(twin):
     batch.action = torch.randn(50, 2, dtype=torch.float64)
     batch.next_obs = torch.randn(50, 4, dtype=torch.float64)
     w1, w2, b2 = (p.detach().clone().requires_grad_() for p in model.models.parameters())
-    reward = model.reward(batch, learn=True)
+    reward, metrics = learning_reward(model, batch)
 
     # URLB: five nn.Sequential models, loss = mean L2 norm of the errors, torch.optim.Adam,
     # then torch.var (unbiased) of the predictions of the updated models, mean over dimensions
@@ -257,6 +257,7 @@ def test_disagreement_step_is_urlbs_update_disagreement_and_reward(twin):
     with torch.no_grad():
         expected = torch.var(predictions(), dim=0).mean(dim=-1)
     torch.testing.assert_close(reward, expected)
+    torch.testing.assert_close(metrics["disagreement_loss"], errors.mean().detach())
     for mine, theirs in zip(model.models.parameters(), (w1, w2, b2), strict=True):
         torch.testing.assert_close(mine, theirs)
 
@@ -266,7 +267,7 @@ def test_disagreement_is_larger_outside_the_trained_region():
     model = Disagreement(obs_dim=4, act_dim=2, hidden=64, lr=1e-3)
     inside = torch.rand(256, 4)
     for _ in range(300):
-        model.reward(_batch(inside), learn=True)
+        model.update(_batch(inside))
     seen = model.reward(_batch(torch.rand(128, 4)))
     unseen = model.reward(_batch(torch.rand(128, 4) + 4.0))
     assert unseen.mean() > 5 * seen.mean(), (unseen.mean(), seen.mean())
@@ -280,7 +281,7 @@ def test_disagreement_models_learn_the_dynamics():
     batch.next_obs = obs * 0.5 + 1.0
     before = (model.models(torch.cat([obs, batch.action], -1))[0] - batch.next_obs).square().mean()
     for _ in range(200):
-        model.reward(batch, learn=True)
+        model.update(batch)
     after = (model.models(torch.cat([obs, batch.action], -1))[0] - batch.next_obs).square().mean()
     assert after < before / 10
 
@@ -366,7 +367,7 @@ def test_rnd_step_is_urlbs_update_rnd_and_compute_intr_reward():
     rms, opt = _UrlbRMS(), torch.optim.Adam(theirs.parameters(), lr=1e-3)
     for k in range(3):
         obs = torch.randn(64, 6) * (k + 1) + k
-        reward = mine.reward(_batch(obs), learn=True)
+        reward, metrics = learning_reward(mine, _batch(obs))
         loss = theirs(obs).mean()  # update_rnd
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -376,7 +377,7 @@ def test_rnd_step_is_urlbs_update_rnd_and_compute_intr_reward():
             _, var = rms(error)
             expected = 1.0 * error / (torch.sqrt(var) + 1e-8)
         torch.testing.assert_close(reward, expected.squeeze(-1))
-        torch.testing.assert_close(mine.loss, loss.detach())
+        torch.testing.assert_close(metrics["rnd_loss"], loss.detach())
     for a, b in zip(mine.predictor.parameters(), theirs.predictor.parameters(), strict=True):
         torch.testing.assert_close(a, b)
     torch.testing.assert_close(mine.err_var, rms.S)

@@ -96,6 +96,16 @@ def test_table_numbers_from_known_logs(fake_results):
     assert "unfinished" in files["report"].read_text()
 
 
+def test_a_run_without_a_column_the_tables_need_is_named_and_left_out(fake_results):
+    log = fake_results / "hopper" / "sac" / "seed-1" / "episodes.csv"
+    pd.read_csv(log).drop(columns="return").to_csv(log, index=False)
+    report = make_report(fake_results)
+    assert any(n.endswith("sac/seed-1: its episodes.csv has no column return, left out")
+               for n in report.notes), report.notes  # fmt: skip
+    table = pd.read_csv(report.files["table_csv"])
+    assert table[(table.algo == "sac") & ~table.safety].seeds.tolist() == [1]
+
+
 def test_exploration_gain_and_interval(fake_results):
     runs, _ = find_runs(fake_results)
     stats = exploration_stats(per_run_table(runs)).set_index(["algo", "task"])
@@ -248,9 +258,14 @@ def test_dry_run_prices_the_grid_and_runs_nothing(safex, tmp_path):
 
 
 class ConstantReward(torch.nn.Module):
-    """A toy exploration module: every transition is worth 1 (no learning)."""
+    """A toy exploration module: every transition is worth 1 (no learning, no metrics)."""
 
-    def reward(self, batch, learn: bool = False) -> torch.Tensor:
+    metrics = ()
+
+    def update(self, batch) -> dict[str, torch.Tensor]:
+        return {}
+
+    def reward(self, batch) -> torch.Tensor:
         return torch.ones_like(batch.reward)
 
 
@@ -384,3 +399,30 @@ def test_the_iqm_of_lengths_is_on_each_tasks_own_step_cap(fake_results):
     stats = exploration_stats(per_run_table(runs)).set_index(["algo", "task"])
     row = stats.loc[("sac", "InvertedPendulum-v5")]
     assert row.iqm_plain == pytest.approx(25 / 1000) and row.iqm_safety == pytest.approx(40 / 1000)
+
+
+def test_an_added_task_runs_on_its_own_cap_and_is_reported_on_it(safex, monkeypatch):
+    """docs/extending.md's task checklist, followed: one TaskSpec entry (InvertedPendulum with
+    a cap of 6 steps, not its registered 1000) caps the episodes, sets the label constant C and
+    the cap the report scales the IQM by (runs.csv), and the report shows the task after the
+    paper's four."""
+    from safex_cli.tasks import TASKS, TaskSpec
+
+    monkeypatch.setitem(TASKS, "ipend", TaskSpec("InvertedPendulum-v5", 6))
+    args = ["--profile", "smoke", "--episodes-per-phase", "4", "--experiment", "e"]
+    for task in ("ipend", "hopper"):
+        assert safex("train", "--task", task, *args).code == 0
+    log = pd.read_csv("results/e/ipend/sac/seed-0/episodes.csv")
+    assert log.length.max() == 6 and log.truncated.any() and log.terminated.any()
+    assert safex("report", "results/e").code == 0
+    runs = pd.read_csv("results/e/report/runs.csv").set_index("task")
+    assert runs.cap.to_dict() == {"hopper": 500, "ipend": 6}
+    table = Path("results/e/report/table1.md").read_text()
+    assert table.index("hopper") < table.index("ipend")
+    from safex_cli.safety.labels import default_c
+
+    assert default_c("InvertedPendulum-v5") == 6.0  # the labels' C of its demonstrations
+    from safex_cli.config import PAPER_TASKS
+
+    # `safex reproduce` keeps to the paper's tasks: an entry is outside them unless it says so
+    assert [name for name, spec in TASKS.items() if spec.paper] == list(PAPER_TASKS)

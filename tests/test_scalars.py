@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 from tensorboard.backend.event_processing import event_accumulator
 
-from safex_cli.scalars import EXPLORE_TAGS, SAC_TAGS, SAFETY_TAGS
+from safex_cli.scalars import SAC_TAGS, SAFETY_TAGS
 from tests.conftest import one_sentence_error
 from tests.test_train import kill_and_resume
 
@@ -51,7 +51,8 @@ def test_scalars_in_tensorboard_and_csv_then_resume_without_gap(safex, args, tmp
     episodes = pd.read_csv(ref / "episodes.csv")
     env_steps = int(episodes.env_steps.iloc[-1])
     assert len(episodes) == 16 and steps == list(range(LOG_EVERY, env_steps + 1, LOG_EVERY))
-    tags = [*SAC_TAGS, *EXPLORE_TAGS, *SAFETY_TAGS, "charts/SPS"]
+    explore = ["explore/intrinsic_mean", "explore/intrinsic_std", "explore/disagreement_loss"]
+    tags = [*SAC_TAGS, *explore, *SAFETY_TAGS, "charts/SPS"]
     assert list(rows[0]) == ["step", *tags]
     tb = events(ref)
     assert set(tags) <= set(tb) and "charts/episodic_return" in tb

@@ -302,17 +302,22 @@ def test_env_kwargs_reach_the_environment_and_tell_runs_apart(safex, hopper_demo
 def test_a_log_begun_by_an_older_safex_is_resumed_under_this_ones_header(safex, tmp_path):
     """A run whose episodes.csv lacks a column this safex writes (mean_safety, as before it
     existed) resumes with the column added, empty in the old rows, so the rows it appends match
-    their header and the report still reads the run."""
+    their header and the report still reads the run; its scalars.csv, with a column this safex
+    no longer writes and without one it does, resumes under this safex's header too."""
     import pandas as pd
 
     from safex_cli.report.metrics import find_runs
 
-    args = [*SMOKE, "--episodes-per-phase", "6", "--checkpoint-every", "2"]
+    args = [*SMOKE, "--episodes-per-phase", "6", "--checkpoint-every", "2", "--log-every", "20"]
     assert safex("train", *args, "--out", "whole").code == 0
 
     def as_an_older_safex_wrote_it() -> None:
         log = pd.read_csv(run / "episodes.csv", keep_default_na=False)
         log.drop(columns="mean_safety").to_csv(run / "episodes.csv", index=False)
+        scalars = pd.read_csv(run / "scalars.csv", keep_default_na=False, dtype=str)
+        scalars.rename(columns={"losses/q_mean": "explore/module_loss"}).to_csv(
+            run / "scalars.csv", index=False
+        )
 
     run = tmp_path / "results" / "e" / "hopper" / "sac" / "seed-0"
     resumed = kill_and_resume(
@@ -320,5 +325,13 @@ def test_a_log_begun_by_an_older_safex_is_resumed_under_this_ones_header(safex, 
     )
     assert list(resumed[0]) == [c for c in COLUMNS if c != "wall_s"]  # rows() drops wall_s
     assert resumed == rows(Path("whole"))
+    whole = pd.read_csv("whole/scalars.csv", keep_default_na=False, dtype=str)
+    after = pd.read_csv(run / "scalars.csv", keep_default_na=False, dtype=str)
+    assert list(after) == list(whole) and len(after) == len(whole)
+    old = after["losses/q_mean"] == ""  # the rows written before the kill, by the "older" safex
+    assert 0 < old.sum() < len(after) and not old[old.sum() :].any()
+    untimed = [c for c in whole if c not in ("charts/SPS", "losses/q_mean")]
+    assert after[untimed].equals(whole[untimed])
+    assert after["losses/q_mean"][~old].equals(whole["losses/q_mean"][~old])
     runs, notes = find_runs(tmp_path / "results")
     assert len(runs) == 1 and not notes

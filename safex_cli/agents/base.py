@@ -1,13 +1,15 @@
-"""The reward-module interface (URLB-style): an exploration method is a reward plugged into SAC.
+"""The reward-module interface (URLB's split): an exploration method is a reward plugged into SAC.
 
-A module scores a batch with an intrinsic reward; during the exploration phase the same call also
-takes the module's own training step on that batch (sharing its forward pass). In the task phase
-the module is frozen and the agent maximises the extrinsic reward.
+During the exploration phase, each SAC update first calls the module's ``update`` on its batch
+(one training step, gradients enabled) and takes the batch's intrinsic reward from it; outside a
+training step (at each episode's end, for ``intrinsic_return``) it calls ``reward``, which
+changes nothing. In the task phase the module is frozen and the agent maximises the extrinsic
+reward.
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, ClassVar, Protocol
 
 import torch
 
@@ -18,20 +20,42 @@ if TYPE_CHECKING:
 
 
 class RewardModule(Protocol):
-    """What Proto, L2E and RND provide to the SAC update.
+    """What Proto, L2E and RND provide to the SAC update."""
 
-    ``reward`` runs inside the update, without autograd (a module that trains with it opens
-    ``torch.enable_grad()`` itself), and with ``learn=False`` also at each episode's end, where
-    it must change nothing (running statistics move only when it learns)."""
+    #: the names of the metrics ``update`` returns, logged as ``explore/<name>`` (``scalars.csv``
+    #: needs them before the first step)
+    metrics: ClassVar[tuple[str, ...]]
 
-    def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
-        """Intrinsic reward of each transition, shape (B,); with ``learn`` also train on it."""
+    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """One training step on ``batch``, called with gradients enabled (a hand-written step
+        opts out with ``torch.no_grad``). Returns its metrics as 0-d tensors on the device (no
+        host synchronisation), and, under ``"reward"``, the batch's intrinsic reward (B,) where
+        the step computed it on the way: URLB's Proto and RND score the batch inside their
+        update, moving their queue or running statistics. Without ``"reward"``, the caller
+        scores the batch with :meth:`reward` after the step."""
 
-    # optional: ``loss``, a 0-d tensor, the module's own loss at its last learning step
+    def reward(self, batch: Batch) -> torch.Tensor:
+        """The intrinsic reward of each transition, shape (B,), changing nothing: no training,
+        no queue or running statistic moves (it also scores whole episodes at their end)."""
 
     def state_dict(self) -> dict: ...
 
     def load_state_dict(self, state: dict) -> None: ...
+
+
+def learning_reward(
+    module: RewardModule, batch: Batch
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """(intrinsic reward, metrics) of one training step of ``module`` on ``batch``: what the SAC
+    update learns from in the exploration phase. Callable from inside the update, which runs
+    without autograd."""
+    with torch.enable_grad():
+        metrics = module.update(batch)
+    reward = metrics.pop("reward", None)
+    if reward is None:
+        with torch.no_grad():
+            reward = module.reward(batch)
+    return reward, metrics
 
 
 def make_module(

@@ -63,13 +63,14 @@ class ForwardModels(nn.Module):
 class Disagreement(nn.Module):
     """URLB's ensemble disagreement; the keyword arguments are :class:`L2EConfig`'s fields."""
 
+    metrics = ("disagreement_loss",)  # the mean L2 error of the step, as URLB logs it
+
     def __init__(
         self, obs_dim: int, act_dim: int, n_models: int = 5, hidden: int = 1024, lr: float = 1e-4
     ):
         super().__init__()
         self.models = ForwardModels(n_models, obs_dim + act_dim, hidden, obs_dim)
         self._lr = lr
-        self.loss = torch.zeros(())  # the mean L2 error of the last learning step
         self.track_loss = True  # off only to measure what computing it costs (bench/)
         self._opt: FusedAdam | None = None
 
@@ -79,25 +80,27 @@ class Disagreement(nn.Module):
         return self._opt
 
     @torch.no_grad()
-    def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
+    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """URLB's ``update_disagreement``: one step of every model on the mean L2 norm of its
+        error. The reward is then :meth:`reward`'s, from the models after the step, as URLB
+        takes it."""
+        pred, cache = self.models(torch.cat([batch.obs, batch.action], -1))
+        opt = self._optimiser()  # first: it allocates the gradients backward writes into
+        n, b, _ = pred.shape
+        # loss = mean over models and rows of |pred - next_obs|; its gradient per prediction
+        err = pred.sub_(batch.next_obs)
+        norms = err.norm(dim=-1, keepdim=True)
+        metrics = {"disagreement_loss": norms.mean()} if self.track_loss else {}
+        grad = err.div_(norms.clamp_min_(1e-12)).mul_(1.0 / (n * b))
+        self.models.backward(grad, cache)
+        opt.step()
+        return metrics
+
+    @torch.no_grad()
+    def reward(self, batch: Batch) -> torch.Tensor:
         """URLB's ``compute_intr_reward``: the unbiased variance of the 5 predictions, averaged
-        over the state dimensions. With ``learn``, URLB's ``update_disagreement`` first: one step
-        of every model on the mean L2 norm of its error, and the reward from the models after it.
-        """
-        inputs = torch.cat([batch.obs, batch.action], -1)
-        pred, cache = self.models(inputs)
-        if learn:
-            opt = self._optimiser()  # first: it allocates the gradients backward writes into
-            n, b, _ = pred.shape
-            # loss = mean over models and rows of |pred - next_obs|; its gradient per prediction
-            err = pred.sub_(batch.next_obs)
-            norms = err.norm(dim=-1, keepdim=True)
-            if self.track_loss:
-                self.loss = norms.mean()
-            grad = err.div_(norms.clamp_min_(1e-12)).mul_(1.0 / (n * b))
-            self.models.backward(grad, cache)
-            opt.step()
-            pred, _ = self.models(inputs)
+        over the state dimensions."""
+        pred, _ = self.models(torch.cat([batch.obs, batch.action], -1))
         # torch.var(pred, 0) by hand: torch.var over a leading axis of 5 is slow on the CPU
         return (pred - pred.mean(0)).square_().sum(0).mean(-1).div_(len(pred) - 1)
 

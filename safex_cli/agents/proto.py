@@ -69,6 +69,8 @@ def kth_largest(x: torch.Tensor, k: int, chunk: int = 64) -> torch.Tensor:
 class Proto(nn.Module):
     """URLB's Proto; the keyword arguments are :class:`ProtoConfig`'s fields."""
 
+    metrics = ("proto_loss",)  # the swapped-prediction loss of the step, as URLB logs it
+
     def __init__(
         self,
         obs_dim: int,
@@ -94,7 +96,6 @@ class Proto(nn.Module):
         self.queue_ptr = 0
         self.topk, self.temperature, self.target_tau, self.lr = topk, temperature, target_tau, lr
         self.exclude_own_copies = exclude_own_copies
-        self.loss = torch.zeros(())  # the swapped-prediction loss of the last learning step
         self.track_loss = True  # off only to measure what computing it costs (bench/)
         self._opt: FusedAdam | None = None
         self.generator: torch.Generator | None = None  # its own draws (streams.py)
@@ -113,14 +114,15 @@ class Proto(nn.Module):
     def _normalise_protos(self) -> None:
         self.protos.weight.copy_(F.normalize(self.protos.weight, dim=1))
 
-    def _learn(self, obs: torch.Tensor, next_obs: torch.Tensor) -> None:
+    @torch.no_grad()
+    def _learn(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor | None:
         """URLB's ``update_proto``: the online network predicts, from each state, the codes that
         the target predictor assigns to the next state.
 
         The loss is ``-mean_b sum_k codes * log_softmax(protos(normalize(projector(predictor(
         obs)))) / T)`` with ``codes = sinkhorn(protos(normalize(predictor_target(next_obs))) /
         T)``; its backward pass is written out below (no autograd), gradients straight into the
-        optimiser's buffers.
+        optimiser's buffers. Returns the loss (None when ``track_loss`` is off).
         """
         self._normalise_protos()
         opt = self._optimiser()
@@ -135,9 +137,10 @@ class Proto(nn.Module):
         p = torch.softmax(logits, dim=1)
         t = F.normalize(self.predictor_target(next_obs), dim=1)
         codes = sinkhorn_knopp(t @ protos.T / self.temperature)
+        loss = None
         if self.track_loss:
             log_p = torch.log_softmax(logits, 1)
-            self.loss = -torch.dot(codes.view(-1), log_p.view(-1)) / len(obs)
+            loss = -torch.dot(codes.view(-1), log_p.view(-1)) / len(obs)
         # rows of codes sum to 1, so d loss / d logits = (softmax - codes) / B
         d_scores = (p - codes).mul_(1.0 / (self.temperature * len(obs)))
         torch.mm(d_scores.T, s, out=dprotos)
@@ -152,46 +155,61 @@ class Proto(nn.Module):
         torch.mm(d_e.T, obs, out=dwp)
         torch.sum(d_e, 0, out=dbp)
         opt.step()
+        return loss
+
+    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """URLB's ``update_proto`` and the ``compute_intr_reward`` of its update, in URLB's
+        order: the prototype step, then one candidate per prototype joins the queue, the reward
+        is taken, and last the target predictor moves towards the online one."""
+        loss = self._learn(batch.obs, batch.next_obs)
+        metrics = {"reward": self._enqueue_and_score(batch.next_obs)}
+        if loss is not None:
+            metrics["proto_loss"] = loss
+        return metrics
 
     @torch.no_grad()
-    def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
-        """URLB's ``compute_intr_reward``: distance of each next state's online embedding to its
-        k-th nearest queue entry.
-
-        With ``learn``, URLB's order: the prototype step, then one candidate per prototype joins
-        the queue, the reward is taken, and last the target predictor moves towards the online one.
-        """
-        if learn:
-            self._learn(batch.obs, batch.next_obs)
-        self._normalise_protos()
+    def reward(self, batch: Batch) -> torch.Tensor:
+        """URLB's ``compute_intr_reward`` outside an update: distance of each next state's
+        online embedding to its k-th nearest queue entry, the queue left as it is."""
+        self._normalise_protos()  # as URLB: a no-op but for the last bits of the weights
         z = F.normalize(self.predictor(batch.next_obs), dim=1)
-        # |z - q|^2 = 1 + |q|^2 - 2 z.q as |z| = 1, so the k nearest entries are the k largest
-        # 2 z.q - |q|^2: one product, no (B, queue) distance matrix (entries not yet filled are 0)
-        if learn:
-            # each prototype picks a state with probability softmax over the batch: sampled by
-            # inverting the CDF (one uniform per prototype, not one random number per entry)
-            cdf = F.softmax(self.protos(z).T, dim=1).cumsum_(1)  # (K, B)
-            u = torch.rand(len(cdf), 1, device=cdf.device, generator=self.generator)
-            u *= cdf[:, -1:]
-            candidates = torch.searchsorted(cdf, u).squeeze(1).clamp_(max=len(z) - 1)
-            k = len(candidates)
-            ptr = self.queue_ptr
-            self.queue[ptr : ptr + k] = z[candidates]
-            self.queue_ptr = (ptr + k) % len(self.queue)
-        closeness = torch.addmm(self.queue.square().sum(1).neg_(), z, self.queue.T, alpha=2.0)
-        if learn and self.exclude_own_copies:
+        return self._kth_distance(self._closeness(z))
+
+    @torch.no_grad()
+    def _enqueue_and_score(self, next_obs: torch.Tensor) -> torch.Tensor:
+        self._normalise_protos()
+        z = F.normalize(self.predictor(next_obs), dim=1)
+        # each prototype picks a state with probability softmax over the batch: sampled by
+        # inverting the CDF (one uniform per prototype, not one random number per entry)
+        cdf = F.softmax(self.protos(z).T, dim=1).cumsum_(1)  # (K, B)
+        u = torch.rand(len(cdf), 1, device=cdf.device, generator=self.generator)
+        u *= cdf[:, -1:]
+        candidates = torch.searchsorted(cdf, u).squeeze(1).clamp_(max=len(z) - 1)
+        k = len(candidates)
+        ptr = self.queue_ptr
+        self.queue[ptr : ptr + k] = z[candidates]
+        self.queue_ptr = (ptr + k) % len(self.queue)
+        closeness = self._closeness(z)
+        if self.exclude_own_copies:
             # queue slot ptr + j holds a copy of batch row candidates[j]: not its neighbour
             slots = torch.arange(ptr, ptr + k, device=z.device)
             closeness[candidates, slots] = float("-inf")
-        kth = kth_largest(closeness, self.topk)  # of the k-th nearest entry
-        reward = (1.0 - kth).clamp_(min=0.0).sqrt_()
-        if learn:
-            torch._foreach_lerp_(
-                list(self.predictor_target.parameters()),
-                list(self.predictor.parameters()),
-                self.target_tau,
-            )
+        reward = self._kth_distance(closeness)
+        torch._foreach_lerp_(
+            list(self.predictor_target.parameters()),
+            list(self.predictor.parameters()),
+            self.target_tau,
+        )
         return reward
+
+    def _closeness(self, z: torch.Tensor) -> torch.Tensor:
+        # |z - q|^2 = 1 + |q|^2 - 2 z.q as |z| = 1, so the k nearest entries are the k largest
+        # 2 z.q - |q|^2: one product, no (B, queue) distance matrix (entries not yet filled are 0)
+        return torch.addmm(self.queue.square().sum(1).neg_(), z, self.queue.T, alpha=2.0)
+
+    def _kth_distance(self, closeness: torch.Tensor) -> torch.Tensor:
+        kth = kth_largest(closeness, self.topk)  # of the k-th nearest entry
+        return (1.0 - kth).clamp_(min=0.0).sqrt_()
 
     def state_dict(self, *args, **kwargs) -> dict:
         state = {"nets": super().state_dict(), "queue_ptr": self.queue_ptr}

@@ -161,19 +161,18 @@ class ReferenceDisagreement(Disagreement):
             self._opt = torch.optim.Adam(self.models.parameters(), lr=self._lr)
         return self._opt
 
+    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
+        opt = self._optimiser()
+        pred, _ = self.models(torch.cat([batch.obs, batch.action], -1))
+        loss = torch.norm(batch.next_obs - pred, dim=-1).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        return {"disagreement_loss": loss.detach()}
+
     @torch.no_grad()
-    def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
-        inputs = torch.cat([batch.obs, batch.action], -1)
-        if learn:
-            opt = self._optimiser()
-            with torch.enable_grad():  # the SAC update calls reward functions without grad
-                pred, _ = self.models(inputs)
-                loss = torch.norm(batch.next_obs - pred, dim=-1).mean()
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-            opt.step()
-            self.loss = loss.detach()
-        pred, _ = self.models(inputs)
+    def reward(self, batch: Batch) -> torch.Tensor:
+        pred, _ = self.models(torch.cat([batch.obs, batch.action], -1))
         return torch.var(pred, dim=0).mean(-1)
 
 
@@ -191,17 +190,16 @@ class ReferenceProto(Proto):
             self._opt = torch.optim.Adam(params, lr=self.lr)
         return self._opt
 
-    def _learn(self, obs: torch.Tensor, next_obs: torch.Tensor) -> None:
+    def _learn(self, obs: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
         self._normalise_protos()
         opt = self._optimiser()
-        with torch.enable_grad():  # the SAC update calls reward functions without grad
-            s = F.normalize(self.projector(self.predictor(obs)), dim=1)
-            log_p = F.log_softmax(self.protos(s) / self.temperature, dim=1)
-            with torch.no_grad():
-                t = F.normalize(self.predictor_target(next_obs), dim=1)
-                codes = sinkhorn_knopp(self.protos(t) / self.temperature)
-            loss = -(codes * log_p).sum(dim=1).mean()
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
+        s = F.normalize(self.projector(self.predictor(obs)), dim=1)
+        log_p = F.log_softmax(self.protos(s) / self.temperature, dim=1)
+        with torch.no_grad():
+            t = F.normalize(self.predictor_target(next_obs), dim=1)
+            codes = sinkhorn_knopp(self.protos(t) / self.temperature)
+        loss = -(codes * log_p).sum(dim=1).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
         opt.step()
-        self.loss = loss.detach()
+        return loss.detach()

@@ -41,6 +41,8 @@ class RND(nn.Module):
     """URLB's RND module and the agent's ``update_rnd`` and ``compute_intr_reward``; the keyword
     arguments are :class:`config.RNDConfig`'s fields."""
 
+    metrics = ("rnd_loss",)  # the predictor's loss at the step, as URLB logs it
+
     def __init__(
         self,
         obs_dim: int,
@@ -65,7 +67,6 @@ class RND(nn.Module):
         self.register_buffer("err_mean", torch.zeros(1))
         self.register_buffer("err_var", torch.ones(1))
         self.register_buffer("err_count", torch.full((), 1e-4, dtype=torch.float64))
-        self.loss = torch.zeros(())  # the predictor's loss at its last step, logged
         self._opt: torch.optim.Adam | None = None
 
     def optimiser(self) -> torch.optim.Adam:
@@ -92,24 +93,26 @@ class RND(nn.Module):
         self.err_mean.add_(delta * bs / total)
         self.err_count.add_(bs)
 
-    @torch.no_grad()
-    def reward(self, batch: Batch, learn: bool = False) -> torch.Tensor:
-        """The intrinsic reward of each transition's state, (B,); with ``learn`` URLB's
-        ``update_rnd`` first (one Adam step of the predictor on its mean error), then its
-        ``compute_intr_reward`` (which moves the running statistics)."""
-        obs = batch.obs
-        if learn:
-            opt = self.optimiser()
-            with torch.enable_grad():  # the SAC update calls reward functions without grad
-                loss = self.prediction_error(obs, learning=True).mean()
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-            opt.step()
-            self.loss = loss.detach()
-            err = self.prediction_error(obs, learning=True)
+    def update(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """URLB's ``update_rnd`` (one Adam step of the predictor on its mean error), then its
+        ``compute_intr_reward`` on the same batch, which moves the running statistics."""
+        opt = self.optimiser()
+        loss = self.prediction_error(batch.obs, learning=True).mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        with torch.no_grad():
+            err = self.prediction_error(batch.obs, learning=True)
             self._track(err)
-        else:
-            err = self.prediction_error(obs, learning=False)
+            return {"rnd_loss": loss.detach(), "reward": self._scaled(err)}
+
+    @torch.no_grad()
+    def reward(self, batch: Batch) -> torch.Tensor:
+        """The intrinsic reward of each transition's state, (B,), from the last training
+        batch's state statistics, the running statistics left as they are."""
+        return self._scaled(self.prediction_error(batch.obs, learning=False))
+
+    def _scaled(self, err: torch.Tensor) -> torch.Tensor:
         return self.scale * err / (self.err_var.sqrt() + 1e-8)
 
     def state_dict(self, *args, **kwargs) -> dict:

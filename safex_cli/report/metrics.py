@@ -31,9 +31,11 @@ class Run:
     seed: int
     episodes_per_phase: int
     log: pd.DataFrame
-    finished: bool
     crn: bool = False  # shares its seed's random numbers with its other arm (RNG_SCHEME)
     cap: int = EPISODE_CAP  # its task's step cap
+
+
+REPORTED_COLUMNS = ("phase", "length", "return")  # of episodes.csv: what the tables need
 
 
 def find_runs(root: Path) -> tuple[list[Run], list[str]]:
@@ -47,8 +49,11 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
         except (OSError, ValueError) as e:
             notes.append(f"{run}: unreadable ({type(e).__name__})")
             continue
-        finished = (run / "done").exists()
-        if not finished:
+        missing = [c for c in REPORTED_COLUMNS if c not in log.columns]
+        if missing:
+            notes.append(f"{run}: its episodes.csv has no column {', '.join(missing)}, left out")
+            continue
+        if not (run / "done").exists():
             notes.append(
                 f"{run}: unfinished ({len(log)} of {2 * cfg['episodes_per_phase']} "
                 "episodes), left out"
@@ -66,7 +71,6 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
                 int(cfg["seed"]),
                 int(cfg["episodes_per_phase"]),
                 log,
-                finished,
                 cfg.get("rng") == RNG_SCHEME,
                 episode_cap(cfg["env_id"]) if cfg.get("env_id") else EPISODE_CAP,
             )

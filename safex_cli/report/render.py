@@ -29,21 +29,22 @@ COLUMNS = [
     ("exp_length", "Exp. Length"),
     ("task_length", "Task Length"),
 ]
-TASK_ORDER = list(TASKS)  # the paper's Table 1 order
 FLOAT = "%.10g"  # CSV digits: a last-bit difference of a sum does not change a published file
-
-
-def _write(path: Path, text: str) -> None:
-    atomic_write(path, text)
 
 
 def _cell(row: pd.Series, metric: str) -> str:
     return f"{row[f'{metric}_mean']:.0f} ± {row[f'{metric}_std']:.0f}"
 
 
+def task_order(present) -> list[str]:
+    """The tasks in ``present``, those of ``tasks.TASKS`` first in its order (the paper's
+    Table 1), then any other, sorted."""
+    present = set(present)
+    return [t for t in TASKS if t in present] + sorted(present - set(TASKS))
+
+
 def _tasks(summary: pd.DataFrame) -> list[str]:
-    present = list(summary.task.unique())
-    return [t for t in TASK_ORDER if t in present] + sorted(set(present) - set(TASK_ORDER))
+    return task_order(summary.task.unique())
 
 
 def table_markdown(summary: pd.DataFrame, compare_paper: bool = False) -> str:
@@ -126,7 +127,7 @@ def figure(
     import matplotlib.pyplot as plt
 
     data = curves(runs, column, window)
-    tasks = [t for t in TASK_ORDER if t in data] + sorted(set(data) - set(TASK_ORDER))
+    tasks = task_order(data)
     fig, axes = plt.subplots(1, len(tasks), figsize=(max(6.5, 5 * len(tasks)), 4.2), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
         switch = None
@@ -199,7 +200,7 @@ def scalar_figure(data: dict, tag: str, path: Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tasks = [t for t in TASK_ORDER if t in data] + sorted(set(data) - set(TASK_ORDER))
+    tasks = task_order(data)
     fig, axes = plt.subplots(1, len(tasks), figsize=(max(6.5, 5 * len(tasks)), 4.2), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
         order = [(a, s) for a, s, _ in rows(a for a, _ in data[task]) if (a, s) in data[task]]
@@ -365,11 +366,11 @@ def make_report(
         "report": out / "report.md",
     }
     md = table_markdown(summary, compare_paper)
-    _write(files["table_md"], md)
-    _write(files["table_tex"], table_latex(summary))
-    _write(files["table_csv"], summary.to_csv(index=False, float_format=FLOAT))
-    _write(files["runs_csv"], per_run.to_csv(index=False, float_format=FLOAT))
-    _write(files["stats_csv"], gain.to_csv(index=False, float_format=FLOAT))
+    atomic_write(files["table_md"], md)
+    atomic_write(files["table_tex"], table_latex(summary))
+    atomic_write(files["table_csv"], summary.to_csv(index=False, float_format=FLOAT))
+    atomic_write(files["runs_csv"], per_run.to_csv(index=False, float_format=FLOAT))
+    atomic_write(files["stats_csv"], gain.to_csv(index=False, float_format=FLOAT))
     fig2 = figure(
         runs,
         "return",
@@ -416,7 +417,7 @@ def make_report(
     ]
     if notes:
         report += ["## Runs left out", "", *[f"- {n}" for n in notes], ""]
-    _write(files["report"], "\n".join(report))
+    atomic_write(files["report"], "\n".join(report))
     return Report(files, notes)
 
 
@@ -534,8 +535,8 @@ def make_comparison(
         if len(curves) < len(arm_runs):
             missing = ", ".join(n for n in arm_runs if n not in curves)
             lines.append(f"\n({missing}: no {tag} in their scalars.csv.)")
-    _write(out / "comparison.csv", result.to_csv(index=False, float_format=FLOAT))
-    _write(out / "comparison.md", "\n".join(lines) + "\n")
+    atomic_write(out / "comparison.csv", result.to_csv(index=False, float_format=FLOAT))
+    atomic_write(out / "comparison.md", "\n".join(lines) + "\n")
     return out / "comparison.md"
 
 

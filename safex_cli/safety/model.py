@@ -122,7 +122,6 @@ class PretrainResult:
     model_path: Path
     best_epoch: int
     best_val_loss: float
-    reused: bool = False
     val_rank_corr: float = float("nan")  # the kept model's, on the validation episodes
 
 
