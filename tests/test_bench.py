@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -56,3 +57,21 @@ def test_scalars_bench_prints_the_cost_of_each_learner():
     for name in ("sac", "l2e"):
         row = next(line for line in out.splitlines() if line.startswith(name))
         assert row.count("ms") == 3 and "%" in row, row  # off, on, SB3's step; the cost
+
+
+def test_pack_bench_finds_packed_updates_identical_to_updates_alone():
+    """bench/pack.py's stacked agents, from the same weights, batches and noise, hold the same
+    weights as the agents updated alone, bit for bit (so a packed run could log the same
+    episodes as the run alone), and it prints a row per pack size."""
+    args = ["--packs", "1,3", "--rounds", "1", "--calls", "1", "--check", "3"]
+    out = subprocess.run(
+        [sys.executable, "bench/pack.py", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    same = re.search(r"after 3 updates: (\d+) of (\d+) weight tensors bit-identical", out)
+    assert same and same[1] == same[2] == "36", out  # 3 agents x (6 actor + 6 critic tensors)
+    rows = [line.split() for line in out.splitlines() if re.match(r"\s+[13]\s+\d", line)]
+    assert [r[0] for r in rows] == ["1", "3"] and all(r[-1].endswith("x") for r in rows), out
