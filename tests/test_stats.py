@@ -214,6 +214,50 @@ def test_holm_agrees_with_statsmodels():
     np.testing.assert_allclose(holm(p), multipletests(p, method="holm")[1])
 
 
+def test_a_whole_table_claims_only_what_survives_holms_adjustment():
+    """Three algorithms on four tasks under common random numbers: one change far past any
+    adjustment, one nominally significant that the 12 statements' adjustment removes; the
+    adjusted p-values are statsmodels' Holm over the 12 (and over the 3 over-task rows), the
+    per-task sentence names only the survivor, and an over-task change that does not survive
+    is not claimed."""
+    from statsmodels.stats.multitest import multipletests
+
+    from safex_cli.report.stats import per_task_claims
+
+    rng = np.random.default_rng(3)
+    tasks = ("hopper", "humanoid", "idp", "walker2d")
+    frames = []
+    for algo, gain in (("sac", {"hopper": 1.5}), ("proto", {"idp": 1.045}), ("l2e", {})):
+        plain = {t: list(rng.normal(100, 10, 5)) for t in tasks}
+        safe = {t: [v * gain.get(t, 1.0) * rng.normal(1, 0.02) for v in plain[t]] for t in tasks}
+        frames.append(_per_run(plain, safe).assign(algo=algo))
+    per_run = pd.concat(frames, ignore_index=True).assign(crn=True)
+    gain = exploration_stats(per_run, n_boot=200)
+    per_task, overall = gain[gain.task != "all"], gain[gain.task == "all"]
+    assert (per_task.primary == "paired").all() and len(per_task) == 12
+    for family in (per_task, overall):
+        expected = multipletests(family.paired_p, method="holm")[1]
+        np.testing.assert_allclose(family.p_holm, expected)
+        assert (family.holm_family == len(family)).all()
+    proto_idp = per_task[(per_task.algo == "proto") & (per_task.task == "idp")].iloc[0]
+    assert proto_idp.paired_low > 0 and proto_idp.p_holm >= 0.05  # nominal only
+    text = per_task_claims(per_task)
+    assert text.startswith("Per task, Holm's adjustment over the 12 algorithm-task statements:")
+    assert "SAC on hopper: the safety model lengthens exploration" in text
+    assert "Proto" not in text and "no other of the 12 survives" in text
+    for _, row in overall.iterrows():
+        said = conclusion(row)
+        claimed = "lengthens" in said or "shortens" in said
+        assert claimed == (row.p_holm < 0.05 and (row.paired_low > 0 or row.paired_high < 0))
+    # an over-task change with an interval clear of 0 that does not survive (as Proto on idp
+    # would be if it were its algorithm's whole evidence) is not claimed
+    nominal = proto_idp.copy()
+    nominal["task"], nominal["holm_family"], nominal["p_holm"] = "all", 3, 0.06
+    said = conclusion(nominal)
+    assert said.startswith("Proto: no change that survives Holm's adjustment over the 3 algo")
+    assert "lengthens" not in said and "(adjusted p = 0.060)" in said
+
+
 def test_arms_that_share_random_numbers_are_analysed_paired():
     rng = np.random.default_rng(5)
     base = rng.normal(80, 8, 6)

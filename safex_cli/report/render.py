@@ -21,7 +21,7 @@ from safex_cli.report.metrics import (
     summary_table,
 )
 from safex_cli.report.paper import IDP_NOTE, PAPER_TABLE1, PAPER_TEXT_GAIN, exp_length_gains
-from safex_cli.report.stats import compare_arms, conclusion, exploration_stats
+from safex_cli.report.stats import compare_arms, conclusion, exploration_stats, per_task_claims
 from safex_cli.tasks import TASKS
 
 COLUMNS = [
@@ -241,12 +241,17 @@ def stats_lines(gain: pd.DataFrame, compare_paper: bool = False) -> list[str]:
     if gain.empty:
         return ["No algorithm has runs both with and without the safety model.", ""]
     overall = gain[gain.task == "all"]
-    lines = [*[f"- {conclusion(row)}" for _, row in overall.iterrows()], ""]
+    lines = [f"- {conclusion(row)}" for _, row in overall.iterrows()]
+    per_task = gain[gain.task != "all"]
+    if len(per_task) > 1:
+        lines.append(f"- {per_task_claims(per_task)}")
     lines += [
+        "",
         "| algorithm | task | Exp. Length without -> with | change [95% CI] | permutation p "
         "| paired: change [95% CI], correlation | bootstrap 95% | P(improvement) [95% CI] "
-        "| IQM of length / step cap, without -> with | seeds | paper | seeds needed |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| IQM of length / step cap, without -> with | seeds | paper | seeds needed "
+        "| primary p [Holm] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for _, g in gain.iterrows():
         needed = "" if g.seeds_needed is None or pd.isna(g.seeds_needed) else int(g.seeds_needed)
@@ -265,7 +270,7 @@ def stats_lines(gain: pd.DataFrame, compare_paper: bool = False) -> list[str]:
             f"| [{g.boot_low:+.1f}%, {g.boot_high:+.1f}%] "
             f"| {g.prob_improvement:.2f} [{g.poi_low:.2f}, {g.poi_high:.2f}] "
             f"| {g.iqm_plain:.3f} -> {g.iqm_safety:.3f} | {int(g.seeds)} "
-            f"| {_pct(g.paper_change_pct)} | {needed} |"
+            f"| {_pct(g.paper_change_pct)} | {needed} | {g.p_primary:.3f} [{g.p_holm:.3f}] |"
         )
     lines += [
         "",
@@ -281,7 +286,11 @@ def stats_lines(gain: pd.DataFrame, compare_paper: bool = False) -> list[str]:
         "that a seed with the safety model explores longer than one without (ties count "
         "half), averaged over tasks. IQM: interquartile mean over runs. Paper: its Table 1. "
         "Seeds needed: per arm, to detect the paper's change at this variance with 80% power "
-        "in a two-sided 5% t test of the design used (noncentral t).",
+        "in a two-sided 5% t test of the design used (noncentral t). Primary p: the two-sided "
+        "p of the primary analysis (the paired t test, or Welch's); in brackets adjusted by "
+        "Holm's method over the per-task statements of every algorithm reported, or over the "
+        "over-task statements (one per algorithm); a change is claimed only where it is below "
+        "0.05.",
         "",
     ]
     if compare_paper:

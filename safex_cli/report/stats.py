@@ -289,6 +289,7 @@ def _row(algo: str, task: str, cells: list[Cell], boots, paper) -> dict:
         "ci_high": high,
         "df": apart.df,
         "p_permutation": permutation_p(pairs),
+        "welch_p": apart.p_value(),
         "paired_change_pct": math.nan,
         "paired_low": math.nan,
         "paired_high": math.nan,
@@ -347,7 +348,25 @@ def exploration_stats(per_run: pd.DataFrame, n_boot: int = 5000, seed: int = 0) 
         paper_all = None if None in papers else float(np.mean(papers))
         boots = (ratio_sum / len(cells), poi_sum / len(cells))
         rows.append(_row(algo, "all", cells, boots, paper_all))
-    return pd.DataFrame(rows)
+    return adjust(pd.DataFrame(rows))
+
+
+def adjust(gain: pd.DataFrame) -> pd.DataFrame:
+    """Add each row's primary p (the paired t test's, or Welch's, as its interval) and that p
+    adjusted by Holm's method within its family: the per-task statements of every algorithm
+    (the 12 of a whole Table 1) are one family, the over-task statements (one per algorithm)
+    another. A p that cannot be computed (no variance) counts as 1."""
+    if gain.empty:
+        return gain
+    gain = gain.copy()
+    gain["p_primary"] = np.where(gain.primary == "paired", gain.paired_p, gain.welch_p)
+    gain["p_holm"], gain["holm_family"] = math.nan, 0
+    for family in (gain.task != "all", gain.task == "all"):
+        if family.any():
+            ps = gain.loc[family, "p_primary"].fillna(1.0).tolist()
+            gain.loc[family, "p_holm"] = holm(ps)
+            gain.loc[family, "holm_family"] = int(family.sum())
+    return gain
 
 
 NAMES = {"sac": "SAC", "proto": "Proto", "l2e": "L2E"}
@@ -355,7 +374,8 @@ NAMES = {"sac": "SAC", "proto": "Proto", "l2e": "L2E"}
 
 def conclusion(row: pd.Series) -> str:
     """One sentence on what the data say for an algorithm (a row with task 'all'), in the
-    words its primary analysis allows."""
+    words its primary analysis allows: a change is claimed only where its interval excludes 0
+    and it survives Holm's adjustment over the algorithms reported."""
     name = NAMES.get(row.algo, row.algo)
     tasks = int(row.tasks)
     change, low, high = primary(row)
@@ -370,7 +390,16 @@ def conclusion(row: pd.Series) -> str:
     paper_text = (
         "" if paper is None or pd.isna(paper) else f"the paper's {paper:+.1f}% (its Table 1)"
     )
-    if low > 0:
+    family = int(row.get("holm_family", 1) or 1)
+    if family > 1 and (low > 0 or high < 0) and not row.p_holm < 0.05:
+        text = (
+            f"{name}: no change that survives Holm's adjustment over the {family} algorithms "
+            f"(adjusted p = {row.p_holm:.3f}), {interval} ({where})"
+        )
+        if paper_text:
+            outside = high < paper if paper > 0 else low > paper
+            text += f"; {paper_text} is {'outside' if outside else 'inside'} the interval"
+    elif low > 0:
         text = f"{name}: the safety model lengthens exploration, {interval} ({where})"
         if paper_text:
             text += f"; {paper_text} is {'inside' if high >= paper else 'above'} it"
@@ -397,6 +426,27 @@ def conclusion(row: pd.Series) -> str:
                 f"would take about {needed} seeds per variant"
             )
     return text + "."
+
+
+def per_task_claims(per_task: pd.DataFrame) -> str:
+    """One sentence on the per-task statements (rows of one family): which changes survive
+    Holm's adjustment over them."""
+    m = len(per_task)
+    head = f"Per task, Holm's adjustment over the {m} algorithm-task statements: "
+    survivors = per_task[per_task.p_holm < 0.05]
+    if survivors.empty:
+        return head + f"no change survives (smallest adjusted p = {per_task.p_holm.min():.3f})."
+    claims = []
+    for _, row in survivors.iterrows():
+        change, low, high = primary(row)
+        verb = "lengthens" if low > 0 else "shortens"
+        claims.append(
+            f"{NAMES.get(row.algo, row.algo)} on {row.task}: the safety model {verb} "
+            f"exploration, {change:+.1f}% [{low:+.1f}%, {high:+.1f}%] "
+            f"(adjusted p = {row.p_holm:.3f})"
+        )
+    rest = f"no other of the {m} survives" if len(survivors) < m else f"all {m} survive"
+    return head + "; ".join(claims) + f"; {rest}."
 
 
 # --- many arms against one baseline ------------------------------------------------------------

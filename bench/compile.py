@@ -1,0 +1,112 @@
+"""Does ``torch.compile`` pay in a grid run? Its cost per process and per run, its gain per step.
+
+A grid worker is one process with one thread that runs one run after another. This measures, in
+fresh processes: the eager update's time; the compiled update's first call (the compile) and its
+steady time; the first call of a second agent's compiled update in the same process (what each
+further run in a worker pays); and whether the compiled update gives the eager update's weights
+bit for bit (if not, a compiled run's episodes differ from an eager one's). It runs twice, the
+second time with Inductor's on-disk cache already filled by the first, as a second worker or a
+second grid on the machine would find it. The break-even is the number of updates after which a
+run's compile has paid for itself.
+
+    python bench/compile.py [--updates 300]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def measure(updates: int) -> dict:
+    """One process's figures (run in a child)."""
+    import torch
+
+    from safex_cli.agents.sac import SAC, extrinsic
+    from safex_cli.buffer import ReplayBuffer
+    from safex_cli.envs import make_env, random_transitions
+
+    torch.set_num_threads(1)
+    torch.set_flush_denormal(True)
+    env = make_env("hopper", seed=0)
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    low, high = env.action_space.low, env.action_space.high
+    buffer = ReplayBuffer(6000, obs_dim, act_dim, seed=0)
+    for *transition, ended in random_transitions(env, 5000):
+        buffer.add(*transition)
+        if ended:
+            buffer.finish_episode()
+    batches = [buffer.sample(256) for _ in range(8)]
+    noise = torch.randn(8, 512, act_dim)
+
+    def agent() -> SAC:
+        torch.manual_seed(0)
+        return SAC(obs_dim, act_dim, low, high)
+
+    def first_call_s(update) -> float:
+        t0 = time.perf_counter()
+        update(batches[0], extrinsic, noise=noise[0])
+        return time.perf_counter() - t0
+
+    eager, compiled = agent(), agent()
+    compiled_update = torch.compile(compiled.update)
+    out = {"compile_s": first_call_s(compiled_update)}
+    eager.update(batches[0], extrinsic, noise=noise[0])
+    for i in range(1, 20):  # the same 20 updates on both: the same weights?
+        eager.update(batches[i % 8], extrinsic, noise=noise[i % 8])
+        compiled_update(batches[i % 8], extrinsic, noise=noise[i % 8])
+    pairs = zip(eager.critic.parameters(), compiled.critic.parameters(), strict=True)
+    out["bit_identical"] = all(torch.equal(a, b) for a, b in pairs)
+    second = agent()
+    out["second_agent_s"] = first_call_s(torch.compile(second.update))
+
+    def ms(update) -> float:
+        best = float("inf")
+        for _ in range(5):  # the least disturbed of five blocks
+            t0 = time.perf_counter()
+            for i in range(updates // 5):
+                update(batches[i % 8], extrinsic, noise=noise[i % 8])
+            best = min(best, (time.perf_counter() - t0) / (updates // 5) * 1e3)
+        return best
+
+    out["eager_ms"], out["compiled_ms"] = ms(eager.update), ms(compiled_update)
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--updates", type=int, default=300, help="updates timed per variant")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        print(json.dumps(measure(args.updates)))
+        return
+    from safex_cli.machine import cpu_model
+
+    print(f"CPU: {cpu_model()}  (1 thread, batch 256, Hopper-v5, SAC update)")
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": cache, "PYTHONPATH": os.path.dirname(HERE)}
+        for label in ("empty Inductor cache", "cache filled by the first process"):
+            child = [sys.executable, __file__, "--child", "--updates", str(args.updates)]
+            line = subprocess.run(child, env=env, capture_output=True, text=True, check=True)
+            r = json.loads(line.stdout.strip().splitlines()[-1])
+            saved = r["eager_ms"] - r["compiled_ms"]
+            even = r["compile_s"] * 1e3 / saved if saved > 0 else float("inf")
+            print(
+                f"{label}: compile {r['compile_s']:.1f} s, a second agent's "
+                f"{r['second_agent_s']:.1f} s; eager {r['eager_ms']:.2f} ms/update, "
+                f"compiled {r['compiled_ms']:.2f} "
+                f"({r['eager_ms'] / r['compiled_ms']:.2f}x); pays after {even:,.0f} updates; "
+                f"bit-identical to eager: {r['bit_identical']}"
+            )
+
+
+if __name__ == "__main__":
+    main()
