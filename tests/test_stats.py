@@ -337,6 +337,22 @@ def test_safex_compare_sets_arms_of_real_runs_against_a_baseline(safex):
     assert r.code == 0, r.err
     assert Path("fig/comparison-losses-critic.png").read_bytes()[:4] == b"\x89PNG"
     assert "comparison-losses-critic.png" in Path("fig/comparison.md").read_text()
+    # and a scalar's mean over each run's exploration phase (steps/s: the only one logged
+    # before these short runs' warm-up ends), seed 1's by hand
+    assert (
+        safex("compare", "base", "g0.9=low-gamma", "--out", "sps", "--scalar", "charts/SPS").code
+        == 0
+    )
+    log = pd.read_csv("low-gamma/seed-1/episodes.csv")
+    scalars = pd.read_csv("low-gamma/seed-1/scalars.csv")
+    switch = log[log.phase == "explore"].env_steps.iloc[-1]
+    assert len(scalars) > len(scalars[scalars.step <= switch]) > 0
+    by_hand = scalars[scalars.step <= switch]["charts/SPS"].mean()
+    row = pd.read_csv("sps/comparison.csv").iloc[0]
+    extremes = (row["charts/SPS explore_min"], row["charts/SPS explore_max"])
+    assert any(v == pytest.approx(by_hand, rel=1e-9) for v in extremes), (by_hand, extremes)
+    assert row["charts/SPS explore_min"] <= row["charts/SPS explore_mean"]
+    assert "charts/SPS over the exploration phase" in Path("sps/comparison.md").read_text()
     one_sentence_error(
         safex("compare", "base", "low-gamma", "--scalar", "safety/rank_corr"), "safety/rank_corr"
     )

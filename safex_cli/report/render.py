@@ -530,6 +530,24 @@ def make_comparison(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for tag in scalars or []:
+        means = {name: exploration_means(runs, tag) for name, runs in arm_runs.items()}
+        result[f"{tag} explore_mean"] = [np.mean(means[a]) if means[a] else np.nan
+                                         for a in result.arm]  # fmt: skip
+        result[f"{tag} explore_min"] = [min(means[a], default=np.nan) for a in result.arm]
+        result[f"{tag} explore_max"] = [max(means[a], default=np.nan) for a in result.arm]
+        lines += [
+            "",
+            f"{tag} over the exploration phase (the mean of each run's rows up to its last "
+            "exploration step): mean over seeds (smallest and largest seed's).",
+            "",
+            "| arm | seeds | mean (range) |",
+            "|---|---|---|",
+            *[
+                f"| {name} | {len(v)} | {np.mean(v):.3f} ({min(v):.3f} to {max(v):.3f}) |"
+                for name, v in means.items()
+                if v
+            ],
+        ]
         curves = {
             name: curve
             for name, runs in arm_runs.items()
@@ -547,6 +565,25 @@ def make_comparison(
     atomic_write(out / "comparison.csv", result.to_csv(index=False, float_format=FLOAT))
     atomic_write(out / "comparison.md", "\n".join(lines) + "\n")
     return out / "comparison.md"
+
+
+def exploration_means(runs: list[Run], tag: str) -> list[float]:
+    """Per run that logged ``tag``, its mean over the exploration phase: the rows of
+    ``scalars.csv`` up to the step at which the last exploration episode ended, empty cells
+    left out."""
+    means = []
+    for r in runs:
+        path = r.path / "scalars.csv"
+        if not path.exists():
+            continue
+        table = pd.read_csv(path)
+        explore = r.log[r.log.phase == "explore"]
+        if tag not in table or explore.empty:
+            continue
+        values = table[table.step <= explore.env_steps.iloc[-1]][tag].dropna()
+        if len(values):
+            means.append(float(values.mean()))
+    return means
 
 
 def arms_figure(curves: dict[str, tuple], tag: str, path: Path) -> list[Path]:
