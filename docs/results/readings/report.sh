@@ -13,6 +13,11 @@ REF=docs/results/readings/reference/runs
 for name in reference formula formula-frozen clip unpaid; do
     exp=results/readings/$name
     [ -d $exp ] || continue
+    want=10; case $name in reference|unpaid) want=20;; esac  # its runs: an arm is published whole
+    if [ "$(find $exp -name done | wc -l)" -lt $want ]; then
+        echo "$name: not finished, not published"
+        continue
+    fi
     rm -rf $OUT/$name/runs
     .venv/bin/safex report $exp --out $OUT/$name --keep-runs > /dev/null
     echo "safex report $OUT/$name/runs --out $OUT/$name" >> $OUT/regenerate.sh.tmp
@@ -23,7 +28,8 @@ for task in hopper walker2d; do  # the readings of one environment against its p
         [ -d $OUT/$name/runs/$task/sac+safety ] && ARMS="$ARMS $name=$OUT/$name/runs/$task/sac+safety"
     done
     echo "safex compare plain=$REF/$task/sac $ARMS --out $OUT/compare-$task" \
-        "--scalar safety/rank_corr" >> $OUT/regenerate.sh.tmp
+        "--scalar safety/rank_corr --scalar safety/mean_prediction" \
+        "--scalar safety/pred_min --scalar safety/pred_max" >> $OUT/regenerate.sh.tmp
 done
 mv $OUT/regenerate.sh.tmp $OUT/regenerate.sh
 PATH=.venv/bin:$PATH bash $OUT/regenerate.sh > /dev/null
