@@ -30,19 +30,14 @@ def measure(updates: int) -> dict:
     import torch
 
     from safex_cli.agents.sac import SAC, extrinsic
-    from safex_cli.buffer import ReplayBuffer
-    from safex_cli.envs import make_env, random_transitions
+    from safex_cli.envs import make_env, random_buffer
 
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     env = make_env("hopper", seed=0)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     low, high = env.action_space.low, env.action_space.high
-    buffer = ReplayBuffer(6000, obs_dim, act_dim, seed=0)
-    for *transition, ended in random_transitions(env, 5000):
-        buffer.add(*transition)
-        if ended:
-            buffer.finish_episode()
+    buffer = random_buffer(env, 5000, capacity=6000)
     batches = [buffer.sample(256) for _ in range(8)]
     noise = torch.randn(8, 512, act_dim)
 

@@ -26,8 +26,8 @@ from collections.abc import Callable
 import torch
 
 from safex_cli.agents.sac import LOG_STD_MAX, LOG_STD_MIN, SAC, extrinsic
-from safex_cli.buffer import Batch, ReplayBuffer
-from safex_cli.envs import make_env, random_transitions
+from safex_cli.buffer import Batch
+from safex_cli.envs import make_env, random_buffer
 from safex_cli.machine import cpu_model
 from safex_cli.nets import BatchedMLP, FusedAdam
 
@@ -152,11 +152,7 @@ def main() -> None:
     env = make_env("hopper", seed=0)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     low, high = env.action_space.low, env.action_space.high
-    buffer = ReplayBuffer(10_000, obs_dim, act_dim, seed=0)
-    for *transition, ended in random_transitions(env, 5000):
-        buffer.add(*transition)
-        if ended:
-            buffer.finish_episode()
+    buffer = random_buffer(env, 5000, capacity=10_000)
     packs = [int(k) for k in args.packs.split(",")]
     kmax = max(packs)
     batches = [[buffer.sample(256) for _ in range(kmax)] for _ in range(4)]

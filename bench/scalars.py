@@ -27,7 +27,7 @@ from safex_cli.agents.base import learning_reward
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.buffer import ReplayBuffer
 from safex_cli.config import RunConfig
-from safex_cli.envs import make_env, random_transitions
+from safex_cli.envs import make_env, random_buffer
 from safex_cli.machine import cpu_model
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
@@ -53,11 +53,7 @@ def main() -> None:
     env = make_env("hopper")
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
     low, high = env.action_space.low, env.action_space.high
-    buffer = ReplayBuffer(20_000, obs_dim, act_dim)
-    for *transition, ended in random_transitions(env, 5000):
-        buffer.add(*transition)
-        if ended:
-            buffer.finish_episode()
+    buffer = random_buffer(env, 5000, capacity=20_000)
     obs, _ = env.reset(seed=1)
     batches = itertools.cycle([buffer.sample(256) for _ in range(20)])
 

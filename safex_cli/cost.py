@@ -20,9 +20,8 @@ import torch
 from safex_cli.agents.base import learning_reward, make_module
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.algorithms import label
-from safex_cli.buffer import ReplayBuffer
 from safex_cli.config import PROFILES, RunConfig, make_config
-from safex_cli.envs import episode_cap, make_env, random_transitions, resolve_task
+from safex_cli.envs import episode_cap, make_env, random_buffer, resolve_task
 from safex_cli.grid import GridSpec
 from safex_cli.report.paper import PAPER_TABLE1
 from safex_cli.safety.model import SafetyLearner, SafetyModel
@@ -88,11 +87,7 @@ def calibrate(cfg: RunConfig, steps: int = 150) -> tuple:
         if cfg.safety:
             learner = SafetyLearner(SafetyModel(obs_dim), lr=cfg.shaping.lr)
             reward_fn = SafetyShaping(learner, reward_fn, torch.tensor(1.0))
-        buffer = ReplayBuffer(steps + 2 * batch_size, obs_dim, act_dim)
-        for *transition, ended in random_transitions(env, 2 * batch_size):
-            buffer.add(*transition)
-            if ended:
-                buffer.finish_episode()
+        buffer = random_buffer(env, 2 * batch_size, capacity=steps + 2 * batch_size)
         obs, _ = env.reset(seed=1)
         elapsed = 0.0
         for k in range(steps + 10):  # the first 10 warm the kernels up, untimed

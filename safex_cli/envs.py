@@ -116,3 +116,18 @@ def random_transitions(env: gym.Env, steps: int, seed: int = 0):
         next_obs, reward, terminated, truncated, _ = env.step(action)
         yield obs, action, float(reward), next_obs, terminated, terminated or truncated
         obs = env.reset()[0] if terminated or truncated else next_obs
+
+
+def random_buffer(env: gym.Env, steps: int, capacity: int | None = None, seed: int = 0):
+    """A replay buffer (of ``capacity``, default ``steps``) holding ``steps`` transitions of the
+    uniform random policy, each episode closed as it ends so that its states are labelled (for
+    benches and tests)."""
+    from safex_cli.buffer import ReplayBuffer
+
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    buffer = ReplayBuffer(capacity or steps, obs_dim, act_dim, seed)
+    for *transition, ended in random_transitions(env, steps, seed):
+        buffer.add(*transition)
+        if ended:
+            buffer.finish_episode()
+    return buffer

@@ -12,7 +12,7 @@ from safex_cli.agents.base import learning_reward
 from safex_cli.agents.l2e import Disagreement, ForwardModels
 from safex_cli.agents.proto import Proto, kth_largest, sinkhorn_knopp
 from safex_cli.buffer import Batch, ReplayBuffer
-from safex_cli.envs import make_env, random_transitions
+from safex_cli.envs import make_env, random_buffer
 from tests.test_train import kill_and_resume, rows
 
 
@@ -151,13 +151,7 @@ def test_proto_networks_start_orthogonal_as_urlbs_weight_init():
 @pytest.fixture(scope="module")
 def hopper_buffer() -> ReplayBuffer:
     """5000 real Hopper-v5 transitions of the random policy, episodes closed."""
-    env = make_env("hopper")
-    buffer = ReplayBuffer(5000, env.observation_space.shape[0], env.action_space.shape[0])
-    for *transition, ended in random_transitions(env, 5000):
-        buffer.add(*transition)
-        if ended:
-            buffer.finish_episode()
-    return buffer
+    return random_buffer(make_env("hopper"), 5000)
 
 
 @pytest.mark.parametrize("exclude", [True, False])

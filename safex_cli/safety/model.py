@@ -183,19 +183,20 @@ def _pretrain(
     digest = file_sha256(demo_file)
     for name in (out.name + ".tmp", "pretrain.csv.tmp", "pretrain.tmp.png"):  # a SIGKILL's
         (out.parent / name).unlink(missing_ok=True)
+    saved = None
     if reuse and out.is_file():
         try:
             saved = torch.load(out, weights_only=True)
-            if saved.get("demo_sha256") == digest and saved.get("options") == options:
-                return PretrainResult(
-                    out,
-                    saved["best_epoch"],
-                    saved["best_val_loss"],
-                    True,
-                    saved.get("best_val_rank_corr", float("nan")),
-                )
-        except Exception:
-            pass  # not reusable: train anew
+        except Exception:  # a damaged or foreign file, whatever torch makes of it: train anew
+            saved = None
+    same = isinstance(saved, dict) and "best_epoch" in saved and "best_val_loss" in saved
+    if same and saved.get("demo_sha256") == digest and saved.get("options") == options:
+        return PretrainResult(
+            out,
+            saved["best_epoch"],
+            saved["best_val_loss"],
+            val_rank_corr=saved.get("best_val_rank_corr", float("nan")),
+        )
     n = len(demos.episodes)
     if val_episodes < 1 or n < val_episodes + 1:
         raise SafexError(
