@@ -60,9 +60,10 @@ def test_scalars_bench_prints_the_cost_of_each_learner():
 
 
 def test_pack_bench_finds_packed_updates_identical_to_updates_alone():
-    """bench/pack.py's stacked agents, from the same weights, batches and noise, hold the same
-    weights as the agents updated alone, bit for bit (so a packed run could log the same
-    episodes as the run alone), and it prints a row per pack size."""
+    """bench/pack.py's stacked agents, from the same weights, batches and noise, hold the
+    weights of the agents updated alone (bit for bit on the BLAS this was written on; within
+    float rounding wherever the library batches its products differently), and it prints a
+    row per pack size."""
     args = ["--packs", "1,3", "--rounds", "1", "--calls", "1", "--check", "3"]
     out = subprocess.run(
         [sys.executable, "bench/pack.py", *args],
@@ -71,7 +72,11 @@ def test_pack_bench_finds_packed_updates_identical_to_updates_alone():
         text=True,
         check=True,
     ).stdout
-    same = re.search(r"after 3 updates: (\d+) of (\d+) weight tensors bit-identical", out)
-    assert same and same[1] == same[2] == "36", out  # 3 agents x (6 actor + 6 critic tensors)
+    same = re.search(
+        r"after 3 updates: (\d+) of (\d+) weight tensors bit-identical, largest difference (\S+)",
+        out,
+    )
+    assert same and same[2] == "36", out  # 3 agents x (6 actor + 6 critic tensors)
+    assert float(same[3]) < 1e-6, out  # an Adam step moves a weight by up to 3e-4
     rows = [line.split() for line in out.splitlines() if re.match(r"\s+[13]\s+\d", line)]
     assert [r[0] for r in rows] == ["1", "3"] and all(r[-1].endswith("x") for r in rows), out
