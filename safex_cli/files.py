@@ -158,6 +158,20 @@ def remove_stale(folder: Path) -> None:
                 tmp.unlink(missing_ok=True)
 
 
+def write_rows(path: Path, header: list[str], lines: list[str]) -> None:
+    """Write CSV ``lines`` (text, its header first) to ``path`` atomically, under ``header``:
+    unchanged where their header is ``header``, else read by column name, a column they lack
+    left empty and one ``header`` lacks dropped (how a log an older safex began is resumed)."""
+    if not lines or next(csv.reader(lines[:1])) == header:
+        atomic_write(path, "".join(lines) if lines else "")
+        return
+    text = io.StringIO()  # csv's own line ends, as RowLog writes them
+    writer = csv.DictWriter(text, header, restval="", extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(csv.DictReader(lines))
+    atomic_write(path, text.getvalue())
+
+
 class RowLog:
     """A CSV file appended one whole row at a time, on disk at once (no buffering): a row that
     cannot be written whole is taken back, so the file only ever holds whole rows.

@@ -12,8 +12,6 @@ repeat.
 from __future__ import annotations
 
 import contextlib
-import csv
-import io
 import math
 import os
 import time
@@ -22,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from safex_cli.files import RowLog, atomic_write, replacing
+from safex_cli.files import RowLog, replacing, write_rows
 
 # the SAC update's per-step values, in the order ``SAC.update`` returns them
 SAC_TAGS = (
@@ -191,21 +189,14 @@ def _cell(value: float | str) -> str:
 
 
 def trim_scalars(path: Path, step: int, header: list[str]) -> None:
-    """Keep the rows up to ``step`` (those the checkpoint knows about), under ``header``: a log
-    an older safex began gets the columns it lacked, empty in its rows, and loses those this
-    one no longer writes, so that the rows the resumed run appends match their header."""
+    """Keep the rows up to ``step`` (those the checkpoint knows about), under ``header``
+    (``files.write_rows``: a resumed log an older safex began gets this one's columns)."""
     if not path.exists():
         return
     lines = path.read_text().splitlines(keepends=True)
-    kept = [line for line in lines[1:] if int(line.split(",", 1)[0]) <= step]
-    if lines and next(csv.reader(lines[:1])) == header:
-        atomic_write(path, "".join(lines[:1] + kept))
-        return
-    text = io.StringIO()  # csv's own line ends, as RowLog writes them
-    writer = csv.DictWriter(text, header, restval="", extrasaction="ignore")
-    writer.writeheader()
-    writer.writerows(csv.DictReader(lines[:1] + kept))
-    atomic_write(path, text.getvalue())
+    write_rows(
+        path, header, lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= step]
+    )
 
 
 def trim_events(folder: Path, step: int) -> None:

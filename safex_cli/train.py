@@ -12,10 +12,7 @@ resumes with no missing or repeated episode and the same rows as an uninterrupte
 from __future__ import annotations
 
 import contextlib
-import csv
 import dataclasses
-import io
-import itertools
 import json
 import os
 import shutil
@@ -48,7 +45,7 @@ from safex_cli.config import (
 from safex_cli.demos.store import read_attrs
 from safex_cli.envs import env_kwargs_text, make_env, resolve_task
 from safex_cli.errors import SafexError
-from safex_cli.files import RowLog, atomic_write, exclusive, remove_stale, replacing
+from safex_cli.files import RowLog, atomic_write, exclusive, remove_stale, replacing, write_rows
 from safex_cli.progress import note, progress_bar
 from safex_cli.safety.labels import DEFAULT_EPS, default_c
 from safex_cli.safety.model import SafetyLearner, load_safety_model, pretrain
@@ -255,17 +252,9 @@ def refuse_older_scheme(saved: RunConfig, out: Path) -> None:
 
 def trim_log(path: Path, episodes: int) -> None:
     """Keep the first ``episodes`` rows (those the checkpoint knows about), under this safex's
-    header: a log an older safex began gets the columns it lacked, empty in its rows, so that
-    the rows the resumed run appends match their header."""
+    header (``files.write_rows``)."""
     lines = path.read_text().splitlines(keepends=True) if path.exists() else []
-    if not lines or next(csv.reader(lines[:1])) == COLUMNS:
-        atomic_write(path, "".join(lines[: episodes + 1]))
-        return
-    text = io.StringIO()  # csv's own line ends, as RowLog writes them
-    writer = csv.DictWriter(text, COLUMNS, restval="", extrasaction="ignore")
-    writer.writeheader()
-    writer.writerows(itertools.islice(csv.DictReader(lines), episodes))
-    atomic_write(path, text.getvalue())
+    write_rows(path, COLUMNS, lines[: episodes + 1])
 
 
 # --- rewards: what the agent maximises in each phase ---------------------------------------
@@ -294,6 +283,7 @@ class Rewards:
             self.explorer.generator = streams.torch["explorer"]
         self.explore_tags = explore_tags(self.explorer)
         self.explore_stats = StepStats(len(self.explore_tags), device)
+        self._zero = torch.zeros((), device=device)  # a metric a step did not compute (bench/)
         self.batch = cfg.batch_size
         # Proto's queue pointer is Python state: keep the modules out of a compiled update.
         self._explore = None if self.explorer is None else torch.compiler.disable(self._learn)
@@ -337,8 +327,7 @@ class Rewards:
     def _learn(self, batch: Batch) -> torch.Tensor:
         """The module's training step and intrinsic reward, its statistics kept on the device."""
         r, metrics = learning_reward(self.explorer, batch)
-        zero = r.new_zeros(())  # a metric the step did not compute (bench/ turns some off)
-        values = [metrics.get(name, zero) for name in self.explorer.metrics]
+        values = [metrics.get(name, self._zero) for name in self.explorer.metrics]
         self.explore_stats.add([r.sum(), torch.dot(r, r), *values])
         return r
 
