@@ -7,7 +7,8 @@
   naming the file and the cause, and removes the temporary files of that write on any exit that
   is not a clean one (Ctrl-C and ``SystemExit`` included, re-raised unchanged).
 - :func:`replacing` writes a file under a temporary name, flushes it to disk and renames it into
-  place; until the rename the temporary is removed on any exit, after it nothing is.
+  place; until the rename the temporary is removed on any exit, after it nothing is. Ctrl-C and
+  SIGTERM are held for the write (:func:`signals_held`): they take effect once it is whole.
 - :func:`atomic_write` writes a small file that way; :func:`remove_stale` clears the temporary
   files a SIGKILL left behind.
 """
@@ -21,6 +22,8 @@ import fcntl
 import io
 import os
 import shutil
+import signal
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -114,15 +117,45 @@ class Replacement:
             return False
 
 
+HELD = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM for the block, then deliver them to the handlers before it.
+
+    A library's writer (``np.savez``'s zip file, ``torch.save``) is not safe to interrupt: a
+    KeyboardInterrupt raised inside it leaves its own cleanup to fail with an unrelated error
+    (a traceback, not a clean stop). Writes are short, so a signal waits for the end of one.
+    Each signal is delivered, in the order they came (a second Ctrl-C still stops at once);
+    nested blocks pass theirs to the outer one. Off the main thread, where no handler can be
+    set, it does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    old = {sig: signal.signal(sig, lambda s, _: pending.append(s)) for sig in HELD}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            if handler is not None:  # None: a handler set outside Python, which stays
+                signal.signal(sig, handler)
+        for sig in pending:  # raise_signal runs the restored handler before it returns
+            signal.raise_signal(sig)
+
+
 @contextlib.contextmanager
 def replacing(path: Path, tmp: Path | None = None) -> Iterator[Replacement]:
     """Write ``path`` through a temporary file: the block writes ``.tmp`` (``<name>.tmp``
     unless given); on a clean exit it is flushed to disk and renamed onto ``path``, and the
     folder is flushed. A failed write becomes one sentence; on any exit before the rename,
-    Ctrl-C included, the temporary is removed and ``path`` is as it was."""
+    Ctrl-C included, the temporary is removed and ``path`` is as it was. A signal that comes
+    during the write takes effect after it (:func:`signals_held`)."""
     path = Path(path)
     w = Replacement(path, Path(tmp) if tmp is not None else path.with_name(path.name + ".tmp"))
-    with writing(path, w.tmp):
+    with signals_held(), writing(path, w.tmp):
         yield w
         fsync(w.tmp)
         w._inode = os.stat(w.tmp).st_ino  # before the rename: committed is exact around it

@@ -240,7 +240,7 @@ def execute(
     ``progress`` (by default the pool worker's line queue, if any): where the run's plain
     progress lines go; False for none.
     """
-    from safex_cli.train import start_run
+    from safex_cli.train import RunExists
 
     if should_stop is None and _STOP is not None:
         should_stop = _STOP.is_set
@@ -262,29 +262,17 @@ def execute(
         if store is not None and job.get("model_key"):
             store.get(job["model_key"], Path(job["safety_model"]))
         resume = store.exists(f"{key}/checkpoint.pt") if store else (out / "checkpoint.pt").exists()
-        overrides = {
-            "threads": threads,
-            "episodes_per_phase": job["episodes_per_phase"],
-            "safety_model": job["safety_model"],
-        }
-        if resume:
-            overrides = {"threads": threads}
-        r = start_run(
-            job["task"],
-            job["algo"],
-            job["safety"],
-            job["seed"],
-            None if resume else job["profile"],
-            out,
-            experiment=job.get("experiment", "default"),
-            resume=resume,
-            progress=progress,
-            should_stop=should_stop,
-            settings=job.get("settings"),
-            storage=job.get("storage"),
-            wandb=job.get("wandb"),
-            **overrides,
-        )
+        try:
+            r = _start(job, out, resume, threads, progress, should_stop)
+        except RunExists as e:
+            # another grid on this experiment finished or stopped the run between the look
+            # above and the lock the run takes: what the lock holder finds is what counts
+            if e.finished:
+                return {**summary, "status": "skipped"}
+            if resume:
+                raise
+            resume = True
+            r = _start(job, out, resume, threads, progress, should_stop)
         status = "done" if r.finished else "interrupted"
         return {**summary, "status": status, "episodes": r.episodes, "resumed": resume}
     except Busy as e:  # another grid (or a safex train) has this run: it is theirs
@@ -297,6 +285,32 @@ def execute(
             "status": "failed",
             "reason": f"{type(e).__name__}: {e} ({traceback.format_exc(limit=1).strip()})",
         }
+
+
+def _start(job: dict[str, Any], out: Path, resume: bool, threads: int, progress, should_stop):
+    """Start the job's run at ``out``, or resume it (its saved config then authoritative)."""
+    from safex_cli.train import start_run
+
+    overrides: dict[str, Any] = {"threads": threads}
+    if not resume:
+        overrides["episodes_per_phase"] = job["episodes_per_phase"]
+        overrides["safety_model"] = job["safety_model"]
+    return start_run(
+        job["task"],
+        job["algo"],
+        job["safety"],
+        job["seed"],
+        None if resume else job["profile"],
+        out,
+        experiment=job.get("experiment", "default"),
+        resume=resume,
+        progress=progress,
+        should_stop=should_stop,
+        settings=job.get("settings"),
+        storage=job.get("storage"),
+        wandb=job.get("wandb"),
+        **overrides,
+    )
 
 
 def _default_workers() -> int:

@@ -435,6 +435,15 @@ class StopRequest:
             signal.signal(sig, handler)
 
 
+class RunExists(SafexError):
+    """The output already holds a run, ``finished`` or not, that this call would not replace
+    (a grid that finds one there only once it holds the lock skips or resumes it)."""
+
+    def __init__(self, message: str, finished: bool):
+        super().__init__(message)
+        self.finished = finished
+
+
 @dataclass
 class RunResult:
     path: Path
@@ -500,15 +509,15 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wan
         refuse_older_scheme(saved, out)
         refuse_changes(saved, cfg, out)
         if (out / "done").exists():
-            raise SafexError(f"{out} holds a finished run: there is nothing to resume.")
+            raise RunExists(f"{out} holds a finished run: there is nothing to resume.", True)
         if not ckpt_path.is_file():
             raise SafexError(f"{out} has no checkpoint to resume from.")
         remove_stale(out)  # what a SIGKILL left half-written
     else:
         if (out / "done").exists() and not force:
-            raise SafexError(f"{out} holds a finished run: pass --force to replace it.")
+            raise RunExists(f"{out} holds a finished run: pass --force to replace it.", True)
         if ckpt_path.exists() and not force:
-            raise SafexError(f"{out} holds an unfinished run: pass --resume or --force.")
+            raise RunExists(f"{out} holds an unfinished run: pass --resume or --force.", False)
         cfg = prepare_safety(cfg, progress)  # before anything of the old run is removed
     mirror = None
     if wandb is not None and not resume:  # before anything is written: W&B must start first
@@ -965,10 +974,10 @@ def _storage_sync(uri: str, rel: Path, out: Path, resume: bool, force: bool) -> 
     if force:
         store.delete_run(key)
     elif store.exists(f"{key}/done"):
-        raise SafexError(f"{where} holds a finished run: pass --force to replace it.")
+        raise RunExists(f"{where} holds a finished run: pass --force to replace it.", True)
     elif store.exists(f"{key}/checkpoint.pt"):
         if not resume:
-            raise SafexError(f"{where} holds an unfinished run: pass --resume or --force.")
+            raise RunExists(f"{where} holds an unfinished run: pass --resume or --force.", False)
         store.pull_run(key, out)
     elif resume:
         raise SafexError(f"{where} has no checkpoint to resume from.")

@@ -8,7 +8,11 @@ gets there:
 - ``before-rename``: Ctrl-C (KeyboardInterrupt) once the temporary file is whole and flushed
   (its ``fsync``), before it is renamed into place;
 - ``after-rename``: Ctrl-C right after the rename onto GLOB, before anything else runs;
-- ``kill-before-rename``: SIGKILL at the same point as ``before-rename``: no cleanup runs.
+- ``kill-before-rename``: SIGKILL at the same point as ``before-rename``: no cleanup runs;
+- ``ctrl-c-twice-inside``: two real SIGINTs, sent to itself from inside ``np.savez`` as it
+  opens its zip file's first entry, writing a file matching GLOB: the user who presses Ctrl-C
+  twice while a checkpoint's replay buffer is being written, a moment a timed signal rarely
+  finds.
 
 Nothing is mocked: the files are real, the fault is the signal a user or the system would send,
 raised at a point that a timed signal would hit only by luck. Prints nothing of its own; exits
@@ -53,6 +57,32 @@ def main() -> None:
             strike(Path(dst).name)
 
     os.fsync, os.replace = fsync, replace
+    if when == "ctrl-c-twice-inside":
+        import zipfile
+
+        import numpy as np
+
+        real_savez, real_entry = np.savez, zipfile._ZipWriteFile.__init__
+        inside = False
+
+        def entry(*args, **kwargs):
+            # the zip file counts this entry's handle as open from here: a KeyboardInterrupt
+            # now leaves ZipFile.close() to fail (what a timed double Ctrl-C once hit)
+            nonlocal inside
+            if inside:
+                inside = False
+                os.kill(os.getpid(), signal.SIGINT)
+                os.kill(os.getpid(), signal.SIGINT)
+            real_entry(*args, **kwargs)
+
+        def savez(file, *args, **kwargs):
+            nonlocal inside, seen
+            if fnmatch.fnmatch(Path(getattr(file, "name", file)).name, pattern):
+                seen += 1
+                inside = seen == k
+            return real_savez(file, *args, **kwargs)
+
+        np.savez, zipfile._ZipWriteFile.__init__ = savez, entry
     sys.argv = ["safex", *sys.argv[5:]]
     from safex_cli.cli import main as safex
 

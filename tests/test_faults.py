@@ -257,12 +257,29 @@ def test_a_full_disk_stops_the_run_cleanly_and_resume_goes_on(tmp_path, small_di
 # --- stopping a grid ---------------------------------------------------------------------------
 
 
-def _stop_grid_and_go_on(tmp_path: Path, executor: str, twice: bool = False) -> None:
+STOPPED_GRID = (
+    'tasks = ["hopper"]\nalgos = ["sac"]\nseeds = [0, 1, 2]\nprofile = "smoke"\n'
+    "variants = [false]\nepisodes_per_phase = 12\n"
+)
+
+
+@pytest.fixture(scope="module")
+def never_stopped(tmp_path_factory) -> list[list[dict]]:
+    """The rows of each run of the stopped grid's config run by a local grid never stopped
+    (on Ray a grid gives the same rows: test_grid_local_then_ray_give_identical_metrics)."""
+    folder = tmp_path_factory.mktemp("never-stopped")
+    (folder / "grid.toml").write_text(STOPPED_GRID)
+    r = run("grid", "--config", folder / "grid.toml", "--workers", "2", cwd=folder, timeout=600)
+    assert r.returncode == 0, (r.stdout, r.stderr)
+    runs = folder / "results" / "default" / "hopper" / "sac"
+    return [log_rows(runs / f"seed-{seed}") for seed in (0, 1, 2)]
+
+
+def _stop_grid_and_go_on(
+    tmp_path: Path, executor: str, never_stopped: list[list[dict]], twice: bool = False
+) -> None:
     grid = tmp_path / "grid.toml"
-    grid.write_text(
-        'tasks = ["hopper"]\nalgos = ["sac"]\nseeds = [0, 1, 2]\nprofile = "smoke"\n'
-        "variants = [false]\nepisodes_per_phase = 12\n"
-    )
+    grid.write_text(STOPPED_GRID)
     args = ["grid", "--config", grid, "--workers", "2", "--executor", executor]
     runs = tmp_path / "results" / "default" / "hopper" / "sac"
     proc = start(*args, cwd=tmp_path)
@@ -293,24 +310,19 @@ def _stop_grid_and_go_on(tmp_path: Path, executor: str, twice: bool = False) -> 
     assert again.returncode == 0, (again.stdout, again.stderr)
     for seed in (0, 1, 2):  # without a terminal, each run's last line reaches the driver's log
         assert f"sac hopper seed {seed}  ep 24/24  task  len" in again.stderr, again.stderr
-    reference = tmp_path / "reference"
-    reference.mkdir()
-    assert run(*args, cwd=reference, timeout=600).returncode == 0
     for seed in (0, 1, 2):
         assert well_formed(runs / f"seed-{seed}") == 24
-        mine = log_rows(runs / f"seed-{seed}")
-        assert mine == log_rows(reference / "results" / "default" / "hopper" / "sac" /
-                                f"seed-{seed}")  # fmt: skip
+        assert log_rows(runs / f"seed-{seed}") == never_stopped[seed]
 
 
-def test_ctrl_c_on_a_local_grid_checkpoints_its_runs_and_the_grid_resumes(tmp_path):
-    _stop_grid_and_go_on(tmp_path, "local")
+def test_ctrl_c_on_a_local_grid_checkpoints_its_runs_and_the_grid_resumes(tmp_path, never_stopped):
+    _stop_grid_and_go_on(tmp_path, "local", never_stopped)
 
 
-def test_ctrl_c_twice_on_a_local_grid_stops_at_once_and_the_grid_resumes(tmp_path):
-    _stop_grid_and_go_on(tmp_path, "local", twice=True)
+def test_ctrl_c_twice_on_a_local_grid_stops_at_once_and_the_grid_resumes(tmp_path, never_stopped):
+    _stop_grid_and_go_on(tmp_path, "local", never_stopped, twice=True)
 
 
-def test_ctrl_c_on_a_ray_grid_checkpoints_its_runs_and_the_grid_resumes(tmp_path):
+def test_ctrl_c_on_a_ray_grid_checkpoints_its_runs_and_the_grid_resumes(tmp_path, never_stopped):
     pytest.importorskip("ray")
-    _stop_grid_and_go_on(tmp_path, "ray")
+    _stop_grid_and_go_on(tmp_path, "ray", never_stopped)

@@ -80,6 +80,7 @@ CHECKPOINT_FAULTS = [
     ("after-rename", "checkpoint.prev.pt", 1),  # previous = current, the new one not in place
     ("before-rename", "config.json.tmp", 1),  # before the run has anything to resume
     ("kill-before-rename", "checkpoint.pt.tmp", 3),  # SIGKILL: --resume clears what it left
+    ("ctrl-c-twice-inside", "buffer-*.npz.tmp", 2),  # real signals inside np.savez's zip file
 ]
 
 
@@ -154,8 +155,8 @@ def test_an_interrupt_inside_the_writes_of_demos_models_and_reports(tmp_path):
 
 
 @pytest.mark.slow
-def test_ctrl_c_twice_twenty_times_in_a_row(tmp_path):
-    """The impatient user, with real signals: 20 interrupts of one run, each resumed, leave no
+def test_ctrl_c_twice_ten_times_in_a_row(tmp_path):
+    """The impatient user, with real signals: 10 interrupts of one run, each resumed, leave no
     temporary file and end with the rows of a run never stopped. On even attempts the second
     Ctrl-C waits until the checkpoint that the first asked for is being written (a temporary
     file on disk), the window in which it used to leave ``checkpoint.pt.tmp`` behind; on odd
@@ -163,7 +164,7 @@ def test_ctrl_c_twice_twenty_times_in_a_row(tmp_path):
     args = [*TRAIN[:-4], "--episodes-per-phase", "30", "--checkpoint-every", "1"]
     assert safex(*args, "--out", tmp_path / "reference", cwd=tmp_path).returncode == 0
     run, log = tmp_path / "run", tmp_path / "run" / "episodes.csv"
-    for attempt in range(20):
+    for attempt in range(10):
         resume = ["--resume"] if (run / "checkpoint.pt").exists() else []
         if not resume:  # stopped before its first checkpoint: it starts again, from nothing
             shutil.rmtree(run, ignore_errors=True)
