@@ -10,6 +10,12 @@ second grid on the machine would find it. The break-even is the number of update
 run's compile has paid for itself.
 
     python bench/compile.py [--updates 300]
+    python bench/compile.py --runs sac,proto,l2e [--episodes 60]
+
+``--runs`` times whole runs instead, as a grid worker makes them: each algorithm's run on Hopper
+with the medium profile's settings, one thread, eager and compiled (Proto's and L2E's modules
+stay eager in a compiled run), in one process each, its steps per second after the warm-up from
+its own ``episodes.csv``, and the compile's first-episode cost.
 """
 
 from __future__ import annotations
@@ -75,15 +81,65 @@ def measure(updates: int) -> dict:
     return out
 
 
+def run_rates(algo: str, compiled: bool, episodes: int) -> dict:
+    """One whole run's learning steps per second (after the warm-up) and its wall time."""
+    import csv
+
+    from safex_cli.config import make_config
+    from safex_cli.train import train
+
+    cfg = make_config(
+        "hopper", algo, False, 0, "medium", episodes_per_phase=episodes // 2, threads=1,
+        compile=compiled, checkpoint_every=10_000,
+    )  # fmt: skip
+    with tempfile.TemporaryDirectory() as out:
+        train(cfg, out, progress=False)
+        with open(os.path.join(out, "episodes.csv")) as f:
+            rows = list(csv.DictReader(f))
+    wall = [float(r["wall_s"]) for r in rows]
+    steps = [int(r["env_steps"]) for r in rows]
+    first = next((i for i, s in enumerate(steps) if s > cfg.warmup_steps + 500), len(steps) - 1)
+    if first >= len(steps) - 2:  # the compile's first updates are 500 steps behind it by then
+        raise SystemExit(f"{episodes} episodes end too soon after the warm-up: raise --episodes")
+    rate = (steps[-1] - steps[first]) / (wall[-1] - wall[first])
+    return {"steps_per_s": rate, "wall_s": wall[-1], "steps": steps[-1]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--updates", type=int, default=300, help="updates timed per variant")
+    ap.add_argument("--runs", default="", help="algorithms whose whole runs to time: sac,proto")
+    ap.add_argument("--episodes", type=int, default=60, help="episodes of each timed run")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--child-run", default="", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         print(json.dumps(measure(args.updates)))
         return
+    if args.child_run:
+        algo, mode = args.child_run.split(":")
+        print(json.dumps(run_rates(algo, mode == "compiled", args.episodes)))
+        return
     from safex_cli.machine import cpu_model
+
+    if args.runs:
+        print(f"CPU: {cpu_model()}  (1 thread, Hopper-v5, medium, {args.episodes} episodes)")
+        env = {**os.environ, "PYTHONPATH": os.path.dirname(HERE)}
+        for algo in args.runs.split(","):
+            r = {}
+            for mode in ("eager", "compiled"):  # a fresh process each, as a grid worker is
+                child = [sys.executable, __file__, "--child-run", f"{algo}:{mode}",
+                         "--episodes", str(args.episodes)]  # fmt: skip
+                line = subprocess.run(child, env=env, capture_output=True, text=True, check=True)
+                r[mode] = json.loads(line.stdout.strip().splitlines()[-1])
+            e, c = r["eager"], r["compiled"]
+            print(
+                f"{algo}: eager {e['steps_per_s']:.1f} steps/s, compiled {c['steps_per_s']:.1f} "
+                f"({c['steps_per_s'] / e['steps_per_s']:.2f}x) after the warm-up; whole run "
+                f"{e['wall_s']:.0f} s eager ({e['steps']} steps), {c['wall_s']:.0f} s compiled "
+                f"({c['steps']} steps)"
+            )
+        return
 
     print(f"CPU: {cpu_model()}  (1 thread, batch 256, Hopper-v5, SAC update)")
     with tempfile.TemporaryDirectory() as cache:

@@ -513,7 +513,7 @@ def make_comparison(
         "adjusted p-values and simultaneous 95% intervals"
     )
     lines = [
-        f"# Exploration length: {len(arms)} arms against {base_name}",
+        f"# Exploration length: {len(arms)} arm{'s' if len(arms) > 1 else ''} against {base_name}",
         "",
         f"Task {tasks.pop()}; {how}. A change is claimed only where its adjusted p < 0.05.",
         "",
