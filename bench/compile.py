@@ -12,10 +12,11 @@ run's compile has paid for itself.
     python bench/compile.py [--updates 300]
     python bench/compile.py --runs sac,proto,l2e [--episodes 60]
 
-``--runs`` times whole runs instead, as a grid worker makes them: each algorithm's run on Hopper
-with the medium profile's settings, one thread, eager and compiled (Proto's and L2E's modules
-stay eager in a compiled run), in one process each, its steps per second after the warm-up from
-its own ``episodes.csv``, and the compile's first-episode cost.
+``--runs`` times runs instead, as a grid worker makes them: each algorithm's exploration phase
+on Hopper (where Proto's and L2E's modules learn; the task phase is SAC's) with the medium
+profile's settings, one thread, eager and compiled (the modules stay eager in a compiled run),
+in one process each: its steps per second after the warm-up, from its own ``episodes.csv``, and
+its wall time, the compile included.
 """
 
 from __future__ import annotations
@@ -89,11 +90,17 @@ def run_rates(algo: str, compiled: bool, episodes: int) -> dict:
     from safex_cli.train import train
 
     cfg = make_config(
-        "hopper", algo, False, 0, "medium", episodes_per_phase=episodes // 2, threads=1,
+        "hopper", algo, False, 0, "medium", episodes_per_phase=episodes, threads=1,
         compile=compiled, checkpoint_every=10_000,
     )  # fmt: skip
+    played = []
+
+    def exploration_only(agent, env_steps: int) -> bool:  # the phase where the modules learn
+        played.append(env_steps)
+        return len(played) >= episodes
+
     with tempfile.TemporaryDirectory() as out:
-        train(cfg, out, progress=False)
+        train(cfg, out, progress=False, on_episode=exploration_only)
         with open(os.path.join(out, "episodes.csv")) as f:
             rows = list(csv.DictReader(f))
     wall = [float(r["wall_s"]) for r in rows]
