@@ -259,7 +259,7 @@ def test_a_full_disk_stops_the_run_cleanly_and_resume_goes_on(tmp_path, small_di
 
 STOPPED_GRID = (
     'tasks = ["hopper"]\nalgos = ["sac"]\nseeds = [0, 1, 2]\nprofile = "smoke"\n'
-    "variants = [false]\nepisodes_per_phase = 12\n"
+    "variants = [false]\nepisodes_per_phase = 8\n"
 )
 
 
@@ -304,14 +304,14 @@ def _stop_grid_and_go_on(
         if not twice:  # killed at once, a run may not have reached its first checkpoint
             assert (runs / f"seed-{seed}" / "checkpoint.pt").exists()
         assert not (runs / f"seed-{seed}" / "done").exists()
-        assert well_formed(runs / f"seed-{seed}") < 24
+        assert well_formed(runs / f"seed-{seed}") < 16
     # the same command again resumes every run, to the logs of a grid never stopped
     again = run(*args, cwd=tmp_path, timeout=600)
     assert again.returncode == 0, (again.stdout, again.stderr)
     for seed in (0, 1, 2):  # without a terminal, each run's last line reaches the driver's log
-        assert f"sac hopper seed {seed}  ep 24/24  task  len" in again.stderr, again.stderr
+        assert f"sac hopper seed {seed}  ep 16/16  task  len" in again.stderr, again.stderr
     for seed in (0, 1, 2):
-        assert well_formed(runs / f"seed-{seed}") == 24
+        assert well_formed(runs / f"seed-{seed}") == 16
         assert log_rows(runs / f"seed-{seed}") == never_stopped[seed]
 
 

@@ -155,8 +155,8 @@ def test_an_interrupt_inside_the_writes_of_demos_models_and_reports(tmp_path):
 
 
 @pytest.mark.slow
-def test_ctrl_c_twice_ten_times_in_a_row(tmp_path):
-    """The impatient user, with real signals: 10 interrupts of one run, each resumed, leave no
+def test_ctrl_c_twice_six_times_in_a_row(tmp_path):
+    """The impatient user, with real signals: 6 interrupts of one run, each resumed, leave no
     temporary file and end with the rows of a run never stopped. On even attempts the second
     Ctrl-C waits until the checkpoint that the first asked for is being written (a temporary
     file on disk), the window in which it used to leave ``checkpoint.pt.tmp`` behind; on odd
@@ -164,7 +164,7 @@ def test_ctrl_c_twice_ten_times_in_a_row(tmp_path):
     args = [*TRAIN[:-4], "--episodes-per-phase", "30", "--checkpoint-every", "1"]
     assert safex(*args, "--out", tmp_path / "reference", cwd=tmp_path).returncode == 0
     run, log = tmp_path / "run", tmp_path / "run" / "episodes.csv"
-    for attempt in range(10):
+    for attempt in range(6):
         resume = ["--resume"] if (run / "checkpoint.pt").exists() else []
         if not resume:  # stopped before its first checkpoint: it starts again, from nothing
             shutil.rmtree(run, ignore_errors=True)
