@@ -135,13 +135,14 @@ def signals_held() -> Iterator[None]:
         yield
         return
     pending: list[int] = []
-    old = {sig: signal.signal(sig, lambda s, _: pending.append(s)) for sig in HELD}
+    # a handler set outside Python (getsignal gives None) could not be put back: not held
+    held = [sig for sig in HELD if signal.getsignal(sig) is not None]
+    old = {sig: signal.signal(sig, lambda s, _: pending.append(s)) for sig in held}
     try:
         yield
     finally:
         for sig, handler in old.items():
-            if handler is not None:  # None: a handler set outside Python, which stays
-                signal.signal(sig, handler)
+            signal.signal(sig, handler)
         for sig in pending:  # raise_signal runs the restored handler before it returns
             signal.raise_signal(sig)
 
