@@ -186,7 +186,7 @@ def test_ctrl_c_twice_six_times_in_a_row(tmp_path):
         assert proc.returncode in (130, -signal.SIGINT), (attempt, proc.returncode, err)
         assert "Traceback" not in err, err
         assert not leftovers(run), (attempt, leftovers(run))
-        assert not (run / "done").exists(), "the run finished before its 20th interrupt"
+        assert not (run / "done").exists(), "the run finished before its 6th interrupt"
     resume = ["--resume"] if (run / "checkpoint.pt").exists() else []  # else: none was whole
     assert safex(*args, "--out", run, *resume, cwd=tmp_path).returncode == 0
     assert rows(run) == rows(tmp_path / "reference")

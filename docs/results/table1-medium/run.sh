@@ -4,7 +4,8 @@
 # A slice is one task and one algorithm with and without the safety model, 10 runs, small
 # enough for one sitting; without arguments every slice not yet published runs, in order.
 # Rerunning resumes a slice's runs; report.sh publishes each finished slice whole, and a slice
-# is recorded in slices.csv (CPU, start and end, wall minutes, commit) once all its runs are done.
+# is recorded in slices.csv (CPU, start and end, wall minutes, the commit it started on) once
+# all its runs are done.
 # Hopper's and Walker2d's SAC slices are the medium experiment's runs (report.sh copies them).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
@@ -24,11 +25,14 @@ for slice in "${SLICES[@]}"; do
         continue
     fi
     start=$(date -u +%FT%TZ); t0=$(date +%s)
+    # the code the slice runs: HEAD when it starts, marked if safex_cli differs from it
+    commit=$(git rev-parse --short HEAD)
+    git diff --quiet HEAD -- safex_cli || commit="$commit+dirty"
     .venv/bin/safex grid --config $HERE/grid.toml --tasks $task --algos $algo --workers 2
     done_runs=$(find results/table1-medium/$task/$algo results/table1-medium/$task/$algo+safety \
         -name done 2>/dev/null | wc -l)
     if [ "$done_runs" -eq 10 ]; then
         cpu=$(lscpu | sed -n 's/^Model name: *//p' | head -1)
-        echo "$slice,\"$cpu\",$start,$(date -u +%FT%TZ),$(( ($(date +%s) - t0) / 60 )),$(git rev-parse --short HEAD)" >> $HERE/slices.csv
+        echo "$slice,\"$cpu\",$start,$(date -u +%FT%TZ),$(( ($(date +%s) - t0) / 60 )),$commit" >> $HERE/slices.csv
     fi
 done
