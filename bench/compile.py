@@ -93,11 +93,12 @@ def run_rates(algo: str, compiled: bool, episodes: int) -> dict:
         "hopper", algo, False, 0, "medium", episodes_per_phase=episodes, threads=1,
         compile=compiled, checkpoint_every=10_000,
     )  # fmt: skip
-    played = []
+    played = 0
 
     def exploration_only(agent, env_steps: int) -> bool:  # the phase where the modules learn
-        played.append(env_steps)
-        return len(played) >= episodes
+        nonlocal played
+        played += 1
+        return played >= episodes
 
     with tempfile.TemporaryDirectory() as out:
         train(cfg, out, progress=False, on_episode=exploration_only)
@@ -110,6 +111,15 @@ def run_rates(algo: str, compiled: bool, episodes: int) -> dict:
         raise SystemExit(f"{episodes} episodes end too soon after the warm-up: raise --episodes")
     rate = (steps[-1] - steps[first]) / (wall[-1] - wall[first])
     return {"steps_per_s": rate, "wall_s": wall[-1], "steps": steps[-1]}
+
+
+def child(args: list[str], env: dict[str, str] | None = None) -> dict:
+    """Run this file in a fresh process with ``args`` and read the JSON line it prints last."""
+    env = {**os.environ, **(env or {}), "PYTHONPATH": os.path.dirname(HERE)}
+    out = subprocess.run(
+        [sys.executable, __file__, *args], env=env, capture_output=True, text=True, check=True
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def main() -> None:
@@ -131,15 +141,12 @@ def main() -> None:
 
     if args.runs:
         print(f"CPU: {cpu_model()}  (1 thread, Hopper-v5, medium, {args.episodes} episodes)")
-        env = {**os.environ, "PYTHONPATH": os.path.dirname(HERE)}
         for algo in args.runs.split(","):
-            r = {}
-            for mode in ("eager", "compiled"):  # a fresh process each, as a grid worker is
-                child = [sys.executable, __file__, "--child-run", f"{algo}:{mode}",
-                         "--episodes", str(args.episodes)]  # fmt: skip
-                line = subprocess.run(child, env=env, capture_output=True, text=True, check=True)
-                r[mode] = json.loads(line.stdout.strip().splitlines()[-1])
-            e, c = r["eager"], r["compiled"]
+            # a fresh process each, as a grid worker is
+            e, c = (
+                child(["--child-run", f"{algo}:{mode}", "--episodes", str(args.episodes)])
+                for mode in ("eager", "compiled")
+            )
             print(
                 f"{algo}: eager {e['steps_per_s']:.1f} steps/s, compiled {c['steps_per_s']:.1f} "
                 f"({c['steps_per_s'] / e['steps_per_s']:.2f}x) after the warm-up; whole run "
@@ -150,11 +157,10 @@ def main() -> None:
 
     print(f"CPU: {cpu_model()}  (1 thread, batch 256, Hopper-v5, SAC update)")
     with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": cache, "PYTHONPATH": os.path.dirname(HERE)}
         for label in ("empty Inductor cache", "cache filled by the first process"):
-            child = [sys.executable, __file__, "--child", "--updates", str(args.updates)]
-            line = subprocess.run(child, env=env, capture_output=True, text=True, check=True)
-            r = json.loads(line.stdout.strip().splitlines()[-1])
+            r = child(
+                ["--child", "--updates", str(args.updates)], {"TORCHINDUCTOR_CACHE_DIR": cache}
+            )
             saved = r["eager_ms"] - r["compiled_ms"]
             even = r["compile_s"] * 1e3 / saved if saved > 0 else float("inf")
             print(

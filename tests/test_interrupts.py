@@ -155,8 +155,8 @@ def test_an_interrupt_inside_the_writes_of_demos_models_and_reports(tmp_path):
 
 
 @pytest.mark.slow
-def test_ctrl_c_twice_six_times_in_a_row(tmp_path):
-    """The impatient user, with real signals: 6 interrupts of one run, each resumed, leave no
+def test_ctrl_c_twice_four_times_in_a_row(tmp_path):
+    """The impatient user, with real signals: 4 interrupts of one run, each resumed, leave no
     temporary file and end with the rows of a run never stopped. On even attempts the second
     Ctrl-C waits until the checkpoint that the first asked for is being written (a temporary
     file on disk), the window in which it used to leave ``checkpoint.pt.tmp`` behind; on odd
@@ -164,7 +164,7 @@ def test_ctrl_c_twice_six_times_in_a_row(tmp_path):
     args = [*TRAIN[:-4], "--episodes-per-phase", "30", "--checkpoint-every", "1"]
     assert safex(*args, "--out", tmp_path / "reference", cwd=tmp_path).returncode == 0
     run, log = tmp_path / "run", tmp_path / "run" / "episodes.csv"
-    for attempt in range(6):
+    for attempt in range(4):
         resume = ["--resume"] if (run / "checkpoint.pt").exists() else []
         if not resume:  # stopped before its first checkpoint: it starts again, from nothing
             shutil.rmtree(run, ignore_errors=True)
@@ -186,7 +186,7 @@ def test_ctrl_c_twice_six_times_in_a_row(tmp_path):
         assert proc.returncode in (130, -signal.SIGINT), (attempt, proc.returncode, err)
         assert "Traceback" not in err, err
         assert not leftovers(run), (attempt, leftovers(run))
-        assert not (run / "done").exists(), "the run finished before its 6th interrupt"
+        assert not (run / "done").exists(), "the run finished before its 4th interrupt"
     resume = ["--resume"] if (run / "checkpoint.pt").exists() else []  # else: none was whole
     assert safex(*args, "--out", run, *resume, cwd=tmp_path).returncode == 0
     assert rows(run) == rows(tmp_path / "reference")

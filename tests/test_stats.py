@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ from scipy import stats
 
 from safex_cli.report.stats import (
     combine,
+    compare_arms,
     conclusion,
     exploration_stats,
     holm,
@@ -271,6 +273,22 @@ def test_arms_that_share_random_numbers_are_analysed_paired():
     assert exploration_stats(per_run, n_boot=500).iloc[-1].primary == "unpaired"
 
 
+def test_arms_identical_on_every_seed_get_welchs_interval_not_a_point():
+    """Proto on InvertedDoublePendulum at the medium scale: both arms of every seed explored
+    exactly as long. The paired interval would be [0%, 0%] with no p; Welch's is analysed."""
+    lengths = [6.2, 5.9, 6.4, 6.1, 6.3]
+    per_run = _per_run({"idp": lengths}, {"idp": lengths}).assign(crn=True)
+    row = exploration_stats(per_run, n_boot=500).iloc[0]
+    assert row.primary == "unpaired" and math.isnan(row.paired_low)
+    assert row.ci_low < 0 < row.ci_high and row.p_primary == 1.0
+    base, arm = _arm(lengths, crn=True), _arm(lengths, crn=True)
+    shifted = _arm([x * 1.1 + 0.01 * k for k, x in enumerate(lengths)], crn=True)
+    result = compare_arms(base, {"same": arm, "longer": shifted}).set_index("arm")
+    assert list(result.method) == ["welch", "paired"]
+    assert result.loc["same", "low"] < 0 < result.loc["same", "high"]
+    assert result.loc["same", "p_adjusted"] == 1.0
+
+
 # --- many arms against one baseline ------------------------------------------------------------
 
 
@@ -280,7 +298,6 @@ def _arm(lengths, crn=False, seeds=None) -> pd.DataFrame:
 
 
 def test_unpaired_arms_get_dunnetts_adjusted_p_and_simultaneous_intervals():
-    from safex_cli.report.stats import compare_arms
 
     rng = np.random.default_rng(6)
     base = rng.normal(77, 7, 12)
@@ -301,8 +318,6 @@ def test_unpaired_arms_get_dunnetts_adjusted_p_and_simultaneous_intervals():
 
 def test_arms_paired_with_the_baseline_get_paired_t_tests_with_holms_adjustment():
     from statsmodels.stats.multitest import multipletests
-
-    from safex_cli.report.stats import compare_arms
 
     rng = np.random.default_rng(7)
     base = rng.normal(77, 7, 6)

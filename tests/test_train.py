@@ -224,7 +224,8 @@ def test_sac_learns_inverted_pendulum(tmp_path):
 
     One thread, as each run of a grid has: with two, the same seed's rounding differs, and one
     seed of a chaotic task may miss the budget (it did once, max 109 in 25k steps, where one
-    thread reaches 1000 at 14k)."""
+    thread reaches 1000 at 13.4k, after returns near 100 from 2k to 11k steps). Evaluated every
+    1000 steps, it stops within 1000 steps of reaching 900."""
     cfg = make_config(
         "InvertedPendulum-v5",
         profile="paper",
@@ -236,14 +237,14 @@ def test_sac_learns_inverted_pendulum(tmp_path):
     )
     evaluations: list[tuple[int, float]] = []
 
-    def evaluate_every_2k(agent, env_steps: int) -> bool:
-        if env_steps >= 2000 * (len(evaluations) + 1):
+    def evaluate_every_1k(agent, env_steps: int) -> bool:
+        if env_steps >= 1000 * (len(evaluations) + 1):
             policy = lambda obs: agent.act(obs, deterministic=True)  # noqa: E731
             evaluations.append((env_steps, evaluate(policy, cfg.env_id, episodes=3)))
             return evaluations[-1][1] >= 900
         return False
 
-    result = train(cfg, tmp_path / "ip", progress=False, on_episode=evaluate_every_2k)
+    result = train(cfg, tmp_path / "ip", progress=False, on_episode=evaluate_every_1k)
     assert result.env_steps <= 25_000
     assert max(r for _, r in evaluations) >= 900, evaluations
 

@@ -279,7 +279,8 @@ def stats_lines(gain: pd.DataFrame, compare_paper: bool = False) -> list[str]:
         "a Welch t interval (delta-method standard error, Satterthwaite's degrees of freedom); "
         "over tasks, the mean of the per-task log ratios. Permutation p: two-sided, arm labels "
         "permuted within each task (exact, or 20 000 seeded draws). Paired: where both arms "
-        "of every seed share their random numbers, the mean per-seed log ratio with a t "
+        "of every seed share their random numbers (and the seeds' ratios are not all one, "
+        "where its interval would be a point), the mean per-seed log ratio with a t "
         "interval over seeds, and the correlation of the arms' log lengths. Bootstrap: the "
         "95% percentile bootstrap of the ratio (5000 replicates, seeds resampled within each "
         "task and arm), which covers less than 95% at 5 seeds. P(improvement): the chance "
@@ -504,10 +505,12 @@ def make_comparison(
     if len(tasks) > 1:
         raise SafexError(f"The arms are runs of different tasks ({', '.join(sorted(tasks))}).")
     result = compare_arms(base, arm_tables)
-    paired_design = result.method.iloc[0] == "paired"
+    paired_design = bool((result.method != "dunnett").all())
+    welch = ", or Welch's t test for an arm whose every seed is in one ratio with the baseline's"
     how = (
         "paired t tests of the per-seed log ratio (the arms share their random numbers with the "
-        "baseline), p-values adjusted by Holm's method, intervals at the Bonferroni level"
+        f"baseline){welch if (result.method == 'welch').any() else ''}, p-values adjusted by "
+        "Holm's method, intervals at the Bonferroni level"
         if paired_design
         else "Dunnett's many-to-one test on log exploration lengths (scipy.stats.dunnett): "
         "adjusted p-values and simultaneous 95% intervals"
@@ -556,6 +559,12 @@ def make_comparison(
         }
         if not curves:
             raise SafexError(f"No arm's runs have the training scalar '{tag}' in scalars.csv.")
+        late = ", ".join(n for n in arm_runs if n in curves and not means[n])
+        if late:  # logged, but the first row came after the exploration phase had ended
+            lines.append(
+                f"\n({late}: no row of {tag} within the exploration phase; scalars.csv is "
+                "written every log_every steps, and the phase ended sooner.)"
+            )
         stem = "comparison-" + tag.replace("/", "-")
         arms_figure(curves, tag, out / stem)
         lines += ["", f"![{tag} of each arm]({stem}.png)"]

@@ -9,8 +9,9 @@ per task and over all tasks, on the log scale (a change in % is ``100 * (exp(d) 
   combined standard error and degrees of freedom. Beside it an exact (or seeded Monte-Carlo)
   permutation p-value, stratified by task;
 - **paired** (where both arms of every seed share their random numbers, ``config.json``'s
-  ``rng``): the mean over seeds of the per-seed log ratio with a t interval over seeds, and the
-  correlation between the arms' log lengths. It is then the primary analysis;
+  ``rng``, and the seeds' ratios are not all one): the mean over seeds of the per-seed log ratio
+  with a t interval over seeds, and the correlation between the arms' log lengths. It is then
+  the primary analysis;
 - **seeds needed**: the seeds per arm that would detect the paper's change at the variance seen
   here with 80% power in a two-sided 5% t test of the design used (paired or not), from the
   noncentral t distribution;
@@ -97,6 +98,13 @@ def paired(plain: np.ndarray, safe: np.ndarray) -> Estimate:
     n = len(d)
     var = float(d.var(ddof=1) / n) if n > 1 else math.nan
     return Estimate(float(d.mean()), ((var, float(n - 1)),))
+
+
+def one_ratio(plain: np.ndarray, safe: np.ndarray) -> bool:
+    """Are the arms of every seed in one ratio (identical lengths, say)? The paired interval
+    would then be a point and its p undefined, a certainty a few seeds cannot give; Welch's
+    stays valid (conservative under shared random numbers) and its estimate is then the same."""
+    return bool(np.ptp(np.log(safe) - np.log(plain)) == 0)
 
 
 def combine(estimates: list[Estimate]) -> Estimate:
@@ -251,6 +259,9 @@ def _cells(per_run: pd.DataFrame, algo: str) -> list[Cell]:
         )  # fmt: skip
         if is_paired:
             plain, safe = plain.loc[both], safe.loc[both]
+            is_paired = not one_ratio(
+                plain.exp_length.to_numpy(float), safe.exp_length.to_numpy(float)
+            )
         cap = int(g.cap.iloc[0]) if "cap" in g else EPISODE_CAP  # runs.csv of an older safex
         cells.append(
             Cell(
@@ -478,13 +489,14 @@ def compare_arms(baseline: pd.DataFrame, arms: dict[str, pd.DataFrame]) -> pd.Da
         raw, found = [], []
         for name, arm in arms.items():
             a = arm.set_index("seed").loc[base.index]
-            est = paired(base.exp_length.to_numpy(float), a.exp_length.to_numpy(float))
+            x, y = base.exp_length.to_numpy(float), a.exp_length.to_numpy(float)
+            est, method = (unpaired(x, y), "welch") if one_ratio(x, y) else (paired(x, y), "paired")
             raw.append(est.p_value())
-            found.append((name, a, est))
+            found.append((name, a, est, method))
         level = 1 - (1 - LEVEL) / len(arms)
-        for (name, a, est), p_adj in zip(found, holm(raw), strict=True):
+        for (name, a, est, method), p_adj in zip(found, holm(raw), strict=True):
             low, high = est.interval(level)
-            rows.append(_arm_row(name, a, base, pct(est.value), low, high, p_adj, "paired"))
+            rows.append(_arm_row(name, a, base, pct(est.value), low, high, p_adj, method))
     else:
         logs = [np.log(a.exp_length.to_numpy(float)) for a in arms.values()]
         control = np.log(base.exp_length.to_numpy(float))
