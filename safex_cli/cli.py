@@ -533,11 +533,17 @@ def report_cmd(
         "<out>/runs/ (their layout kept), so that `safex report <out>/runs` regenerates the "
         "tables and figures: how a result is published.",
     ),
+    figures: bool = typer.Option(
+        True,
+        help="Draw the figures; --no-figures writes the tables alone, in a fraction of the time.",
+    ),
 ) -> None:
     """Table 1 (md, tex, csv), the exploration-length change, Figures 2-3, and report.md."""
     from safex_cli.report.render import make_report
 
-    report = make_report(results, out_dir, compare_paper, window, scalar or [], keep_runs=keep_runs)
+    report = make_report(
+        results, out_dir, compare_paper, window, scalar or [], keep_runs=keep_runs, figures=figures
+    )
     for note in report.notes:
         Console(stderr=True).print(f"note: {escape(note)}", highlight=False)
     for name, path in report.files.items():
@@ -561,13 +567,16 @@ def compare_cmd(
         help="Add one figure of a training scalar of every arm that logged it, e.g. "
         "safety/rank_corr (repeatable).",
     ),
+    figures: bool = typer.Option(
+        True, help="Draw the scalars' figures; --no-figures writes the tables alone."
+    ),
 ) -> None:
     """Several arms against one baseline (ablations), adjusted for the many comparisons:
     Dunnett's test, or paired t tests with Holm's adjustment where the arms share their
     random numbers with the baseline."""
     from safex_cli.report.render import make_comparison
 
-    path = make_comparison(baseline, arms, out_dir, scalar or [])
+    path = make_comparison(baseline, arms, out_dir, scalar or [], figures)
     out.print(path.read_text(), highlight=False, markup=False)
     out.print(f"wrote {path} and {path.with_suffix('.csv')}")
 

@@ -325,17 +325,20 @@ def make_report(
     scalars: list[str] | None = None,
     name: str | None = None,
     keep_runs: bool = False,
+    figures: bool = True,
 ) -> Report:
     """Render everything for the runs under ``results``; plus a figure of each training scalar
-    in ``scalars`` (tags of ``scalars.csv``). ``results`` may be a storage URI: its runs' logs
-    are fetched first, and the report goes to ``out`` (default ``./report``). With
-    ``keep_runs``, each finished run's ``config.json``, ``episodes.csv``, ``scalars.csv`` and
-    ``done`` are copied under ``out/runs/`` in their layout, so that ``out`` holds what
-    regenerates its tables and figures."""
+    in ``scalars`` (tags of ``scalars.csv``); without ``figures``, the tables alone.
+    ``results`` may be a storage URI: its runs' logs are fetched first, and the report goes to
+    ``out`` (default ``./report``). With ``keep_runs``, each finished run's ``config.json``,
+    ``episodes.csv``, ``scalars.csv`` and ``done`` are copied under ``out/runs/`` in their
+    layout, so that ``out`` holds what regenerates its tables and figures."""
     from safex_cli.storage import is_uri
 
     if is_uri(str(results)):
-        return _report_from_storage(str(results), out, compare_paper, window, scalars, keep_runs)
+        return _report_from_storage(
+            str(results), out, compare_paper, window, scalars, keep_runs, figures
+        )
     results = Path(results)
     if not results.is_dir():
         raise SafexError(f"{results} is not a folder of runs.")
@@ -381,26 +384,15 @@ def make_report(
     atomic_write(files["table_csv"], summary.to_csv(index=False, float_format=FLOAT))
     atomic_write(files["runs_csv"], per_run.to_csv(index=False, float_format=FLOAT))
     atomic_write(files["stats_csv"], gain.to_csv(index=False, float_format=FLOAT))
-    fig2 = figure(
-        runs,
-        "return",
-        "accumulated reward",
-        "Figure 2: accumulated reward per episode",
-        out / "figure2",
-        window,
-    )
-    fig3 = figure(
-        runs,
-        "length",
-        "episode length",
-        "Figure 3: episode length per episode",
-        out / "figure3",
-        window,
-    )
-    files.update(figure2=fig2[0], figure3=fig3[0])
-    for tag, data in scalar_data.items():
-        stem = "scalar-" + tag.replace("/", "-")
-        files[stem] = scalar_figure(data, tag, out / stem)[0]
+    if figures:
+        for stem, column, label, title in (
+            ("figure2", "return", "accumulated reward", "Figure 2: accumulated reward per episode"),
+            ("figure3", "length", "episode length", "Figure 3: episode length per episode"),
+        ):
+            files[stem] = figure(runs, column, label, title, out / stem, window)[0]
+        for tag, data in scalar_data.items():
+            stem = "scalar-" + tag.replace("/", "-")
+            files[stem] = scalar_figure(data, tag, out / stem)[0]
     gain_lines = stats_lines(gain, compare_paper)
     report = [
         f"# safex report: {name or results}",
@@ -417,14 +409,17 @@ def make_report(
         "",
         *gain_lines,
         "",
-        "## Figures",
-        "",
-        "![Figure 2](figure2.png)",
-        "",
-        "![Figure 3](figure3.png)",
-        "",
-        *[f"![{tag}](scalar-{tag.replace('/', '-')}.png)\n" for tag in scalars or []],
     ]
+    if figures:
+        report += [
+            "## Figures",
+            "",
+            "![Figure 2](figure2.png)",
+            "",
+            "![Figure 3](figure3.png)",
+            "",
+            *[f"![{tag}](scalar-{tag.replace('/', '-')}.png)\n" for tag in scalars or []],
+        ]
     if notes:
         report += ["## Runs left out", "", *[f"- {n}" for n in notes], ""]
     atomic_write(files["report"], "\n".join(report))
@@ -460,7 +455,7 @@ def _run_copies(results: Path, runs: list[Run], dest: Path, source_name: str) ->
     return copies
 
 
-def _report_from_storage(uri, out, compare_paper, window, scalars, keep_runs) -> Report:
+def _report_from_storage(uri, out, compare_paper, window, scalars, keep_runs, figures) -> Report:
     import tempfile
 
     from safex_cli.storage import Storage
@@ -470,17 +465,23 @@ def _report_from_storage(uri, out, compare_paper, window, scalars, keep_runs) ->
         if store.pull_logs(Path(tmp)) == 0:
             raise SafexError(f"{uri} holds no run (config.json, episodes.csv, done).")
         return make_report(
-            Path(tmp), Path(out or "report"), compare_paper, window, scalars, uri, keep_runs
-        )
+            Path(tmp), Path(out or "report"), compare_paper, window, scalars, uri, keep_runs,
+            figures,
+        )  # fmt: skip
 
 
 def make_comparison(
-    baseline: str, arms: list[str], out: Path, scalars: list[str] | None = None
+    baseline: str,
+    arms: list[str],
+    out: Path,
+    scalars: list[str] | None = None,
+    figures: bool = True,
 ) -> Path:
     """``safex compare``: several arms against one baseline (``comparison.md`` and ``.csv`` in
     ``out``). Each argument is a folder of finished runs of one task, an arm optionally named
     ``NAME=FOLDER``; the statistics are ``stats.compare_arms``'s. Each training scalar in
-    ``scalars`` gets one figure with every arm that logged it (``comparison-<tag>.png``)."""
+    ``scalars`` gets one figure with every arm that logged it (``comparison-<tag>.png``), unless
+    not ``figures``."""
     arm_runs: dict[str, list[Run]] = {}
 
     def load(spec: str) -> tuple[str, pd.DataFrame]:
@@ -566,8 +567,9 @@ def make_comparison(
                 "written every log_every steps, and the phase ended sooner.)"
             )
         stem = "comparison-" + tag.replace("/", "-")
-        arms_figure(curves, tag, out / stem)
-        lines += ["", f"![{tag} of each arm]({stem}.png)"]
+        if figures:
+            arms_figure(curves, tag, out / stem)
+            lines += ["", f"![{tag} of each arm]({stem}.png)"]
         if len(curves) < len(arm_runs):
             missing = ", ".join(n for n in arm_runs if n not in curves)
             lines.append(f"\n({missing}: no {tag} in their scalars.csv.)")
