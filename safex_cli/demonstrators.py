@@ -38,7 +38,7 @@ def make_policy(
         return train_demonstrator(task.name, demonstrator_steps, seed, env_kwargs=env_kwargs)
     path = Path(name)
     if path.exists():
-        return load_policy(path, task.env_id)
+        return load_policy(path, task.env_id, env_kwargs=env_kwargs or {})
     raise SafexError(
         f"Unknown policy '{name}': use random, sac, or the path of a run directory or checkpoint."
     )

@@ -1011,11 +1011,31 @@ def load_agent(path: Path) -> tuple[SAC, RunConfig]:
     return agent, cfg
 
 
-def load_policy(path: Path, env_id: str | None = None, deterministic: bool = False):
-    """A policy (observation -> action) from a run directory or checkpoint."""
+def load_policy(
+    path: Path,
+    env_id: str | None = None,
+    deterministic: bool = False,
+    env_kwargs: dict[str, Any] | None = None,
+):
+    """A policy (observation -> action) from a run directory or checkpoint; with ``env_id``,
+    refused unless it is the run's environment, and with ``env_kwargs`` too, unless that
+    environment so made has the observations and actions the policy was trained on."""
     agent, cfg = load_agent(path)
     if env_id is not None and cfg.env_id != env_id:
         raise SafexError(f"{path} holds a policy for {cfg.env_id}, not {env_id}.")
+    if env_id is not None and env_kwargs is not None:
+        env = make_env(env_id, env_kwargs=env_kwargs)
+        shapes = env.observation_space.shape[0], env.action_space.shape[0]
+        env.close()
+        if shapes != (agent.obs_dim, agent.act_dim):
+            made, wanted = (
+                env_kwargs_text(k) or "its default arguments" for k in (cfg.env_kwargs, env_kwargs)
+            )
+            raise SafexError(
+                f"{path} holds a policy of {agent.obs_dim} observations and {agent.act_dim} "
+                f"actions ({env_id} with {made}), but {env_id} with {wanted} has {shapes[0]} "
+                f"and {shapes[1]}: record with the arguments it was trained with."
+            )
     return lambda obs: agent.act(obs, deterministic=deterministic)
 
 

@@ -180,6 +180,14 @@ def test_trained_policy_loads_and_evaluates(safex):
         "Walker2d-v5",
     )
     assert not Path("w.h5").exists()
+    wider = "exclude_current_positions_from_observation=false"  # 12 observations, not 11
+    args = ["-n", "2", "--policy", "run", "--env-kwarg", wider, "--out", "x.h5"]
+    one_sentence_error(
+        safex("record-demos", "hopper", *args),
+        "11 observations",
+        "has 12 and 3",
+    )
+    assert not Path("x.h5").exists()
 
 
 def test_bad_input(safex, tmp_path):
