@@ -43,4 +43,4 @@ done
     done
 } > $OUT/regenerate.sh
 PATH=.venv/bin:$PATH bash $OUT/regenerate.sh > /dev/null
-rm -f $OUT/*.pdf $OUT/table1.tex
+rm -f $OUT/*.pdf $OUT/table1.tex $OUT/diagnostics/*/*.pdf  # the PNGs are what the pages show
