@@ -14,6 +14,7 @@ from safex_cli.report.stats import (
     combine,
     compare_arms,
     conclusion,
+    dunnett_critical,
     exploration_stats,
     holm,
     iqm,
@@ -305,15 +306,41 @@ def test_unpaired_arms_get_dunnetts_adjusted_p_and_simultaneous_intervals():
     result = compare_arms(_arm(base), {k: _arm(v) for k, v in arms.items()})
     ref = stats.dunnett(*[np.log(v) for v in arms.values()], control=np.log(base), random_state=0)
     np.testing.assert_allclose(result.p_adjusted, ref.pvalue)
-    ci = ref.confidence_interval(0.95)
-    np.testing.assert_allclose(result.low, 100 * np.expm1(ci.low))
     assert set(result.method) == {"dunnett"}
-    # wider than the same comparison alone: the pooled-variance t interval, unadjusted
+    # the interval is the difference of mean logs +- c * its pooled standard error
     groups = [np.log(base), *[np.log(v) for v in arms.values()]]
     dof = sum(len(g) for g in groups) - len(groups)
     s2 = sum(((g - g.mean()) ** 2).sum() for g in groups) / dof
-    half = stats.t.ppf(0.975, dof) * np.sqrt(s2 * (1 / 5 + 1 / 12))
-    assert ci.high[1] - ci.low[1] > 2 * half
+    se = np.sqrt(s2 * (1 / 5 + 1 / 12))
+    diff = np.log(arms["short"]).mean() - np.log(base).mean()
+    c = dunnett_critical([5, 5], 12, dof)
+    assert result.low[1] == pytest.approx(100 * np.expm1(diff - c * se), rel=1e-9)
+    assert result.high[1] == pytest.approx(100 * np.expm1(diff + c * se), rel=1e-9)
+    # wider than the same comparison alone: the pooled-variance t interval, unadjusted
+    assert c > stats.t.ppf(0.975, dof)
+
+
+@pytest.mark.parametrize(
+    ("arms", "dof", "table"),
+    [(2, 20, 2.38), (3, 20, 2.54), (4, 20, 2.65), (2, 10, 2.57), (3, 10, 2.76), (4, 10, 2.89)],
+)
+def test_dunnetts_critical_value_is_the_one_in_his_tables(arms, dof, table):
+    # Dunnett (1964), two-sided 95%, equal seeds in every arm and the control
+    assert dunnett_critical([5] * arms, 5, dof) == pytest.approx(table, abs=0.006)
+
+
+def test_dunnetts_intervals_cover_the_true_differences_95_percent_of_the_time():
+    # three arms and a control of normal log lengths, all with the same mean: the intervals
+    # of all three arms hold 0 together in 95% of 4000 simulated experiments (+- 1.1% is 3 sd)
+    rng = np.random.default_rng(0)
+    n, n0, k = 5, 8, 3
+    c = dunnett_critical([n] * k, n0, k * n + n0 - k - 1)
+    arms, control = rng.normal(0, 1, (4000, k, n)), rng.normal(0, 1, (4000, n0))
+    s2 = (((arms - arms.mean(2, keepdims=True)) ** 2).sum((1, 2)) + control.var(1) * n0) / (
+        k * n + n0 - k - 1
+    )
+    t = (arms.mean(2) - control.mean(1, keepdims=True)) / np.sqrt(s2 * (1 / n + 1 / n0))[:, None]
+    assert np.mean(np.abs(t).max(1) <= c) == pytest.approx(0.95, abs=0.011)
 
 
 def test_arms_paired_with_the_baseline_get_paired_t_tests_with_holms_adjustment():

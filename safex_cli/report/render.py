@@ -513,8 +513,8 @@ def make_comparison(
         f"baseline){welch if (result.method == 'welch').any() else ''}, p-values adjusted by "
         "Holm's method, intervals at the Bonferroni level"
         if paired_design
-        else "Dunnett's many-to-one test on log exploration lengths (scipy.stats.dunnett): "
-        "adjusted p-values and simultaneous 95% intervals"
+        else "Dunnett's many-to-one test on log exploration lengths: adjusted p-values "
+        "(scipy.stats.dunnett) and simultaneous 95% intervals"
     )
     lines = [
         f"# Exploration length: {len(arms)} arm{'s' if len(arms) > 1 else ''} against {base_name}",

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy import stats
+from scipy import optimize, stats
 
 from safex_cli.envs import EPISODE_CAP
 from safex_cli.report.paper import PAPER_ROWS, PAPER_TABLE1, exp_length_gains
@@ -170,6 +170,8 @@ def seeds_needed(
     if not effect_pct or len(cells) == 0:
         return None
     k = len(cells)
+    if any(min(len(plain), len(safe)) < 2 for plain, safe in cells):
+        return None  # no variance from one seed
     unit = []  # per-seed variance components of the mean log ratio over tasks
     for plain, safe in cells:
         if paired_design:
@@ -470,8 +472,9 @@ def compare_arms(baseline: pd.DataFrame, arms: dict[str, pd.DataFrame]) -> pd.Da
     When every arm shares its seeds' random numbers with the baseline (the same seeds, every
     run marked ``crn``), each arm is a paired t test of the per-seed log ratio, its p-value
     Holm-adjusted over the arms and its interval at the Bonferroni level (simultaneous);
-    otherwise Dunnett's many-to-one test on log lengths (``scipy.stats.dunnett``) gives the
-    adjusted p-values and simultaneous intervals of the differences of mean log lengths.
+    otherwise Dunnett's many-to-one test on log lengths gives the adjusted p-values
+    (``scipy.stats.dunnett``) and simultaneous intervals of the differences of mean log
+    lengths (``dunnett_critical``).
     """
     if len(baseline) < 2 or any(len(a) < 2 for a in arms.values()):
         raise ValueError("every arm and the baseline need at least 2 seeds")
@@ -501,14 +504,44 @@ def compare_arms(baseline: pd.DataFrame, arms: dict[str, pd.DataFrame]) -> pd.Da
         logs = [np.log(a.exp_length.to_numpy(float)) for a in arms.values()]
         control = np.log(base.exp_length.to_numpy(float))
         result = stats.dunnett(*logs, control=control, random_state=0)
-        ci = result.confidence_interval(LEVEL)
+        groups = [control, *logs]
+        df = sum(len(g) for g in groups) - len(groups)
+        s2 = sum(float(((g - g.mean()) ** 2).sum()) for g in groups) / df  # pooled, as Dunnett's
+        c = dunnett_critical([len(g) for g in logs], len(control), df)
         for k, (name, arm) in enumerate(arms.items()):
             diff = float(logs[k].mean() - control.mean())
-            low, high = pct(float(ci.low[k])), pct(float(ci.high[k]))
+            half = c * math.sqrt(s2 * (1 / len(logs[k]) + 1 / len(control)))
+            low, high = pct(diff - half), pct(diff + half)
             rows.append(
                 _arm_row(name, arm, base, pct(diff), low, high, float(result.pvalue[k]), "dunnett")
             )
     return pd.DataFrame(rows)
+
+
+def dunnett_critical(
+    arm_seeds: list[int], control_seeds: int, df: float, level: float = LEVEL
+) -> float:
+    """The two-sided critical value ``c`` of Dunnett's many-to-one test: the probability that
+    all k arms' ``|t_i|`` against one control stay below ``c`` is ``level``, the ``t_i``
+    correlated through the shared control (``rho_ij = sqrt(n_i n_j / ((n_i + n_0)(n_j + n_0)))``).
+
+    ``scipy.stats.dunnett``'s intervals minimise a noisy objective and may stop at about 94.9%
+    where they say 95% (it warns); here the multivariate t integral is evaluated on one fixed
+    set of quasi-random points, a smooth function of ``c``, so Brent's root finder converges
+    (to four digits of Dunnett's (1964) tables)."""
+    if len(arm_seeds) == 1:
+        return float(stats.t.ppf(0.5 + level / 2, df))
+    lam = np.sqrt(np.asarray(arm_seeds, float) / (np.asarray(arm_seeds, float) + control_seeds))
+    rho = np.outer(lam, lam)
+    np.fill_diagonal(rho, 1.0)
+    joint = stats.multivariate_t(shape=rho, df=df)
+    points = 20_000 * len(arm_seeds)
+
+    def covered(c: float) -> float:
+        edge = np.full(len(arm_seeds), c)
+        return joint.cdf(edge, lower_limit=-edge, maxpts=points, random_state=0) - level
+
+    return float(optimize.brentq(covered, 1.0, 50.0, xtol=1e-6))
 
 
 def _arm_row(name, arm, base, change, low, high, p_adjusted, method) -> dict:
