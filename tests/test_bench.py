@@ -80,3 +80,23 @@ def test_pack_bench_finds_packed_updates_identical_to_updates_alone():
     assert float(same[3]) < 1e-6, out  # an Adam step moves a weight by up to 3e-4
     rows = [line.split() for line in out.splitlines() if re.match(r"\s+[13]\s+\d", line)]
     assert [r[0] for r in rows] == ["1", "3"] and all(r[-1].endswith("x") for r in rows), out
+
+
+def test_table_floor_bench_prices_a_published_slice_below_its_measured_steps():
+    out = subprocess.run(
+        [sys.executable, "bench/table_floor.py", "--only", "idp:sac", "--rounds", "1"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert "CPU:" in out
+    pattern = r"step +([\d.]+)/ *([\d.]+) ms, floor +([\d.]+)/ *([\d.]+) ms .* (\d+) steps"
+    rows = {arm: re.search(pattern, line) for line in out.splitlines()
+            for arm in ("sac ", "sac+safety") if line.startswith(f"idp      {arm}")}  # fmt: skip
+    assert len(rows) == 2 and all(rows.values()), out
+    for m in rows.values():
+        step, floor = [float(m[1]), float(m[2])], [float(m[3]), float(m[4])]
+        assert all(0 < f < s for f, s in zip(floor, step, strict=True)), m[0]
+        assert int(m[5]) > 5 * 300  # the 5 published runs' steps, their warm-ups included
+    assert re.search(r"the table on 2 workers: floor [\d.]+ h", out), out
