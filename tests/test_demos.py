@@ -114,7 +114,9 @@ def test_import_real_minari_dataset(safex, minari_path):
             if term or trunc:
                 env.reset()
                 break
-    dataset = env.create_dataset(dataset_id="test/hopper/random-v0")
+    about = {"author": "safex tests", "author_email": "-", "code_permalink": "-"}
+    about |= {"algorithm_name": "random", "description": "Random actions.", "eval_env": "Hopper-v5"}
+    dataset = env.create_dataset(dataset_id="test/hopper/random-v0", **about)
     ref = list(dataset.iterate_episodes())
     env.close()
 

@@ -248,11 +248,13 @@ def export_demos(path: Path | str, minari_id: str, force: bool = False) -> Path:
         )
         for k, ep in enumerate(demos.episodes)
     ]
+    spec = dataclasses.replace(gym.spec(demos.env_id), max_episode_steps=EPISODE_CAP)
     try:
         minari.create_dataset_from_buffers(
             dataset_id=minari_id,
             buffer=buffers,
-            env=dataclasses.replace(gym.spec(demos.env_id), max_episode_steps=EPISODE_CAP),
+            env=spec,
+            eval_env=spec,  # evaluated where it was recorded
             author="safex",
             author_email="-",
             algorithm_name=f"safex:{demos.attrs.get('policy', '?')}",
