@@ -119,13 +119,12 @@ def measure(task: str, arm: str, rounds: int, scratch: Path) -> dict[str, float]
             run.obs, _ = env.reset()
 
     def sim_step() -> None:  # MuJoCo alone, on a second copy of the environment
-        nonlocal obs
         _, _, terminated, truncated, _ = sim.step(rng.uniform(low, high).astype(np.float32))
         if terminated or truncated:
-            obs = sim.reset()
+            sim.reset()
 
     sim = make_env(cfg.env_id, env_kwargs=cfg.env_kwargs)
-    obs = sim.reset(seed=0)
+    sim.reset(seed=0)
     low, high = sim.action_space.low, sim.action_space.high
     while run.env_steps <= cfg.warmup_steps + 20:
         train_step()

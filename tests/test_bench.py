@@ -15,6 +15,12 @@ from safex_cli.safety.model import SafetyLearner, SafetyModel
 ROOT = Path(__file__).resolve().parent.parent
 
 
+def bench(script: str, *args: str) -> str:
+    """What ``python bench/SCRIPT.py ARGS`` prints, run from the repository root."""
+    cmd = [sys.executable, f"bench/{script}.py", *args]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, check=True).stdout
+
+
 def test_recorder_sees_the_safety_steps_forward_and_backward_products():
     learner = SafetyLearner(SafetyModel(obs_dim=11))
     obs = torch.randn(256, 11)
@@ -31,13 +37,7 @@ def test_recorder_sees_the_safety_steps_forward_and_backward_products():
 
 
 def test_floor_bench_prints_a_row_per_module():
-    out = subprocess.run(
-        [sys.executable, "bench/floor.py", "--rounds", "1", "--calls", "2", "--no-compile"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
+    out = bench("floor", "--rounds", "1", "--calls", "2", "--no-compile")
     for module in ("safety", "proto", "l2e"):
         row = next(
             line for line in out.splitlines() if line.startswith(module) and "target" in line
@@ -46,13 +46,7 @@ def test_floor_bench_prints_a_row_per_module():
 
 
 def test_scalars_bench_prints_the_cost_of_each_learner():
-    out = subprocess.run(
-        [sys.executable, "bench/scalars.py", "--pairs", "4", "--warmup", "2", "--only", "sac,l2e"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
+    out = bench("scalars", "--pairs", "4", "--warmup", "2", "--only", "sac,l2e")
     assert "CPU:" in out
     for name in ("sac", "l2e"):
         row = next(line for line in out.splitlines() if line.startswith(name))
@@ -65,13 +59,7 @@ def test_pack_bench_finds_packed_updates_identical_to_updates_alone():
     float rounding wherever the library batches its products differently), and it prints a
     row per pack size."""
     args = ["--packs", "1,3", "--rounds", "1", "--calls", "1", "--check", "3"]
-    out = subprocess.run(
-        [sys.executable, "bench/pack.py", *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
+    out = bench("pack", *args)
     same = re.search(
         r"after 3 updates: (\d+) of (\d+) weight tensors bit-identical, largest difference (\S+)",
         out,
@@ -83,13 +71,7 @@ def test_pack_bench_finds_packed_updates_identical_to_updates_alone():
 
 
 def test_table_floor_bench_prices_a_published_slice_below_its_measured_steps():
-    out = subprocess.run(
-        [sys.executable, "bench/table_floor.py", "--only", "idp:sac", "--rounds", "1"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout
+    out = bench("table_floor", "--only", "idp:sac", "--rounds", "1")
     assert "CPU:" in out
     pattern = r"step +([\d.]+)/ *([\d.]+) ms, floor +([\d.]+)/ *([\d.]+) ms .* (\d+) steps"
     rows = {arm: re.search(pattern, line) for line in out.splitlines()
