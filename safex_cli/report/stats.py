@@ -528,7 +528,7 @@ def dunnett_critical(
     ``scipy.stats.dunnett``'s intervals minimise a noisy objective and may stop at about 94.9%
     where they say 95% (it warns); here the multivariate t integral is evaluated on one fixed
     set of quasi-random points, a smooth function of ``c``, so Brent's root finder converges
-    (to four digits of Dunnett's (1964) tables)."""
+    (Dunnett's (1964) two-decimal tables within 0.006; tests/test_stats.py)."""
     if len(arm_seeds) == 1:
         return float(stats.t.ppf(0.5 + level / 2, df))
     lam = np.sqrt(np.asarray(arm_seeds, float) / (np.asarray(arm_seeds, float) + control_seeds))
