@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
-from floor import RecordProducts, product_shape, replayer  # bench/floor.py, beside this file
+from floor import RecordProducts, per_call_ms, product_shape, replayer  # bench/floor.py
 
 from safex_cli.config import config_from_dict
 from safex_cli.demonstrators import record_demos
@@ -83,10 +83,7 @@ def least_ms(timed: dict[str, Callable[[], object]], rounds: int, budget_s: floa
     ms: dict[str, list[float]] = {k: [] for k in timed}
     for _ in range(rounds):
         for name, fn in timed.items():
-            t0 = time.perf_counter()
-            for _ in range(calls[name]):
-                fn()
-            ms[name].append((time.perf_counter() - t0) / calls[name] * 1e3)
+            ms[name].append(per_call_ms(fn, calls[name]))
     return {k: min(v) for k, v in ms.items()}
 
 
@@ -103,7 +100,8 @@ def model_for(task: str, cfg, scratch: Path) -> str:
 
 
 def measure(task: str, arm: str, rounds: int, scratch: Path) -> dict[str, float]:
-    """Per-step ms of the measured step and of its floor, per phase, for one arm."""
+    """For one arm: ms of a MuJoCo step alone, and per phase the ms of a training step, of its
+    matrix products alone, and their GFLOP."""
     cfg = config_from_dict(json.loads((published(task, arm)[0] / "config.json").read_text()))
     if cfg.safety:
         cfg = dataclasses.replace(cfg, safety_model=model_for(task, cfg, scratch))
@@ -128,17 +126,15 @@ def measure(task: str, arm: str, rounds: int, scratch: Path) -> dict[str, float]
     low, high = sim.action_space.low, sim.action_space.high
     while run.env_steps <= cfg.warmup_steps + 20:
         train_step()
-    out: dict[str, float] = {}
+    out = {"sim_ms": least_ms({"sim": sim_step}, rounds)["sim"]}
     for phase in ("explore", "task"):
         run.phase, run.reward_fn = phase, run.rewards.reward_fn(phase)
         with RecordProducts() as rec:
             train_step()
-        products = replayer(rec.calls, torch.float32)
         out[f"{phase}_gflop"] = sum(product_shape(call)[1] for call in rec.calls) / 1e9
-        t = least_ms({"step": train_step, "sim": sim_step, "products": products}, rounds)
-        out[f"{phase}_step_ms"] = t["step"]
-        out[f"{phase}_floor_ms"] = t["sim"] + t["products"]
-        out["sim_ms"] = t["sim"]
+        products = replayer(rec.calls, torch.float32)
+        t = least_ms({"step": train_step, "products": products}, rounds)
+        out[f"{phase}_step_ms"], out[f"{phase}_products_ms"] = t["step"], t["products"]
     run.close()
     sim.close()
     return out
@@ -166,42 +162,42 @@ def main() -> None:
                 if not runs:
                     print(f"{task} {arm}: no published runs, left out")
                     continue
-                torch.set_num_threads(1)
                 per = measure(task, arm, args.rounds, Path(tmp))
                 steps = pd.DataFrame([phase_steps(r) for r in runs]).sum()
-                warmup = steps.env_steps - steps.explore_updates - steps.task_updates
+                explore, task_updates = steps.explore_updates, steps.task_updates
+                warmup = steps.env_steps - explore - task_updates  # steps without an update
+                sim_s = steps.env_steps * per["sim_ms"] / 1e3
                 floor_s = (
-                    steps.env_steps * per["sim_ms"]
-                    + steps.explore_updates * (per["explore_floor_ms"] - per["sim_ms"])
-                    + steps.task_updates * (per["task_floor_ms"] - per["sim_ms"])
-                ) / 1e3
-                gflop = (
-                    steps.explore_updates * per["explore_gflop"]
-                    + steps.task_updates * per["task_gflop"]
+                    sim_s
+                    + (
+                        explore * per["explore_products_ms"]
+                        + task_updates * per["task_products_ms"]
+                    )
+                    / 1e3
                 )
+                gflop = explore * per["explore_gflop"] + task_updates * per["task_gflop"]
                 here_s = (
                     warmup * per["sim_ms"]
-                    + steps.explore_updates * per["explore_step_ms"]
-                    + steps.task_updates * per["task_step_ms"]
-                ) / 1e3  # the warm-up's steps as MuJoCo alone: they take no update
-                rows.append({"task": task, "algo": algo, "arm": arm, "runs": len(runs),
-                             "env_steps": int(steps.env_steps), **per, "floor_s": floor_s,
-                             "sim_s": steps.env_steps * per["sim_ms"] / 1e3, "gflop": gflop,
-                             "steps_here_s": here_s, "logged_s": steps.wall_s})  # fmt: skip
-                r = rows[-1]
+                    + explore * per["explore_step_ms"]
+                    + task_updates * per["task_step_ms"]
+                ) / 1e3
+                rows.append({"task": task, "algo": algo, "arm": arm, **per, "sim_s": sim_s,
+                             "gflop": gflop, "floor_s": floor_s, "steps_here_s": here_s,
+                             "logged_s": steps.wall_s})  # fmt: skip
+                step = (per["explore_step_ms"], per["task_step_ms"])
+                floor = (per["sim_ms"] + per[f"{p}_products_ms"] for p in ("explore", "task"))
                 print(
-                    f"{task:9s}{arm:13s} step {per['explore_step_ms']:6.2f}/"
-                    f"{per['task_step_ms']:6.2f} ms, floor {per['explore_floor_ms']:6.2f}/"
-                    f"{per['task_floor_ms']:6.2f} ms (explore/task); {r['env_steps']:7d} steps: "
-                    f"{gflop / 1e3:6.1f} TFLOP; floor {floor_s / 60:5.1f} min, steps here "
-                    f"{here_s / 60:5.1f} min, "
-                    f"logged {r['logged_s'] / 60:5.1f} min (one worker)"
+                    f"{task:9s}{arm:13s} step {step[0]:6.2f}/{step[1]:6.2f} ms, floor "
+                    "{:6.2f}/{:6.2f} ms (explore/task); ".format(*floor)
+                    + f"{int(steps.env_steps):7d} steps: {gflop / 1e3:6.1f} TFLOP; floor "
+                    f"{floor_s / 60:5.1f} min, steps here {here_s / 60:5.1f} min, logged "
+                    f"{steps.wall_s / 60:5.1f} min (one worker)"
                 )
     table = pd.DataFrame(rows)
     # the best rate any product reached (the squares', or a module's own if it ran faster)
     for phase in ("explore", "task"):
-        ms = table[f"{phase}_floor_ms"] - table.sim_ms
-        peak = max(peak, float((table[f"{phase}_gflop"] / ms * 1e3).max()))
+        rate = table[f"{phase}_gflop"] / table[f"{phase}_products_ms"] * 1e3
+        peak = max(peak, float(rate.max()))
     table["peak_s"] = table.sim_s + table.gflop / peak  # every product at that rate
     print(f"\nthe peak rate: {peak:.0f} GFLOP/s on 1 thread (at it, what packing or fusing the "
           "products could reach at best)")  # fmt: skip
@@ -215,7 +211,7 @@ def main() -> None:
         f"\nthe table on 2 workers: floor {total.floor_s / 60:.2f} h (every product at the peak "
         f"rate: {total.peak_s / 60:.2f} h), its steps at this code's "
         f"speed here {total.steps_here_s / 60:.2f} h, as logged by its runs "
-        f"{total.logged_s / 60:.2f} h (on their CPUs; SAC's Hopper and Walker2d on an Intel Xeon)"
+        f"{total.logged_s / 60:.2f} h (on the CPUs that ran them)"
     )
 
 

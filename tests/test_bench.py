@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
 import torch
 
 from bench.floor import RecordProducts, product_shape, replayer
@@ -73,12 +74,15 @@ def test_pack_bench_finds_packed_updates_identical_to_updates_alone():
 def test_table_floor_bench_prices_a_published_slice_below_its_measured_steps():
     out = bench("table_floor", "--only", "idp:sac", "--rounds", "1")
     assert "CPU:" in out
-    pattern = r"step +([\d.]+)/ *([\d.]+) ms, floor +([\d.]+)/ *([\d.]+) ms .* (\d+) steps"
-    rows = {arm: re.search(pattern, line) for line in out.splitlines()
-            for arm in ("sac ", "sac+safety") if line.startswith(f"idp      {arm}")}  # fmt: skip
-    assert len(rows) == 2 and all(rows.values()), out
-    for m in rows.values():
-        step, floor = [float(m[1]), float(m[2])], [float(m[3]), float(m[4])]
+    pattern = (
+        r"^idp +(\S+) +step +([\d.]+)/ *([\d.]+) ms, floor +([\d.]+)/ *([\d.]+) ms.* (\d+) steps"
+    )
+    rows = {m[1]: m for m in re.finditer(pattern, out, re.M)}
+    published = ROOT / "docs/results/table1-medium/runs/idp"
+    assert set(rows) == {"sac", "sac+safety"}, out
+    for arm, m in rows.items():
+        step, floor = [float(m[2]), float(m[3])], [float(m[4]), float(m[5])]
         assert all(0 < f < s for f, s in zip(floor, step, strict=True)), m[0]
-        assert int(m[5]) > 5 * 300  # the 5 published runs' steps, their warm-ups included
+        logs = (published / arm).glob("seed-*/episodes.csv")
+        assert int(m[6]) == sum(pd.read_csv(log).length.sum() for log in logs)  # warm-ups too
     assert re.search(r"the table on 2 workers: floor [\d.]+ h", out), out
