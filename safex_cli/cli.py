@@ -11,7 +11,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from safex_cli.errors import SafexError
+from safex_cli.errors import Interrupted, SafexError
 from safex_cli.tasks import TASK_HELP
 
 app = typer.Typer(
@@ -129,14 +129,32 @@ def record_demos_cmd(
         "healthy_reward=0 (repeatable): kept in the file; a run uses these demonstrations only "
         "with the same --set env_kwargs.KEY=VALUE.",
     ),
+    threads: int = typer.Option(
+        _default("threads"),
+        min=1,
+        help="Torch threads of the demonstrator's training and the recording (as safex train's); "
+        "they change the numbers, so a demonstrator is reused only with the same threads.",
+    ),
+    settings: list[str] = typer.Option(
+        None,
+        "--set",
+        metavar="KEY=VALUE",
+        help="A setting of the SAC demonstrator's run (with --policy sac), e.g. sac.lr=1e-3 "
+        "(repeatable; 'safex settings' lists them): another demonstrator, trained anew.",
+    ),
 ) -> None:
-    """Record labelled demonstrations of a policy into an HDF5 file."""
-    from safex_cli.config import env_kwargs_of
+    """Record labelled demonstrations of a policy into an HDF5 file.
+
+    With --policy sac a SAC demonstrator is trained first (in data/demonstrators/, reused by a
+    recording with the same settings); Ctrl-C or SIGTERM while it trains stops with status 130
+    and writes no file, and the same command resumes its training, then records."""
+    from safex_cli.config import env_kwargs_of, parse_assignments
     from safex_cli.demonstrators import record_demos
 
     path = record_demos(
         task, episodes, policy, seed, out_file, force, demonstrator_steps,
         terminal_label=terminal_label, env_kwargs=env_kwargs_of(env_kwarg or [], "--env-kwarg"),
+        threads=threads, settings=parse_assignments(settings or []),
     )  # fmt: skip
     out.print(f"wrote {path}")
 
@@ -225,7 +243,10 @@ def demos_show_cmd(file: Path = typer.Argument(..., help="A safex demonstration 
     s = summarize(read_demos(file, require_labels=False))
     table = Table(show_header=False, box=None)
     for key in ("file", "env_id", "source", "policy", "seed", "episodes", "steps"):
-        table.add_row(key, str(s[key]))
+        table.add_row(key, escape(str(s[key])))
+    for key in ("demonstrator", "demonstrator settings", "recorded", "made by"):
+        if key in s:
+            table.add_row(key, escape(s[key]))
     table.add_row("spaces", f"obs {s['obs_dim']}, action {s['act_dim']}")
     table.add_row("length", "min {} / mean {:.1f} / max {}".format(*s["length"]))
     table.add_row("return", "min {:.1f} / mean {:.1f} / max {:.1f}".format(*s["return"]))
@@ -360,16 +381,30 @@ def pretrain_cmd(
         help="Model file (default: data/models/<demo file>/safety.pt); "
         "pretrain.csv and pretrain.png are written beside it.",
     ),
+    threads: int = typer.Option(
+        _default("threads"),
+        min=1,
+        help="Torch threads (as safex train's); they change the numbers, so a model is reused "
+        "only when pretrained with the same threads.",
+    ),
 ) -> None:
-    """Pretrain the safety model on demonstrations, keeping the best validation checkpoint."""
+    """Pretrain the safety model on demonstrations, keeping the best validation checkpoint.
+
+    A file whose demonstrator did not finish training, or whose recording was stopped before
+    its episodes, is refused (with the command that records it whole). Input dimensions that
+    never move in the demonstrations are left unscaled (docs/methods.md): their count is
+    printed."""
     from safex_cli.safety.model import pretrain
 
-    r = pretrain(file, epochs, val_every, val_episodes, seed, out_file, batch_size, lr)
+    r = pretrain(
+        file, epochs, val_every, val_episodes, seed, out_file, batch_size, lr, threads=threads
+    )
     folder = r.model_path.parent
     out.print(
         f"wrote {r.model_path} (best validation loss {r.best_val_loss:.3e} at epoch "
         f"{r.best_epoch}; it orders the validation states by their distance from the end with "
-        f"rank correlation {r.val_rank_corr:+.2f}), {folder / 'pretrain.csv'}, "
+        f"rank correlation {r.val_rank_corr:+.2f}; {r.constant_dims} input dimensions constant "
+        f"in the demonstrations, left unscaled), {folder / 'pretrain.csv'}, "
         f"{folder / 'pretrain.png'}"
     )
 
@@ -622,6 +657,9 @@ def main() -> None:
             f"[red]error:[/red] {escape(str(e))}", highlight=False, soft_wrap=True
         )
         sys.exit(2)
+    except Interrupted as e:  # the work says itself how it goes on
+        Console(stderr=True).print(escape(str(e)), highlight=False, soft_wrap=True)
+        sys.exit(130)
     except KeyboardInterrupt:
         code = 130
     except typer.Exit as e:

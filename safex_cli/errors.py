@@ -16,3 +16,8 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
     by_lower = {c.lower(): c for c in choices}
     close = difflib.get_close_matches(word.lower(), list(by_lower), n=1, cutoff=0.6)
     return f" (did you mean '{by_lower[close[0]]}'?)" if close else ""
+
+
+class Interrupted(Exception):
+    """The user stopped the work (Ctrl-C, SIGTERM) where nothing of it is kept but what resumes
+    it; the CLI prints its one sentence and exits with status 130."""

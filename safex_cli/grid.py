@@ -30,7 +30,7 @@ from safex_cli.config import PAPER_ALGOS, PROFILES, flatten, make_config, unknow
 from safex_cli.envs import env_kwargs_text, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import Busy, remove_stale
-from safex_cli.progress import LineSink, PlainProgress, progress_bar
+from safex_cli.progress import LineSink, PlainProgress, note, progress_bar
 from safex_cli.train import run_dir
 
 
@@ -165,7 +165,7 @@ def upload_models(spec: GridSpec, models: dict[str, str]) -> None:
 def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
     """Record (or reuse) each task's demonstrations and pretrain its safety model once."""
     from safex_cli.demonstrators import record_demos
-    from safex_cli.demos.store import read_attrs, terminal_reading
+    from safex_cli.demos.store import incomplete, read_attrs, terminal_reading
     from safex_cli.safety.model import pretrain
 
     models: dict[str, str] = {}
@@ -177,11 +177,17 @@ def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
         cfg = make_config(task, "sac", True, 0, spec.profile, spec.set)
         demos = Path(spec.demos_dir) / f"{task}.h5"
         reading = cfg.shaping.terminal_label  # "model": whatever the demonstrations say
-        if not demos.exists():
+        cut_short = demos.exists() and incomplete(read_attrs(demos), demos) is not None
+        if cut_short:  # a stopped recording, or an unfinished demonstrator's: not reused
+            note(
+                f"{demos} is not whole (stopped, or of an unfinished demonstrator): "
+                "recording it again."
+            )
+        if not demos.exists() or cut_short:
             record_demos(
-                task, episodes, "sac", 0, demos, demonstrator_steps=steps, progress=progress,
-                terminal_label="zero" if reading == "model" else reading,
-                env_kwargs=cfg.env_kwargs,
+                task, episodes, "sac", 0, demos, force=cut_short, demonstrator_steps=steps,
+                progress=progress, terminal_label="zero" if reading == "model" else reading,
+                env_kwargs=cfg.env_kwargs, threads=cfg.threads,
             )  # fmt: skip
         attrs = read_attrs(demos)
         made_in = json.loads(attrs.get("env_kwargs") or "{}")
@@ -208,6 +214,7 @@ def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
             val_episodes=min(10, max(1, episodes // 10)),
             progress=progress,
             reuse=True,
+            threads=cfg.threads,
         )
         models[task] = str(result.model_path)
     return models

@@ -10,9 +10,8 @@ from pathlib import Path
 _ISA = (("amx_tile", "AMX"), ("avx512f", "AVX-512"), ("avx2", "AVX2"))
 
 
-def cpu_model() -> str:
-    """The CPU's model name, its widest matrix instructions and the cores this process may use,
-    e.g. 'AMD EPYC 7B13 (AVX2), 2 cores'."""
+def _cpuinfo() -> dict[str, str]:
+    """The first processor's fields of /proc/cpuinfo (empty where there is none)."""
     info: dict[str, str] = {}
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -20,8 +19,21 @@ def cpu_model() -> str:
             info.setdefault(key.strip(), value.strip())
     except OSError:
         pass
+    return info
+
+
+def numeric_flags() -> list[str]:
+    """The matrix instructions the CPU has that change numerics, widest first (AMX, AVX-512,
+    AVX2): kernels that use them sum in another order."""
+    flags = set(_cpuinfo().get("flags", "").split())
+    return [label for flag, label in _ISA if flag in flags]
+
+
+def cpu_model() -> str:
+    """The CPU's model name, its widest matrix instructions and the cores this process may use,
+    e.g. 'AMD EPYC 7B13 (AVX2), 2 cores'."""
+    info = _cpuinfo()
     name = info.get("model name") or platform.processor() or platform.machine()
-    flags = set(info.get("flags", "").split())
-    isa = next((label for flag, label in _ISA if flag in flags), "")
+    isa = next(iter(numeric_flags()), "")
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return f"{name}{f' ({isa})' if isa else ''}, {cores} cores"

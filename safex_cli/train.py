@@ -48,7 +48,7 @@ from safex_cli.errors import SafexError
 from safex_cli.files import RowLog, atomic_write, exclusive, remove_stale, replacing, write_rows
 from safex_cli.progress import note, progress_bar
 from safex_cli.safety.labels import DEFAULT_EPS, default_c
-from safex_cli.safety.model import SafetyLearner, load_safety_model, pretrain
+from safex_cli.safety.model import INPUT_NORM, SafetyLearner, load_safety_model, pretrain
 from safex_cli.safety.shaping import SafetyShaping, alpha_at
 from safex_cli.scalars import (
     SAC_SUMS,
@@ -390,6 +390,7 @@ class Rewards:
     def state_dict(self) -> dict:
         return {
             "safety": self.safety.state_dict() if self.safety else None,
+            "safety_input_norm": INPUT_NORM if self.safety else None,
             "explorer": self.explorer.state_dict() if self.explorer is not None else None,
             "explore_stats": self.explore_stats.state_dict(),
             "safety_stats": self.safety_stats.clone(),
@@ -398,6 +399,12 @@ class Rewards:
 
     def load_state_dict(self, state: dict) -> None:
         if self.safety is not None:
+            if state.get("safety_input_norm") != INPUT_NORM:
+                raise SafexError(
+                    "the run's checkpoint holds a safety model of an older safex, whose input "
+                    "normalisation divides a dimension constant in the demonstrations by 1e-6: "
+                    "start the run again with --force."
+                )
             self.safety.load_state_dict(state["safety"])
         if self.explorer is not None:
             self.explorer.load_state_dict(state["explorer"])
@@ -891,6 +898,7 @@ def prepare_safety(cfg: RunConfig, progress: bool = True) -> RunConfig:
         lr=cfg.pretrain_lr,
         progress=progress,
         reuse=True,
+        threads=cfg.threads,
     )
     return dataclasses.replace(cfg, safety_model=str(result.model_path))
 

@@ -421,3 +421,71 @@ def test_a_run_on_the_reference_twins(safex, pretrained):
         safex(*args, "--set", "impl=auto", "--out", "ref", "--resume"), "impl=auto contradicts"
     )
     assert safex(*args, "--out", "ref", "--resume").code == 0  # as it began: its own config
+
+
+@pytest.fixture(scope="module")
+def humanoid_model(tmp_path_factory):
+    """A model pretrained on 12 random Humanoid episodes, whose observation has dimensions that
+    never move there (contact forces of bodies that touch nothing, the bodies' masses)."""
+    from safex_cli.demonstrators import record_demos
+
+    folder = tmp_path_factory.mktemp("humanoid")
+    demos = record_demos("humanoid", episodes=12, seed=5, out=folder / "h.h5", progress=False)
+    result = pretrain(
+        demos, epochs=40, val_every=10, val_episodes=2, out=folder / "safety.pt", progress=False
+    )
+    return result, demos
+
+
+def test_dimensions_constant_in_the_demonstrations_are_not_divided_by_a_vanishing_spread(
+    humanoid_model,
+):
+    """An agent's state that moves where the demonstrations never did: the prediction stays
+    within a small multiple of the labels' range (the unguarded spread, std + 1e-6, would
+    multiply the move by a million)."""
+    result, demos = humanoid_model
+    model, meta = load_safety_model(result.model_path, "Humanoid-v5", 348)
+    states = np.concatenate([ep.observations for ep in read_demos(demos).episodes])
+    constant = np.flatnonzero(np.ptp(states, axis=0) == 0)
+    assert result.constant_dims == len(meta["constant_dims"]) == len(constant) >= 24
+    assert np.all(model.obs_std.numpy()[constant] == 1.0)
+    lo, hi = meta["label_range"]
+    x = torch.from_numpy(states.astype(np.float32))
+    for move in (1.0, -1.0, 1e3):
+        moved = x.clone()
+        moved[:, constant] += move
+        with torch.no_grad():
+            pred = model(moved).numpy()
+            old = model.mlp((moved - model.obs_mean) / (torch.from_numpy(
+                states.astype(np.float32).std(0)) + 1e-6))[0][0, :, 0].numpy()  # fmt: skip
+        outside = np.maximum(lo - pred, pred - hi).max()
+        assert outside <= 3 * (hi - lo), (move, pred.min(), pred.max(), lo, hi)
+        assert np.abs(old).max() > 100 * (hi - lo)  # what the guard prevents
+    far = x.clone()
+    far[:, 0] += 1e6  # a moving dimension pushed far beyond the demonstrations: clipped
+    assert torch.equal(model.normalise(far)[:, 0], torch.full((len(x),), 10.0))
+
+
+def test_the_guard_leaves_a_model_without_constant_dimensions_as_it_was(pretrained, demos):
+    """Hopper's dimensions all move: the spread is the unguarded one, bit for bit, so runs on
+    such tasks compute what they did (only an input beyond 10 spreads is clipped)."""
+    from safex_cli.safety.model import input_spread
+
+    model, meta = load_safety_model(pretrained.model_path, "Hopper-v5", 11)
+    data = read_demos(demos)
+    x_train = np.concatenate(
+        [data.episodes[k].observations for k in meta["train_episodes"]]
+    ).astype(np.float32)
+    spread, constant = input_spread(x_train)
+    assert not constant.any() and pretrained.constant_dims == 0
+    assert np.array_equal(spread, x_train.std(0) + 1e-6)
+    assert np.array_equal(model.obs_std.numpy(), spread)
+
+
+def test_a_model_of_an_older_safex_is_refused_in_one_sentence(pretrained, tmp_path, safex):
+    saved = torch.load(pretrained.model_path, weights_only=True)
+    del saved["input_norm"]
+    old = tmp_path / "old.pt"
+    torch.save(saved, old)
+    r = safex("train", "--task", "hopper", "--profile", "smoke", "--safety", "--safety-model", old)
+    one_sentence_error(r, str(old), "older safex", "pretrain it again")

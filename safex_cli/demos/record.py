@@ -50,16 +50,20 @@ def record_episodes(
     out: Path,
     policy: str = "random",
     seed: int = 0,
-    demonstrator_steps: int | None = None,
     progress: bool = True,
     terminal: str = "zero",
     env_kwargs: dict[str, Any] | None = None,
+    extra: dict[str, Any] | None = None,
 ) -> None:
     """Roll out ``episodes`` of ``act`` into a labelled demonstration file at ``out``, each
-    appended and flushed as it finishes. ``policy`` and ``demonstrator_steps`` describe the
-    policy in the file's attributes; where it came from is the caller's business
-    (``safex_cli.demonstrators``). ``terminal``: the reading of the final observations' label;
-    ``env_kwargs``: the environment's arguments, kept in the file (JSON)."""
+    appended and flushed as it finishes. ``policy`` names the policy in the file's attributes
+    and ``extra`` adds what its caller knows of it (``safex_cli.demonstrators``: the steps its
+    demonstrator trained, whether it finished, its settings). ``terminal``: the reading of the
+    final observations' label; ``env_kwargs``: the environment's arguments, kept in the file
+    (JSON). The file also keeps the episodes asked for (``episodes_asked``: a recording stopped
+    part-way leaves fewer) and what made it (``provenance``, JSON: ``safex_cli.provenance``)."""
+    from safex_cli.provenance import provenance
+
     env_kwargs = env_kwargs or {}
     env = make_env(task, seed, env_kwargs)
     attrs = {
@@ -67,14 +71,16 @@ def record_episodes(
         "task": task.name,
         "source": "record",
         "policy": policy if policy in ("random", "sac") else str(Path(policy).resolve()),
-        "demonstrator_steps": demonstrator_steps,
         "seed": seed,
+        "episodes_asked": episodes,
         "observation_shape": list(env.observation_space.shape),
         "action_shape": list(env.action_space.shape),
         "action_low": env.action_space.low.tolist(),
         "action_high": env.action_space.high.tolist(),
         "safety_terminal": terminal,
         "env_kwargs": json.dumps(env_kwargs, sort_keys=True),
+        "provenance": json.dumps(provenance(), sort_keys=True),
+        **(extra or {}),
     }
     lengths: list[int] = []
     returns: list[float] = []

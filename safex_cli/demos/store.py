@@ -397,4 +397,99 @@ def summarize(demos: DemoSet) -> dict[str, Any]:
         "safety_c": demos.attrs.get("safety_c"),
         "safety_eps": demos.attrs.get("safety_eps"),
         "safety_terminal": terminal_reading(demos.attrs, demos.path),
+        **made_by(demos.attrs, len(demos.episodes)),
     }
+
+
+def made_by(attrs: dict[str, Any], episodes: int) -> dict[str, str]:
+    """What ``safex demos show`` says made a file: its demonstrator (the steps it trained
+    against those asked, whether it finished, its settings), the episodes asked for against
+    those held, and the code and CPU that recorded it; 'unknown' where the file cannot say
+    (one of an older safex)."""
+
+    def say(key: str) -> str:
+        value = _known(attrs, key)
+        return "unknown" if value is None else str(value)
+
+    out: dict[str, str] = {}
+    if attrs.get("policy") not in (None, "random") or "demonstrator_steps" in attrs:
+        finished = _known(attrs, "demonstrator_finished")
+        trained = say("demonstrator_steps") if "provenance" in attrs else "unknown"
+        asked = _known(attrs, "demonstrator_steps_asked")
+        if asked is None and "provenance" not in attrs:  # an older safex kept the request
+            asked = _known(attrs, "demonstrator_steps")
+        out["demonstrator"] = (
+            f"{trained} steps trained"
+            + (f" of {asked} asked" if asked is not None else "")
+            + (", " + ("finished" if bool(finished) else "NOT finished") if finished is not None
+               else ", finished: unknown")
+            + f"; run {say('demonstrator_run')}"
+        )  # fmt: skip
+        settings = json.loads(attrs.get("demonstrator_settings") or "{}")
+        if settings:
+            out["demonstrator settings"] = ", ".join(
+                f"{k}={settings[k]}" for k in ("profile", "seed", "threads", "device", "impl")
+                if k in settings
+            )  # fmt: skip
+    asked = _known(attrs, "episodes_asked")
+    out["recorded"] = (
+        f"{episodes} of {asked} episodes asked" if asked is not None
+        else f"{episodes} episodes (asked: unknown)"
+    )  # fmt: skip
+    prov = json.loads(attrs.get("provenance") or "null")
+    out["made by"] = (
+        f"safex {prov.get('safex')} at {prov.get('commit') or 'no git commit'}, {prov.get('cpu')}"
+        f" (torch {prov.get('torch_cpu_capability')}, {prov.get('threads')} threads), torch "
+        f"{prov.get('torch')}, numpy {prov.get('numpy')}, mujoco {prov.get('mujoco')}, "
+        f"gymnasium {prov.get('gymnasium')}"
+        if prov else "unknown"
+    )  # fmt: skip
+    return out
+
+
+def _known(attrs: dict[str, Any], key: str) -> Any:
+    """An attribute's value, or None where the file (an older safex's, an import) cannot say."""
+    value = attrs.get(key)
+    return None if value is None or value == "" else value
+
+
+def recording_command(attrs: dict[str, Any], path: Path | str) -> str:
+    """The ``safex record-demos`` command that records the file at ``path`` again, whole."""
+    words = ["safex record-demos", str(attrs.get("task", attrs["env_id"]))]
+    words += ["--episodes", str(attrs.get("episodes_asked", attrs.get("total_episodes", 1)))]
+    policy = str(attrs.get("policy", "random"))
+    words += ["--policy", policy, "--seed", str(attrs.get("seed", 0))]
+    if policy == "sac" and _known(attrs, "demonstrator_steps_asked") is not None:
+        words += ["--demonstrator-steps", str(attrs["demonstrator_steps_asked"])]
+    settings = json.loads(attrs.get("demonstrator_settings") or "{}")
+    if settings.get("threads"):
+        words += ["--threads", str(settings["threads"])]
+    for key, value in json.loads(attrs.get("env_kwargs") or "{}").items():
+        words += ["--env-kwarg", f"{key}={json.dumps(value)}"]
+    if terminal_reading(attrs, path) != "zero":
+        words += ["--terminal-label", terminal_reading(attrs, path)]
+    return " ".join([*words, "--out", str(path), "--force"])
+
+
+def incomplete(attrs: dict[str, Any], path: Path | str) -> str | None:
+    """Why a demonstration file is not whole, as a sentence naming the command that makes it
+    whole; None when it is, or when it cannot say (an older safex's file, an import).
+
+    Not whole: its demonstrator did not finish training, or its recording was stopped before
+    the episodes it asked for."""
+    fix = f"record it whole with '{recording_command(attrs, path)}'."
+    if _known(attrs, "demonstrator_finished") is not None and not bool(
+        attrs["demonstrator_finished"]
+    ):
+        return (
+            f"{path} was recorded with a demonstrator that had not finished training "
+            f"({attrs.get('demonstrator_run', 'its run')}, {attrs.get('demonstrator_steps', '?')} "
+            f"steps): finish that run, or {fix}"
+        )
+    asked, held = _known(attrs, "episodes_asked"), attrs.get("total_episodes")
+    if asked is not None and held is not None and int(held) < int(asked):
+        return (
+            f"{path} holds {int(held)} of the {int(asked)} episodes its recording asked for "
+            f"(it was stopped): {fix}"
+        )
+    return None

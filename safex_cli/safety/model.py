@@ -1,7 +1,10 @@
 """The safety network: predicts a state's safety label; pretrained on demonstrations.
 
 An MLP with two hidden layers of 256 and one output, L2 loss (the paper, docs/design.md). Inputs are
-normalised with the statistics of the training split, saved with the model. Pretraining splits
+normalised with the statistics of the training split, saved with the model: a dimension that
+never moves in the demonstrations is left unscaled (its spread is taken as 1, not divided by a
+vanishing one) and every normalised input is clipped to [-10, 10], as Stable-Baselines3's
+``VecNormalize`` clips (docs/methods.md: safex's departure). Pretraining splits
 the demonstrations by episode (seeded), validates every ``val_every`` epochs and keeps the best
 validation checkpoint, since 90 demonstrations are few and the network over-fits them.
 """
@@ -19,15 +22,38 @@ from typing import Any
 import numpy as np
 import torch
 
-from safex_cli.demos.store import DemoSet, read_demos, terminal_reading
+from safex_cli.demos.store import DemoSet, incomplete, read_attrs, read_demos, terminal_reading
 from safex_cli.errors import SafexError
 from safex_cli.files import exclusive, replacing
 from safex_cli.nets import BatchedMLP, FusedAdam
 from safex_cli.progress import progress_bar
 
+# The input normalisation's version, kept in every model file: a model of an older safex (which
+# divided a dimension constant in the demonstrations by 1e-6) is neither reused nor resumed.
+INPUT_NORM = "spread-or-1,clip-10"
+CLIP = 10.0  # the bound of a normalised input, in spreads (Stable-Baselines3's clip_obs)
+
+
+def input_spread(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The spread each input dimension is divided by, and the mask of the constant dimensions.
+
+    A dimension is constant where its standard deviation is below float32's resolution of its
+    mean (1e-6 of it, or of 1 near 0): the demonstrations never moved in it (a Humanoid's contact
+    forces of bodies that touch nothing, a body's mass). Its spread is 1, the observation's own
+    units, so that an agent's state that moves there is not multiplied by a million. Every other
+    dimension keeps ``std + 1e-6`` (as before the guard: a model without constant dimensions
+    computes the same numbers). ``x``: (states, dims), float32 as the model sees it.
+    """
+    x64 = np.asarray(x, dtype=np.float64)
+    std64, mean64 = x64.std(0), x64.mean(0)
+    constant = std64 <= 1e-6 * np.maximum(1.0, np.abs(mean64))
+    spread = np.asarray(x, dtype=np.float32).std(0) + np.float32(1e-6)
+    return np.where(constant, np.float32(1.0), spread).astype(np.float32), constant
+
 
 class SafetyModel(torch.nn.Module):
-    """obs -> predicted safety, with the input normalisation inside."""
+    """obs -> predicted safety, with the input normalisation inside (``input_spread``, then
+    clipped to [-CLIP, CLIP])."""
 
     def __init__(self, obs_dim: int, hidden: int = 256):
         super().__init__()
@@ -36,7 +62,7 @@ class SafetyModel(torch.nn.Module):
         self.register_buffer("obs_std", torch.ones(obs_dim))
 
     def normalise(self, obs: torch.Tensor) -> torch.Tensor:
-        return (obs - self.obs_mean) / self.obs_std
+        return ((obs - self.obs_mean) / self.obs_std).clamp_(-CLIP, CLIP)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.mlp(self.normalise(obs))[0][0, :, 0]
@@ -123,6 +149,7 @@ class PretrainResult:
     best_epoch: int
     best_val_loss: float
     val_rank_corr: float = float("nan")  # the kept model's, on the validation episodes
+    constant_dims: int = 0  # input dimensions that never move in the training split (unscaled)
 
 
 def _states(demos: DemoSet, episodes: list[int]) -> tuple[np.ndarray, np.ndarray]:
@@ -153,21 +180,34 @@ def pretrain(
     lr: float = 1e-3,
     progress: bool = True,
     reuse: bool = False,
+    threads: int = 2,
 ) -> PretrainResult:
     """Pretrain the safety model on a demonstration file; write the model, its CSV and plot.
 
     With ``reuse``, a model already at ``out`` made from the same file (by content hash) with the
-    same options is kept as it is.
+    same options (``threads`` included: they change the numbers) and this safex's input
+    normalisation is kept as it is. A file that is not whole (its demonstrator did not finish,
+    or its recording was stopped: ``demos.store.incomplete``) is refused.
     """
     demo_file = Path(demo_file)
     out = Path(out) if out is not None else default_model_path(demo_file)
-    with exclusive(out):
-        return _pretrain(demo_file, out, epochs, val_every, val_episodes, seed, batch_size, lr,
-                         progress, reuse)  # fmt: skip
+    if threads < 1:
+        raise SafexError(f"--threads must be at least 1, not {threads}.")
+    why = incomplete(read_attrs(demo_file), demo_file)  # before the lock: nothing written
+    if why is not None:
+        raise SafexError(why)
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        with exclusive(out):
+            return _pretrain(demo_file, out, epochs, val_every, val_episodes, seed, batch_size,
+                             lr, progress, reuse, threads)  # fmt: skip
+    finally:
+        torch.set_num_threads(before)
 
 
 def _pretrain(
-    demo_file, out, epochs, val_every, val_episodes, seed, batch_size, lr, progress, reuse
+    demo_file, out, epochs, val_every, val_episodes, seed, batch_size, lr, progress, reuse, threads
 ) -> PretrainResult:
     options = {
         "epochs": epochs,
@@ -176,6 +216,7 @@ def _pretrain(
         "seed": seed,
         "batch_size": batch_size,
         "lr": lr,
+        "threads": threads,
     }
     if epochs < 1 or val_every < 1:
         raise SafexError("--epochs and --val-every must be at least 1.")
@@ -190,12 +231,14 @@ def _pretrain(
         except Exception:  # a damaged or foreign file, whatever torch makes of it: train anew
             saved = None
     same = isinstance(saved, dict) and "best_epoch" in saved and "best_val_loss" in saved
+    same = same and saved.get("input_norm") == INPUT_NORM  # an older safex's: pretrain again
     if same and saved.get("demo_sha256") == digest and saved.get("options") == options:
         return PretrainResult(
             out,
             saved["best_epoch"],
             saved["best_val_loss"],
             val_rank_corr=saved.get("best_val_rank_corr", float("nan")),
+            constant_dims=len(saved.get("constant_dims", [])),
         )
     n = len(demos.episodes)
     if val_episodes < 1 or n < val_episodes + 1:
@@ -215,7 +258,8 @@ def _pretrain(
     torch.manual_seed(seed)
     model = SafetyModel(x_train.shape[1])
     model.obs_mean.copy_(torch.from_numpy(x_train.mean(0)))
-    model.obs_std.copy_(torch.from_numpy(x_train.std(0) + 1e-6))
+    spread, constant = input_spread(x_train)
+    model.obs_std.copy_(torch.from_numpy(spread))
     learner = SafetyLearner(model, lr=lr)
     xt, yt = torch.from_numpy(x_train), torch.from_numpy(y_train)
     xv, yv = torch.from_numpy(x_val), torch.from_numpy(y_val)
@@ -264,6 +308,8 @@ def _pretrain(
         "best_val_loss": best[0],
         "best_val_rank_corr": best[3],
         "label_range": [float(y_train.min()), float(y_train.max())],  # for shaping.clip
+        "input_norm": INPUT_NORM,
+        "constant_dims": np.flatnonzero(constant).tolist(),
         "safety_c": float(demos.attrs["safety_c"]),
         "safety_eps": float(demos.attrs["safety_eps"]),
         "safety_terminal": terminal_reading(demos.attrs, demo_file),
@@ -277,7 +323,9 @@ def _pretrain(
         _plot(w.tmp, history, model, demos, val_ids)
     with replacing(out) as w:
         torch.save(payload, w.tmp)
-    return PretrainResult(out, best[1], best[0], val_rank_corr=best[3])
+    return PretrainResult(
+        out, best[1], best[0], val_rank_corr=best[3], constant_dims=int(constant.sum())
+    )
 
 
 def _write_history(path: Path, history: list[tuple]) -> None:
@@ -341,6 +389,12 @@ def load_safety_model(
         model.load_state_dict(saved["state_dict"])
     except Exception as e:
         raise SafexError(f"{path} is not a safety model, or it is damaged.") from e
+    if saved.get("input_norm") != INPUT_NORM:
+        raise SafexError(
+            f"{path} was pretrained by an older safex, whose input normalisation divides a "
+            "dimension constant in the demonstrations by 1e-6: pretrain it again with safex "
+            "pretrain."
+        )
     if env_id is not None and saved["env_id"] != env_id:
         raise SafexError(f"{path} is a safety model for {saved['env_id']}, not {env_id}.")
     if obs_dim is not None and saved["obs_dim"] != obs_dim:
