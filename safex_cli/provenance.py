@@ -65,3 +65,28 @@ def provenance(threads: int | None = None) -> dict[str, Any]:
         "threads": int(threads if threads is not None else torch.get_num_threads()),
         **{name: _version(name) for name in LIBRARIES},
     }
+
+
+def record_run(out: Path, threads: int, episode: int) -> None:
+    """Keep what runs a run in its ``provenance.json`` (written atomically): a list of segments,
+    the first at its start; a resumed run adds one, from the episode it resumes at, when any of
+    the code, CPU, threads or libraries differ from the last (a run resumed on another CPU goes
+    on: its pairing with its other arm weakens, it is not biased)."""
+    import json
+    from datetime import datetime, timezone
+
+    from safex_cli.files import atomic_write
+
+    path = out / "provenance.json"
+    segments: list[dict[str, Any]] = []
+    if episode > 0 and path.is_file():
+        try:
+            segments = list(json.loads(path.read_text())["segments"])
+        except (ValueError, KeyError, TypeError):
+            segments = []  # damaged: the run goes on, its provenance from here
+    now = provenance(threads)
+    if segments and {k: segments[-1].get(k) for k in now} == now:
+        return
+    started = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    segments.append({"from_episode": episode, "started": started, **now})
+    atomic_write(path, json.dumps({"segments": segments}, indent=2) + "\n")

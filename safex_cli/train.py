@@ -1,12 +1,14 @@
 """The two-phase protocol: exploration then task, counted in episodes, logged row by row.
 
-A run directory holds ``config.json``, ``episodes.csv`` (one row per finished episode, flushed),
-``checkpoint.pt`` (everything needed to continue exactly: networks, optimisers, replay buffer,
-every random state, counters) and ``done`` once finished. Checkpoints are taken at episode
-boundaries: every ``checkpoint_every`` episodes, at the phase switch, at the end, and when SIGINT
-or SIGTERM asks the run to stop (it finishes the current episode first; a second signal stops at
-once). ``--resume`` reloads the checkpoint and trims ``episodes.csv`` to it, so a killed run
-resumes with no missing or repeated episode and the same rows as an uninterrupted one.
+A run directory holds ``config.json``, ``provenance.json`` (the code, CPU and libraries that
+ran it, a segment per resumption that changed them), ``episodes.csv`` (one row per finished
+episode, flushed), ``checkpoint.pt`` (everything needed to continue exactly: networks,
+optimisers, replay buffer, every random state, counters) and ``done`` once finished.
+Checkpoints are taken at episode boundaries: every ``checkpoint_every`` episodes, at the phase
+switch, at the end, and when SIGINT or SIGTERM asks the run to stop (it finishes the current
+episode first; a second signal stops at once). ``--resume`` reloads the checkpoint and trims
+``episodes.csv`` to it, so a killed run resumes with no missing or repeated episode and the
+same rows as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ from safex_cli.envs import env_kwargs_text, make_env, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import RowLog, atomic_write, exclusive, remove_stale, replacing, write_rows
 from safex_cli.progress import note, progress_bar
+from safex_cli.provenance import record_run
 from safex_cli.safety.labels import DEFAULT_EPS, default_c
 from safex_cli.safety.model import INPUT_NORM, SafetyLearner, load_safety_model, pretrain
 from safex_cli.safety.shaping import SafetyShaping, alpha_at
@@ -558,6 +561,7 @@ def _learn(cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mir
     finished = False
     try:
         run = Run(cfg, out, resume)
+        record_run(out, cfg.threads, run.episode)  # which code and CPU run it, from where
         if run.note:
             note(run.note)
         if wandb is not None and mirror is None:  # resumed: W&B rewinds to the checkpoint

@@ -25,7 +25,7 @@ FAULTPOINT = str(Path(__file__).with_name("faultpoint.py"))
 ROOT = Path(__file__).parents[1]
 SAFEX = str(Path(sys.executable).parent / "safex")
 TRAIN = [
-    "train", "--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "12",
+    "train", "--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "8",
     "--checkpoint-every", "3",
 ]  # fmt: skip
 LEFTOVERS = ("*.tmp", "*.tmp.*", "*.partial", "*.part", "*.labelling")

@@ -426,8 +426,9 @@ def make_report(
     return Report(files, notes)
 
 
-# what the tables and the scalar figures are drawn from (not checkpoints, buffers or events)
-RUN_LOGS = ("config.json", "episodes.csv", "scalars.csv", "done")
+# what the tables and the scalar figures are drawn from, and which code and CPU made them (not
+# checkpoints, buffers or events)
+RUN_LOGS = ("config.json", "provenance.json", "episodes.csv", "scalars.csv", "done")
 
 
 def _run_copies(results: Path, runs: list[Run], dest: Path, source_name: str) -> dict:

@@ -25,7 +25,7 @@ for exp in results/table1-medium/*/*; do
     rm -rf $OUT/runs/$task/$variant
     for run in $exp/seed-*; do
         mkdir -p $OUT/runs/$task/$variant/$(basename $run)
-        cp $run/config.json $run/episodes.csv $run/scalars.csv $run/done \
+        cp $run/config.json $run/episodes.csv $run/scalars.csv $run/done $(ls $run/provenance.json 2>/dev/null) \
             $OUT/runs/$task/$variant/$(basename $run)/
     done
 done
