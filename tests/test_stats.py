@@ -400,3 +400,28 @@ def test_safex_compare_sets_arms_of_real_runs_against_a_baseline(safex):
     )
     one_sentence_error(safex("compare", "base", "nothing"), "nothing holds no finished run")
     one_sentence_error(safex("compare", "base", "base/seed-0"), "needs at least 2 seeds")
+
+
+def test_a_nan_power_from_scipy_is_never_taken_for_enough():
+    """2 seeds (one degree of freedom) and a large change: scipy's nct gives NaN in the far
+    tail (nc = 12), which the power loop once read as 80% reached. The power is then a finite
+    probability that agrees with a Monte Carlo of the t statistic, and 2 seeds are not enough."""
+    from scipy import stats as st
+
+    from safex_cli.report.stats import power, two_sided_t_power
+
+    crit = float(st.t.ppf(0.975, 1))
+    assert math.isnan(st.nct.cdf(-crit, 1, 12.0))  # the case, as scipy has it
+    rng = np.random.default_rng(0)
+    z, v = rng.standard_normal(200_000), rng.chisquare(1, 200_000)
+    simulated = float((np.abs((z + 12.0) / np.sqrt(v)) > crit).mean())
+    assert abs(two_sided_t_power(crit, 1, 12.0) - simulated) < 0.01
+    assert 0.6 < simulated < 0.7
+    # a paired cell of 2 seeds whose change has that noncentrality: below 80%, so 3 are needed
+    effect = math.log1p(0.5)
+    d = np.log(1.5) + np.array([-1, 1]) * effect / 12.0  # variance 2 (effect / 12)^2
+    unit = [float(d.var(ddof=1))]
+    assert abs(effect / math.sqrt(unit[0] / 2) - 12.0) < 1e-9
+    assert 0.6 < power(unit, 2, effect) < 0.7
+    plain = np.array([20.0, 20.0])
+    assert seeds_needed([(plain, plain * np.exp(d))], 50.0, paired_design=True) == 3

@@ -344,3 +344,29 @@ def test_a_log_begun_by_an_older_safex_is_resumed_under_this_ones_header(safex, 
     assert after["losses/q_mean"][~old].equals(whole["losses/q_mean"][~old])
     runs, notes = find_runs(tmp_path / "results")
     assert len(runs) == 1 and not notes
+
+
+def test_a_run_says_which_code_and_cpu_made_it_and_a_resume_that_changes_them_adds_a_segment(
+    safex, tmp_path
+):
+    """provenance.json: safex's commit (this checkout's), the CPU, threads and libraries; a run
+    resumed with other threads gets a segment from the episode it resumed at; one resumed as it
+    was, none."""
+    from safex_cli.machine import cpu_model
+    from safex_cli.provenance import git_commit, record_run
+
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "safex_cli", "train", *SMOKE, "--threads", "2", "--out", str(run)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    _wait_rows(run, 5, proc)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert safex("train", *SMOKE, "--threads", "1", "--out", run, "--resume").code == 0
+    first, resumed = json.loads((run / "provenance.json").read_text())["segments"]
+    head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout
+    assert first["commit"] == git_commit() and first["commit"].startswith(head.strip())
+    assert first["cpu"] == cpu_model() and first["torch"] == torch.__version__.split("+")[0]
+    assert (first["from_episode"], first["threads"], resumed["threads"]) == (0, 2, 1)
+    assert resumed["from_episode"] in (3, 6)  # a checkpoint's episode (every 3), not 0
+    record_run(run, 1, 9)  # resumed again as it was: nothing added
+    assert len(json.loads((run / "provenance.json").read_text())["segments"]) == 2

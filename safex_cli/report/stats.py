@@ -158,8 +158,27 @@ def power(unit: list[float], n: int, effect: float) -> float:
     if est.se == 0:
         return 1.0
     df, nc = est.df, effect / est.se
-    crit = stats.t.ppf(0.975, df)
-    return float(stats.nct.sf(crit, df, nc) + stats.nct.cdf(-crit, df, nc))
+    return two_sided_t_power(float(stats.t.ppf(0.975, df)), df, nc)
+
+
+def two_sided_t_power(crit: float, df: float, nc: float) -> float:
+    """``P(|T| > crit)`` for T noncentral t (``df``, ``nc``). scipy's ``nct`` returns NaN in a
+    far tail (df = 1, nc = 80: ``nct.cdf(-crit)``), and a NaN compared with the target power is
+    never below it; there the probability is integrated instead: with T = (Z + nc) / S and
+    S = sqrt(V / df), V chi-squared, it is E[P(Z > crit S - nc) + P(Z < -crit S - nc)]."""
+    value = float(stats.nct.sf(crit, df, nc) + stats.nct.cdf(-crit, df, nc))
+    if math.isfinite(value):
+        return value
+
+    def given(v: float) -> float:
+        s = math.sqrt(v / df)
+        return (stats.norm.sf(crit * s - nc) + stats.norm.cdf(-crit * s - nc)) * stats.chi2.pdf(
+            v, df
+        )
+
+    from scipy import integrate
+
+    return float(integrate.quad(given, 0.0, math.inf, limit=200)[0])
 
 
 def seeds_needed(
@@ -183,7 +202,7 @@ def seeds_needed(
         return None
     effect = math.log1p(effect_pct / 100)
     low, high = 2, 2
-    while power(unit, high, effect) < POWER:
+    while not power(unit, high, effect) >= POWER:  # a NaN is never enough
         low, high = high, high * 2
         if high > 100_000:
             return None
