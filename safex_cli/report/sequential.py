@@ -1,0 +1,243 @@
+"""Rounds of seeds under a stopping rule declared before the data (docs/statistics.md).
+
+A cell (an algorithm on a task) is looked at after 3, then 5, then 8 seeds per arm, say; at
+each look its change in exploration length gets an interval that holds *simultaneously over all
+the looks*, so that stopping a cell as soon as its interval decides it claims no more than a
+fixed design would. The interval is the paired t interval of the per-seed log ratios on seeds
+0..n-1 with a critical value for a common per-look level ``a`` (Pocock's boundary, on the
+p-value scale): ``a`` is calibrated so that, for normal per-seed log ratios of any mean and
+spread, the chance that *some* look's interval misses the truth is the cell's share of the
+error, ``(1 - level) / cells`` (Bonferroni over the declared family). The t statistics of the
+looks are pivots, free of the mean and the spread, so ``a`` depends only on the looks and that
+share; it is found once on a fixed set of simulated experiments.
+
+Decisions, in this order, each from the cell's interval at its look: **a change** when it
+excludes 0; **equivalent** when it lies inside the declared margin; where the paper's change is
+positive, **the paper's change excluded** when its upper end lies below it; otherwise
+**undecided**, and the cell gets the next look's seeds (at the last look it stays undecided).
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from safex_cli.errors import SafexError
+from safex_cli.report.stats import Estimate, one_ratio, paired, unpaired
+
+CALIBRATION_EXPERIMENTS = 400_000  # the simulated experiments the per-look level is fitted on
+CALIBRATION_SEED = 20261218
+
+CHANGE, EQUIVALENT, PAPER_EXCLUDED, UNDECIDED = (
+    "a change",
+    "equivalent",
+    "the paper's change excluded",
+    "undecided",
+)
+DECISIONS = (CHANGE, EQUIVALENT, PAPER_EXCLUDED, UNDECIDED)
+
+
+@dataclass(frozen=True)
+class StoppingRule:
+    """Everything the rule needs, fixed before the data: the looks (seeds per arm, increasing),
+    the declared family of cells (``algo/task`` names: the plan, not whatever has run), the
+    equivalence margin in % (an interval inside [-margin, +margin] is "equivalent") and the
+    family-wise confidence level."""
+
+    looks: tuple[int, ...]
+    cells: tuple[str, ...]
+    margin_pct: float = 10.0
+    level: float = 0.95
+
+    def __post_init__(self) -> None:
+        looks = tuple(int(n) for n in self.looks)
+        if not looks or looks[0] < 2 or any(b <= a for a, b in itertools.pairwise(looks)):
+            raise SafexError(
+                f"The looks {list(self.looks)} must be increasing seed counts of at least 2 "
+                "(an interval needs a spread)."
+            )
+        if not self.cells or len(set(self.cells)) != len(self.cells):
+            raise SafexError("A stopping rule declares its cells, each once.")
+        if not 0 < self.margin_pct < 100:
+            raise SafexError(f"The equivalence margin {self.margin_pct}% must lie in (0, 100).")
+        if not 0.5 < self.level < 1:
+            raise SafexError(f"The confidence level {self.level} must lie in (0.5, 1).")
+        object.__setattr__(self, "looks", looks)
+        object.__setattr__(self, "cells", tuple(self.cells))
+
+    @property
+    def cell_alpha(self) -> float:
+        """Each cell's share of the family-wise error (Bonferroni)."""
+        return (1 - self.level) / len(self.cells)
+
+    @property
+    def look_alpha(self) -> float:
+        """The two-sided level every look's interval is taken at (Pocock, p-value scale)."""
+        return look_alpha(self.looks, self.cell_alpha)
+
+    def critical(self, n: int, df: float | None = None) -> float:
+        """The t critical value of the look at ``n`` seeds (``df``: its degrees of freedom,
+        ``n - 1`` paired)."""
+        return float(stats.t.ppf(1 - self.look_alpha / 2, n - 1 if df is None else df))
+
+
+@functools.lru_cache(maxsize=64)
+def look_alpha(looks: tuple[int, ...], alpha: float) -> float:
+    """The common per-look two-sided level ``a`` at which some look of ``looks`` misses, for
+    normal per-seed log ratios, with probability ``alpha``: the root of the exceedance on a fixed
+    set of simulated experiments (seeded, so the rule is the same on every machine)."""
+    rng = np.random.default_rng(CALIBRATION_SEED)
+    z = rng.standard_normal((CALIBRATION_EXPERIMENTS, looks[-1]))
+    cums, cumsq = np.cumsum(z, axis=1), np.cumsum(z * z, axis=1)
+    t = []
+    for n in looks:  # |t| of the first n seeds' mean
+        mean = cums[:, n - 1] / n
+        var = (cumsq[:, n - 1] - n * mean**2) / (n - 1)
+        t.append(np.abs(mean) / np.sqrt(var / n))
+    stat = np.stack(t, axis=1)
+    dfs = np.array([n - 1 for n in looks], dtype=float)
+    # the smallest p-value over the looks: some look rejects at a when it is below a
+    p_min = (2 * stats.t.sf(stat, dfs)).min(axis=1)
+    return float(np.quantile(p_min, alpha, method="inverted_cdf"))
+
+
+def naive_alpha(rule: StoppingRule) -> float:
+    """The level of the rule that pays nothing: a fixed-sample 95% interval at every look."""
+    return 1 - rule.level
+
+
+@dataclass
+class Look:
+    """One cell at one look: its interval (log scale and %), its design and its decision."""
+
+    cell: str
+    n: int  # seeds per arm used (the look's)
+    design: str  # "paired" or "welch" (every pair in one ratio)
+    estimate: float  # log ratio
+    low: float
+    high: float
+    decision: str
+    note: str = ""  # what was ignored or is awaited
+
+    @property
+    def change_pct(self) -> tuple[float, float, float]:
+        return tuple(100 * math.expm1(v) for v in (self.estimate, self.low, self.high))
+
+    @property
+    def smallest_margin_pct(self) -> float:
+        """The smallest symmetric margin the interval lies inside, in %: max(|low|, |high|)."""
+        low, high = 100 * math.expm1(self.low), 100 * math.expm1(self.high)
+        return max(abs(low), abs(high))
+
+
+def decide(low: float, high: float, margin_pct: float, paper_pct: float | None) -> str:
+    """The rule's decision from an interval of the log ratio."""
+    if low > 0 or high < 0:
+        return CHANGE
+    if math.log1p(-margin_pct / 100) <= low and high <= math.log1p(margin_pct / 100):
+        return EQUIVALENT
+    if paper_pct is not None and paper_pct > 0 and high < math.log1p(paper_pct / 100):
+        return PAPER_EXCLUDED
+    return UNDECIDED
+
+
+def interval(
+    rule: StoppingRule, plain: np.ndarray, safe: np.ndarray
+) -> tuple[str, Estimate, float]:
+    """The design, the estimate and the critical value of a look over paired seeds."""
+    n = len(plain)
+    if one_ratio(plain, safe):  # no spread to pair on: Welch's, valid, conservative
+        est = unpaired(plain, safe)
+        return "welch", est, rule.critical(n, est.df)
+    est = paired(plain, safe)
+    return "paired", est, rule.critical(n)
+
+
+def look_at(
+    rule: StoppingRule,
+    cell: str,
+    plain: dict[int, float],
+    safe: dict[int, float],
+    paper_pct: float | None = None,
+) -> Look | None:
+    """The cell at its latest complete look: seeds 0..n-1 of both arms for the largest look n
+    they cover (``plain`` and ``safe``: exploration length by seed). Seeds beyond that look are
+    ignored and said so; a missing seed below the next look is awaited and said so. None before
+    the first look is complete."""
+    if cell not in rule.cells:
+        raise SafexError(
+            f"{cell} is not one of the rule's declared cells ({', '.join(rule.cells)})."
+        )
+    whole = 0  # seeds 0..whole-1 present in both arms
+    while whole in plain and whole in safe:
+        whole += 1
+    done = [n for n in rule.looks if n <= whole]
+    if not done:
+        return None
+    n, notes = done[-1], []
+    extra = sorted(s for s in set(plain) | set(safe) if s >= n)
+    if extra:
+        notes.append(f"seeds {', '.join(map(str, extra))} ignored (beyond the look at {n})")
+    xs = np.array([plain[s] for s in range(n)], dtype=float)
+    ys = np.array([safe[s] for s in range(n)], dtype=float)
+    design, est, crit = interval(rule, xs, ys)
+    low, high = est.value - crit * est.se, est.value + crit * est.se
+    decision = decide(low, high, rule.margin_pct, paper_pct)
+    return Look(cell, n, design, est.value, low, high, decision, "; ".join(notes))
+
+
+def next_seeds(rule: StoppingRule, look: Look | None) -> int | None:
+    """Seeds per arm the cell needs next: the first look while it has none, the next look while
+    it is undecided, None once decided or at its last look."""
+    if look is None:
+        return rule.looks[0]
+    if look.decision != UNDECIDED:
+        return None
+    later = [n for n in rule.looks if n > look.n]
+    return later[0] if later else None
+
+
+@dataclass
+class Simulated:
+    """The rule run on simulated experiments: per experiment and cell, the decision's index in
+    :data:`DECISIONS`, the seeds per arm it used, and its last interval (log scale)."""
+
+    decision: np.ndarray  # (experiments, cells) int
+    seeds: np.ndarray  # (experiments, cells) int
+    low: np.ndarray
+    high: np.ndarray
+
+
+def simulate(
+    rule: StoppingRule, d: np.ndarray, paper_pct: list[float | None] | None = None
+) -> Simulated:
+    """Run the rule, paired, on per-seed log ratios ``d`` (experiments, cells, at least the last
+    look's seeds), each cell stopping at its first decided look: what :func:`look_at` decides,
+    vectorised (tests/test_sequential.py checks the two agree)."""
+    e, m, _ = d.shape
+    paper = paper_pct if paper_pct is not None else [None] * m
+    decision = np.full((e, m), DECISIONS.index(UNDECIDED))
+    seeds = np.zeros((e, m), dtype=int)
+    low, high = np.full((e, m), np.nan), np.full((e, m), np.nan)
+    open_ = np.ones((e, m), dtype=bool)
+    lo_m, hi_m = math.log1p(-rule.margin_pct / 100), math.log1p(rule.margin_pct / 100)
+    for n in rule.looks:
+        x = d[:, :, :n]
+        mean, se = x.mean(-1), x.std(-1, ddof=1) / math.sqrt(n)
+        crit = rule.critical(n)
+        a, b = mean - crit * se, mean + crit * se
+        now = np.full((e, m), DECISIONS.index(UNDECIDED))
+        excluded = np.array([math.log1p(p / 100) if p and p > 0 else -np.inf for p in paper])
+        now = np.where(b < excluded, DECISIONS.index(PAPER_EXCLUDED), now)
+        now = np.where((lo_m <= a) & (b <= hi_m), DECISIONS.index(EQUIVALENT), now)
+        now = np.where((a > 0) | (b < 0), DECISIONS.index(CHANGE), now)
+        for target, value in ((decision, now), (low, a), (high, b)):
+            target[open_] = value[open_]
+        seeds[open_] = n
+        open_ &= now == DECISIONS.index(UNDECIDED)
+    return Simulated(decision, seeds, low, high)

@@ -1,0 +1,194 @@
+"""The stopping rule (docs/statistics.md): checked by simulation under its own stopping, against
+the naive rule that pays nothing for looking several times, and against a fixed design."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from safex_cli.errors import SafexError
+from safex_cli.report.sequential import (
+    CHANGE,
+    DECISIONS,
+    EQUIVALENT,
+    PAPER_EXCLUDED,
+    UNDECIDED,
+    StoppingRule,
+    look_at,
+    next_seeds,
+    simulate,
+)
+
+EXPERIMENTS = 5000
+RULE = StoppingRule((3, 5, 8), ("sac/humanoid", "sac/idp", "sac/hopper"), margin_pct=10)
+
+
+def mc_se(p: float, n: int = EXPERIMENTS) -> float:
+    return math.sqrt(p * (1 - p) / n)
+
+
+def arm_ratios(rng, mu: float, cv: float, rho: float, skewed: bool, cells: int = 3) -> np.ndarray:
+    """Per-seed log ratios of simulated exploration lengths: each arm's length ``100 (1 + cv g)``
+    (skewed: g a standardised gamma of shape 2, skewness 1.4) or ``100 exp(cv g)`` (normal g),
+    the arms' g correlated ``rho`` through a shared part, the +safety arm scaled by ``e^mu``."""
+    shape = (EXPERIMENTS, cells, RULE.looks[-1])
+
+    def draw():
+        return (
+            (rng.gamma(2.0, 1.0, shape) - 2) / math.sqrt(2)
+            if skewed
+            else rng.standard_normal(shape)
+        )
+
+    shared = draw()
+    g1, g2 = (math.sqrt(rho) * shared + math.sqrt(1 - rho) * draw() for _ in range(2))
+    if skewed:
+        plain, safe = 100 * (1 + cv * g1), 100 * math.exp(mu) * (1 + cv * g2)
+    else:
+        plain, safe = 100 * np.exp(cv * g1), 100 * math.exp(mu) * np.exp(cv * g2)
+    return np.log(safe) - np.log(plain)  # E = mu: the arms' noise is alike
+
+
+def naive(d: np.ndarray, level: float = 0.95) -> np.ndarray:
+    """The naive rule: a fixed-sample interval at ``level`` at every look, stopping as the rule
+    does; whether each cell ends claiming a change (experiments, cells)."""
+    claimed = np.zeros(d.shape[:2], dtype=bool)
+    open_ = np.ones(d.shape[:2], dtype=bool)
+    for n in RULE.looks:
+        x = d[:, :, :n]
+        mean, se = x.mean(-1), x.std(-1, ddof=1) / math.sqrt(n)
+        half = stats.t.ppf(0.5 + level / 2, n - 1) * se
+        change = (mean - half > 0) | (mean + half < 0)
+        equivalent = (mean - half >= math.log(0.9)) & (mean + half <= math.log(1.1))
+        claimed |= open_ & change
+        open_ &= ~(change | equivalent)
+    return claimed
+
+
+def test_the_look_level_gives_each_cell_its_share_of_the_error():
+    """On fresh simulated experiments (another seed than the calibration's), some look's
+    interval misses the truth with probability cell_alpha, for normal ratios of any scale."""
+    rng = np.random.default_rng(7)
+    n = 200_000
+    d = 3.0 + 0.02 * rng.standard_normal((n, RULE.looks[-1]))  # any mean and spread
+    missed = np.zeros(n, dtype=bool)
+    for k in RULE.looks:
+        x = d[:, :k]
+        half = RULE.critical(k) * x.std(1, ddof=1) / math.sqrt(k)
+        missed |= np.abs(x.mean(1) - 3.0) > half
+    assert abs(missed.mean() - RULE.cell_alpha) < 3 * mc_se(RULE.cell_alpha, n)
+    assert RULE.cell_alpha == pytest.approx(0.05 / 3)
+    # an early look pays most: t at 2 degrees of freedom
+    assert RULE.critical(3) > RULE.critical(5) > RULE.critical(8) > stats.t.ppf(0.975, 7)
+
+
+@pytest.mark.parametrize(
+    "cv, rho, skewed",
+    [(0.26, 0.9, False), (0.26, 0.4, True), (0.26, 0.9, True), (0.04, 0.9, True)],
+    ids=["normal, r 0.9", "skewed, r 0.4", "skewed, r 0.9", "skewed, small cv"],
+)
+def test_family_wise_error_and_coverage_hold_under_the_rules_own_stopping(cv, rho, skewed):
+    """No change in any of the three cells: the family-wise chance of claiming one is at most
+    5% (+ 3 Monte Carlo SE), and every cell's last interval covers the truth at least 95% of the
+    time (- 3 SE), simultaneously; a true change of +20% in one cell is covered too. The naive
+    rule (a 95% interval at every look) claims a change far more often."""
+    rng = np.random.default_rng(11)
+    d = arm_ratios(rng, 0.0, cv, rho, skewed)
+    sim = simulate(RULE, d)
+    fwer = (sim.decision == DECISIONS.index(CHANGE)).any(axis=1).mean()
+    assert fwer <= 0.05 + 3 * mc_se(0.05), fwer
+    covered = ((sim.low <= 0) & (sim.high >= 0)).all(axis=1).mean()
+    assert covered >= 0.95 - 3 * mc_se(0.05), covered
+    naive_fwer = naive(d).any(axis=1).mean()
+    assert naive_fwer > 0.05 + 3 * mc_se(0.05) and naive_fwer > 3 * fwer, (naive_fwer, fwer)
+    d[:, 2] = arm_ratios(rng, math.log(1.2), cv, rho, skewed, cells=1)[:, 0]
+    sim = simulate(RULE, d, [None, None, 60.0])
+    truth = np.array([0.0, 0.0, math.log(1.2)])
+    covered = ((sim.low <= truth) & (truth <= sim.high)).all(axis=1).mean()
+    assert covered >= 0.95 - 3 * mc_se(0.05), covered
+
+
+def test_the_rule_uses_fewer_seeds_than_a_fixed_design_of_the_same_power():
+    """A Hopper-like cell (per-seed log ratios of spread 0.13, a true +10%, the paper's +60%):
+    the rule decides as often as a fixed design of 7 seeds at the same level, on 5.4 seeds on
+    average; with the spread of Humanoid's cells (0.01) it decides on the first look's 3."""
+    rng = np.random.default_rng(5)
+    d = math.log(1.1) + 0.13 * rng.standard_normal((EXPERIMENTS, 3, 8))
+    sim = simulate(RULE, d, [60.0] * 3)
+    decided = (sim.decision != DECISIONS.index(UNDECIDED)).mean()
+
+    def fixed_design(n: int) -> float:  # the share of cells a fixed n decides, same level
+        x = (
+            d[:, :, :n]
+            if n <= 8
+            else math.log(1.1) + 0.13 * rng.standard_normal((EXPERIMENTS, 3, n))
+        )
+        mean, se = x.mean(-1), x.std(-1, ddof=1) / math.sqrt(n)
+        half = stats.t.ppf(1 - RULE.cell_alpha / 2, n - 1) * se
+        low, high = mean - half, mean + half
+        return ((low > 0) | (high < 0) | (high < math.log(1.6))
+                | ((low >= math.log(0.9)) & (high <= math.log(1.1)))).mean()  # fmt: skip
+
+    same_power = next(n for n in range(3, 40) if fixed_design(n) >= decided)
+    assert sim.seeds.mean() < same_power - 1, (sim.seeds.mean(), same_power)
+    tiny = simulate(RULE, 0.01 * rng.standard_normal((EXPERIMENTS, 3, 8)), [104.0] * 3)
+    assert (tiny.seeds == 3).mean() > 0.99 and (tiny.decision != 3).all()
+
+
+def test_a_look_uses_seeds_0_to_n_minus_1_and_says_what_it_ignores_or_awaits():
+    rng = np.random.default_rng(3)
+    plain = {s: float(v) for s, v in enumerate(rng.normal(100, 5, 7))}
+    safe = {s: v * float(np.exp(rng.normal(0.0, 0.01))) for s, v in plain.items()}
+    assert look_at(RULE, "sac/humanoid", {0: 1.0, 1: 2.0}, {0: 1.0, 1: 2.0}) is None
+    assert next_seeds(RULE, None) == 3
+    look = look_at(RULE, "sac/humanoid", plain, safe, paper_pct=104.2)
+    assert look.n == 5 and "seeds 5, 6 ignored" in look.note
+    del safe[3]  # a failed or missing run below the look: the look before it, awaiting it
+    assert look_at(RULE, "sac/humanoid", plain, safe).n == 3
+    with pytest.raises(SafexError, match="not one of the rule's declared cells"):
+        look_at(RULE, "ppo/hopper", plain, safe)
+
+
+def test_look_at_and_simulate_decide_alike():
+    rng = np.random.default_rng(9)
+    for _ in range(40):
+        mu, sd = rng.choice([0.0, 0.05, 0.3]), rng.choice([0.01, 0.05, 0.2])
+        d = mu + sd * rng.standard_normal(8)
+        sim = simulate(RULE, d.reshape(1, 1, 8), [60.0])
+        n = int(sim.seeds[0, 0])
+        plain = {s: 100.0 for s in range(n)}
+        safe = {s: 100.0 * math.exp(d[s]) for s in range(n)}
+        look = look_at(RULE, "sac/hopper", plain, safe, paper_pct=60.0)
+        assert look.n == n and look.decision == DECISIONS[sim.decision[0, 0]]
+        assert look.low == pytest.approx(sim.low[0, 0]) and look.high == pytest.approx(
+            sim.high[0, 0]
+        )
+        assert (next_seeds(RULE, look) is None) == (look.decision != UNDECIDED or n == 8)
+
+
+def test_decisions_in_their_order():
+    from safex_cli.report.sequential import decide
+
+    assert decide(0.01, 0.05, 10, 60) == CHANGE  # excludes 0, though inside the margin too
+    assert decide(-0.05, 0.05, 10, 60) == EQUIVALENT
+    assert decide(-0.3, 0.3, 10, 60) == PAPER_EXCLUDED  # +35% < +60%
+    assert decide(-0.3, 0.3, 10, -3) == UNDECIDED  # the paper's change is not positive
+    assert decide(-0.3, 0.6, 10, 60) == UNDECIDED
+
+
+@pytest.mark.parametrize(
+    "kwargs, says",
+    [
+        ({"looks": (3, 3)}, "increasing"),
+        ({"looks": (1, 3)}, "at least 2"),
+        ({"cells": ()}, "declares its cells"),
+        ({"margin_pct": 0}, "margin"),
+    ],
+)
+def test_a_rule_that_cannot_work_is_refused(kwargs, says):
+    args = {"looks": (3, 5, 8), "cells": ("a",), **kwargs}
+    with pytest.raises(SafexError, match=says):
+        StoppingRule(**args)
