@@ -444,8 +444,16 @@ def _print_cost(spec) -> None:
     from safex_cli.machine import cpu_model
 
     cores = os.cpu_count() or 1
+    if spec.rule is not None:
+        from safex_cli.grid import round_seeds
+
+        for line in round_seeds(spec)[1]:
+            out.print(line, highlight=False, markup=False)
     out.print(f"calibrating on {cpu_model()} (one thread per run) ...")
     costs = grid_cost(spec)
+    if not costs:
+        out.print("nothing to run: every cell is decided, or its runs are finished")
+        return
     table = Table("task", "row", "runs", "steps/run", "steps/s", "core-hours", "disk/run")
     for c in costs:
         row = f"{c.algo}{'+safety' if c.safety else ''}"
@@ -487,6 +495,14 @@ def grid_cmd(
         help=f"Comma-separated algorithms, of {_algos()} (default: the paper's sac, proto, l2e).",
     ),
     seeds: str = typer.Option(None, help="Comma-separated seeds (0)."),
+    rounds: str = typer.Option(
+        None,
+        help="Run in rounds under the stopping rule (docs/statistics.md): the looks, seeds per "
+        "arm, e.g. 3,5,8 (or 'looks' in --config; with 'margin_pct', default 10, and 'level', "
+        "0.95). Each call runs the next round: the first look's seeds, then only the undecided "
+        "cells' next seeds; called when every cell is decided, it runs nothing. The family is "
+        "the grid's tasks x algorithms.",
+    ),
     profile: str = typer.Option(None, help=f"{_profiles()} (default: quick)."),
     experiment: str = typer.Option(
         None, help="Results go to results/<experiment>/ (default: default)."
@@ -515,6 +531,7 @@ def grid_cmd(
         tasks=_csv(tasks),
         algos=_csv(algos),
         seeds=_csv(seeds, int, "--seeds"),
+        looks=_csv(rounds, int, "--rounds"),
         profile=profile,
         experiment=experiment,
         episodes_per_phase=episodes_per_phase,

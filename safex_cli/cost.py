@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 
@@ -111,14 +112,40 @@ def calibrate(cfg: RunConfig, steps: int = 150) -> tuple:
         torch.set_num_threads(threads)
 
 
+def runs_to_go(spec: GridSpec) -> dict[tuple[str, str, bool], int]:
+    """The runs of each kind the grid's next call starts or resumes: every seed of a plain
+    grid; for a grid in rounds, this round's seeds whose runs are not finished."""
+    from safex_cli.grid import round_seeds
+    from safex_cli.train import run_dir
+
+    cells, _ = round_seeds(spec)
+    counts = {}
+    for (task, algo), seeds in cells.items():
+        for safety in spec.variants:
+            if spec.rule is None:
+                counts[(task, algo, safety)] = len(seeds)
+                continue
+            counts[(task, algo, safety)] = sum(
+                not (
+                    run_dir(spec.experiment, task, algo, safety, s, Path(spec.results)) / "done"
+                ).exists()
+                for s in seeds
+            )
+    return counts
+
+
 def grid_cost(spec: GridSpec, calibration_steps: int = 150) -> list[RunCost]:
-    """The cost of each kind of run of ``spec``, with its speed measured here."""
+    """The cost of each kind of run of ``spec`` that its next call runs, with its speed measured
+    here (a kind with no run to go is left out)."""
     out = []
+    to_go = runs_to_go(spec)
     for task in spec.tasks:
         t = resolve_task(task)
         per_transition = 4 * (2 * t.obs_dim + t.act_dim + 5) + 2 * 8  # buffer.py's fields
         for algo in spec.algos:
             for safety in spec.variants:
+                if not to_go[(t.name, algo, safety)]:
+                    continue
                 # the grid's own settings: the profile, then its [set] table
                 cfg = make_config(t.name, algo, safety, 0, spec.profile, spec.set)
                 episodes = spec.episodes_per_phase or cfg.episodes_per_phase
@@ -133,7 +160,7 @@ def grid_cost(spec: GridSpec, calibration_steps: int = 150) -> list[RunCost]:
                         t.name,
                         algo,
                         safety,
-                        len(spec.seeds),
+                        to_go[(t.name, algo, safety)],
                         steps,
                         sps,
                         CHECKPOINTS_ON_DISK * (kept * per_transition + nets),

@@ -31,6 +31,13 @@ from safex_cli.envs import env_kwargs_text, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import Busy, remove_stale
 from safex_cli.progress import LineSink, PlainProgress, note, progress_bar
+from safex_cli.report.sequential import (
+    StoppingRule,
+    cell_looks,
+    cell_name,
+    keep_rule,
+    next_seeds,
+)
 from safex_cli.train import run_dir
 
 
@@ -48,6 +55,23 @@ class GridSpec:
     set: dict[str, Any] = field(default_factory=dict)  # settings of every run, as for --set
     storage: str | None = None  # runs live there (storage.py); workers work in scratch_dir()
     wandb: str | None = None  # a Weights & Biases project each run is mirrored to
+    # rounds of seeds under the stopping rule (report/sequential.py, docs/statistics.md): the
+    # looks replace `seeds`; the family is the grid's tasks x algos
+    looks: list[int] | None = None
+    margin_pct: float = 10.0
+    level: float = 0.95
+
+    @property
+    def rule(self) -> StoppingRule | None:
+        """The stopping rule of a grid run in rounds (None otherwise)."""
+        if self.looks is None:
+            return None
+        cells = tuple(cell_name(a, t) for t in self.tasks for a in self.algos)
+        return StoppingRule(tuple(self.looks), cells, self.margin_pct, self.level)
+
+    @property
+    def folder(self) -> Path:
+        return Path(self.results) / self.experiment
 
 
 def reproduce_spec(profile: str) -> GridSpec:
@@ -84,7 +108,23 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
     values["set"] = settings
     if not values.get("tasks"):
         raise SafexError("A grid needs tasks: pass --tasks or a --config with 'tasks'.")
+    if values.get("looks") is not None and "seeds" in values:
+        raise SafexError(
+            "A grid in rounds takes each cell's seeds from its looks (0 to n-1): give --rounds "
+            "(or looks) without --seeds (or seeds)."
+        )
     spec = GridSpec(**values)
+    if spec.looks is not None:
+        if spec.storage:
+            raise SafexError(
+                "A grid in rounds reads its finished runs from its results folder: run it "
+                "without --storage."
+            )
+        if sorted(spec.variants) != [False, True]:
+            raise SafexError(
+                "A grid in rounds compares both arms: its variants are plain and +safety."
+            )
+        spec.seeds = list(range(max(spec.looks)))
     for algo in spec.algos:
         if algo not in REGISTRY:
             raise unknown("algorithm", algo, REGISTRY)
@@ -97,6 +137,7 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
         require_wandb()
     if not spec.seeds or not all(isinstance(s, int) and s >= 0 for s in spec.seeds):
         raise SafexError(f"seeds must be integers >= 0, not {spec.seeds}.")
+    _ = spec.rule  # a rule that cannot work is refused before any work
     # the settings every run shares, checked before any work starts
     make_config(
         spec.tasks[0],
@@ -118,14 +159,45 @@ def scratch_dir() -> Path:
     return Path(os.environ.get("SAFEX_SCRATCH") or Path(tempfile.gettempdir()) / "safex-scratch")
 
 
+def round_seeds(spec: GridSpec) -> tuple[dict[tuple[str, str], list[int]], list[str]]:
+    """For a grid in rounds, the seeds each (task, algo) cell runs in this round, from its
+    finished runs: 0..n-1 for the look it needs next (the first look's, or the next one while
+    it is undecided), none once it is decided or past its last look; and a line per cell saying
+    where it stands. A grid not in rounds: every cell its seeds, no lines."""
+    rule = spec.rule
+    if rule is None:
+        return {(t, a): list(spec.seeds) for t in spec.tasks for a in spec.algos}, []
+    from safex_cli.report.metrics import find_runs, per_run_table
+    from safex_cli.report.stats import paper_change
+
+    runs, _ = find_runs(spec.folder) if spec.folder.is_dir() else ([], [])
+    looks = cell_looks(rule, per_run_table(runs), paper_change)
+    seeds, lines = {}, []
+    for task in spec.tasks:
+        for algo in spec.algos:
+            cell = cell_name(algo, task)
+            look = looks[cell]
+            n = next_seeds(rule, look)
+            seeds[(task, algo)] = list(range(n)) if n is not None else []
+            now = "no complete look yet" if look is None else (
+                f"at {look.n} seeds: {look.decision}, "
+                + "{:+.1f}% [{:+.1f}%, {:+.1f}%]".format(*look.change_pct)
+            )  # fmt: skip
+            then = f"runs seeds 0-{n - 1}" if n is not None else "runs nothing more"
+            lines.append(f"{cell}: {now}; {then}")
+    return seeds, lines
+
+
 def plan(spec: GridSpec, models: dict[str, str]) -> list[dict[str, Any]]:
-    """One job per run: the arguments of ``train.start_run`` and the run directory."""
+    """One job per run: the arguments of ``train.start_run`` and the run directory (for a grid
+    in rounds, the runs of this round: :func:`round_seeds`)."""
     jobs = []
     root = scratch_dir() if spec.storage else Path(spec.results)
+    cells, _ = round_seeds(spec)
     for task in spec.tasks:
         for algo in spec.algos:
             for safety in spec.variants:
-                for seed in spec.seeds:
+                for seed in cells[(task, algo)]:
                     out = run_dir(spec.experiment, task, algo, safety, seed, root)
                     model = models.get(task) if safety else None
                     job = {
@@ -341,6 +413,14 @@ def run_grid(
     if workers is not None and workers < 1:
         raise SafexError(f"--workers must be at least 1, not {workers}.")
     workers = workers or _default_workers()
+    if spec.rule is not None:
+        keep_rule(spec.rule, spec.folder)  # before any run: the rule is declared first
+        cells, lines = round_seeds(spec)
+        for line in lines:
+            note(line)
+        if not any(cells.values()):
+            note("every cell is decided or past its last look: this round runs nothing")
+            return []
     models = prepare_tasks(spec, progress)
     if spec.storage:
         upload_models(spec, models)

@@ -21,6 +21,7 @@ from safex_cli.report.sequential import (
     next_seeds,
     simulate,
 )
+from tests.conftest import one_sentence_error
 
 EXPERIMENTS = 5000
 RULE = StoppingRule((3, 5, 8), ("sac/humanoid", "sac/idp", "sac/hopper"), margin_pct=10)
@@ -192,3 +193,56 @@ def test_a_rule_that_cannot_work_is_refused(kwargs, says):
     args = {"looks": (3, 5, 8), "cells": ("a",), **kwargs}
     with pytest.raises(SafexError, match=says):
         StoppingRule(**args)
+
+
+def test_a_grid_in_rounds_runs_the_undecided_cells_until_none_is_left(safex, tmp_path):
+    """A real smoke grid of two cells in rounds of 2 and 3 seeds: the first call runs the first
+    look's seeds of both; the next, only the undecided cells' next seeds; once every cell is
+    decided or at its last look, a call runs nothing and says so, and calling again changes
+    nothing. Another rule for the same experiment is refused; the report gives the decisions."""
+    from safex_cli.report.metrics import find_runs, per_run_table
+    from safex_cli.report.sequential import cell_looks, read_rule
+    from safex_cli.report.stats import paper_change
+
+    (tmp_path / "grid.toml").write_text(
+        'tasks = ["idp"]\nalgos = ["sac", "proto"]\nprofile = "smoke"\nexperiment = "r"\n'
+        "looks = [2, 3]\nmargin_pct = 99.0\n"
+    )
+    grid = ["grid", "--config", "grid.toml", "--workers", "1"]
+    folder = tmp_path / "results" / "r"
+
+    def seeds_run() -> dict[tuple[str, bool], set[int]]:
+        runs, _ = find_runs(folder)
+        out: dict = {}
+        for r in runs:
+            out.setdefault((r.algo, r.safety), set()).add(r.seed)
+        return out
+
+    first = safex(*grid)
+    assert first.code == 0, first.err
+    assert "no complete look yet; runs seeds 0-1" in " ".join(first.err.split())
+    assert seeds_run() == {(a, s): {0, 1} for a in ("sac", "proto") for s in (False, True)}
+    rule = read_rule(folder)
+    assert rule.looks == (2, 3) and rule.cells == ("sac/idp", "proto/idp")
+    looks = cell_looks(rule, per_run_table(find_runs(folder)[0]), paper_change)
+    second = safex(*grid)
+    assert second.code == 0, second.err
+    for cell, look in looks.items():  # decided cells stay at 2 seeds, undecided go to 3
+        algo = cell.split("/")[0]
+        wanted = {0, 1} if look.decision != "undecided" else {0, 1, 2}
+        assert seeds_run()[(algo, False)] == seeds_run()[(algo, True)] == wanted, (cell, look)
+    for _ in range(2):  # every cell decided or at its last look: nothing, said so, twice
+        before = seeds_run()
+        again = safex(*grid)
+        assert again.code == 0 and "this round runs nothing" in again.err, again.err
+        assert seeds_run() == before
+    changed = safex("grid", "--config", "grid.toml", "--rounds", "2,4", "--workers", "1")
+    one_sentence_error(changed, "rule.json", "a rule is not changed once its rounds have begun")
+    assert safex("grid", "--config", "grid.toml", "--dry-run").out.count("nothing to run") == 1
+    report = safex("report", folder, "--out", "rep")
+    assert report.code == 0, report.err
+    text = (tmp_path / "rep" / "report.md").read_text()
+    final = cell_looks(rule, per_run_table(find_runs(folder)[0]), paper_change)
+    for cell, look in final.items():
+        assert f"| {cell} | {look.n} | {look.decision}" in text
+    assert "one pretrained safety model" in text and (tmp_path / "rep" / "effects.png").is_file()

@@ -21,7 +21,15 @@ from safex_cli.report.metrics import (
     summary_table,
 )
 from safex_cli.report.paper import IDP_NOTE, PAPER_TABLE1, PAPER_TEXT_GAIN, exp_length_gains
-from safex_cli.report.stats import compare_arms, conclusion, exploration_stats, per_task_claims
+from safex_cli.report.sequential import RULE_FILE, cell_looks, decision_lines, read_rule
+from safex_cli.report.stats import (
+    compare_arms,
+    conclusion,
+    exploration_stats,
+    paper_change,
+    per_task_claims,
+    primary,
+)
 from safex_cli.tasks import TASKS
 
 COLUMNS = [
@@ -149,6 +157,69 @@ def figure(
         "shaded: 95% bootstrap interval",
         fontsize=10,
     )
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+DECISION_COLOURS = {  # a row's colour in effects.png: what its interval lets a sentence claim
+    "a change": "tab:red",
+    "equivalent": "tab:green",
+    "the paper's change excluded": "tab:blue",
+    "undecided": "tab:gray",
+    "no detectable change": "tab:gray",
+}
+
+
+def effects_figure(gain: pd.DataFrame, decisions: dict[str, str], path: Path) -> list[Path]:
+    """``effects.png``: a forest plot of the change in Exp. Length, a row per algorithm and task
+    and one per algorithm over its tasks; each row's primary interval, the paper's change as a
+    marker, 0 as a line, the row's decision as its colour. ``decisions``: the stopping rule's,
+    by ``algo/task`` (an experiment in rounds, its sequential intervals too); otherwise a row is
+    "a change" where its interval excludes 0 and its Holm-adjusted p is below 0.05, else "no
+    detectable change"."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+
+    rows_ = []
+    present = set(gain.algo)
+    order = [a for a in algorithms.REGISTRY if a in present] + sorted(
+        present - set(algorithms.REGISTRY)
+    )
+    for algo in order:
+        part = gain[gain.algo == algo]
+        for _, row in pd.concat([part[part.task != "all"], part[part.task == "all"]]).iterrows():
+            change, low, high = primary(row)
+            cell = f"{algo}/{row.task}"
+            if cell in decisions:
+                decision, (change, low, high) = decisions[cell]
+            else:
+                claimed = (low > 0 or high < 0) and row.p_holm < 0.05
+                decision = "a change" if claimed else "no detectable change"
+            name = f"{algorithms.label(algo, False)}, " + (
+                f"over {int(row.tasks)} tasks" if row.task == "all" else row.task
+            )
+            rows_.append((name, change, low, high, row.paper_change_pct, decision))
+    fig, ax = plt.subplots(figsize=(7.5, 0.42 * len(rows_) + 1.6))
+    to_x = lambda pct: np.log1p(np.asarray(pct, dtype=float) / 100)  # noqa: E731
+    for y, (_, change, low, high, paper, decision) in enumerate(reversed(rows_)):
+        colour_ = DECISION_COLOURS.get(decision, "k")
+        ax.plot(to_x([low, high]), [y, y], color=colour_, lw=2.2)
+        ax.plot(to_x(change), y, "o", color=colour_, ms=6)
+        if paper is not None and np.isfinite(paper):
+            ax.plot(to_x(paper), y, "x", color="k", ms=7, mew=1.6)
+    ax.axvline(0.0, color="k", lw=0.8)
+    ax.set_yticks(range(len(rows_)), [r[0] for r in reversed(rows_)], fontsize=8)
+    ticks = np.array([-50, -25, 0, 25, 50, 100, 200])
+    ax.set_xticks(to_x(ticks), [f"{t:+d}%" if t else "0%" for t in ticks])
+    ax.set_xlabel("change in Exp. Length with the safety model (log scale), 95% interval")
+    present = dict.fromkeys(r[5] for r in rows_)
+    handles = [Line2D([], [], color=DECISION_COLOURS.get(d, "k"), lw=2.2, label=d) for d in present]
+    handles.append(Line2D([], [], color="k", marker="x", ls="", label="the paper's change"))
+    ax.legend(handles=handles, fontsize=7, loc="lower right")
+    ax.set_title("Does the safety model lengthen exploration?", fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
 
@@ -384,7 +455,11 @@ def make_report(
     atomic_write(files["table_csv"], summary.to_csv(index=False, float_format=FLOAT))
     atomic_write(files["runs_csv"], per_run.to_csv(index=False, float_format=FLOAT))
     atomic_write(files["stats_csv"], gain.to_csv(index=False, float_format=FLOAT))
+    rule = read_rule(results)
+    looks = cell_looks(rule, per_run, paper_change) if rule is not None else {}
     if figures:
+        decided = {cell: (look.decision, look.change_pct) for cell, look in looks.items() if look}
+        files["effects"] = effects_figure(gain, decided, out / "effects")[0]
         for stem, column, label, title in (
             ("figure2", "return", "accumulated reward", "Figure 2: accumulated reward per episode"),
             ("figure3", "length", "episode length", "Figure 3: episode length per episode"),
@@ -410,9 +485,15 @@ def make_report(
         *gain_lines,
         "",
     ]
+    if rule is not None:  # an experiment run in rounds: its rule's decisions, its rule kept
+        report += decision_lines(rule, looks, paper_change)
+        if keep_runs and copies:
+            atomic_write(out / "runs" / RULE_FILE, (results / RULE_FILE).read_bytes())
     if figures:
         report += [
             "## Figures",
+            "",
+            "![The change in exploration length, per algorithm and task](effects.png)",
             "",
             "![Figure 2](figure2.png)",
             "",

@@ -21,10 +21,14 @@ from __future__ import annotations
 
 import functools
 import itertools
+import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 from scipy import stats
 
 from safex_cli.errors import SafexError
@@ -241,3 +245,117 @@ def simulate(
         seeds[open_] = n
         open_ &= now == DECISIONS.index(UNDECIDED)
     return Simulated(decision, seeds, low, high)
+
+
+RULE_FILE = "rule.json"  # in the experiment's results folder: the rule its rounds run by
+
+
+def rule_dict(rule: StoppingRule) -> dict:
+    return {
+        "looks": list(rule.looks),
+        "cells": list(rule.cells),
+        "margin_pct": rule.margin_pct,
+        "level": rule.level,
+    }
+
+
+def read_rule(folder: Path) -> StoppingRule | None:
+    """The rule an experiment's rounds run by, kept in its folder; None for an experiment not
+    run in rounds."""
+    path = Path(folder) / RULE_FILE
+    if not path.is_file():
+        return None
+    try:
+        saved = json.loads(path.read_text())
+        return StoppingRule(
+            tuple(saved["looks"]), tuple(saved["cells"]), saved["margin_pct"], saved["level"]
+        )
+    except (ValueError, KeyError, TypeError) as e:
+        raise SafexError(f"{path} is not a stopping rule, or it is damaged.") from e
+
+
+def keep_rule(rule: StoppingRule, folder: Path) -> None:
+    """Write the rule into the experiment's folder at its first round; refuse, in one sentence,
+    a later round under another rule (the rule is declared before the data, not after)."""
+    from safex_cli.files import atomic_write
+
+    saved = read_rule(folder)
+    if saved is None:
+        Path(folder).mkdir(parents=True, exist_ok=True)
+        atomic_write(Path(folder) / RULE_FILE, json.dumps(rule_dict(rule), indent=2) + "\n")
+    elif saved != rule:
+        raise SafexError(
+            f"{Path(folder) / RULE_FILE} holds the rule this experiment's rounds began under "
+            f"(looks {list(saved.looks)}, {len(saved.cells)} cells, margin {saved.margin_pct}%, "
+            f"level {saved.level}); this grid declares another: a rule is not changed once its "
+            "rounds have begun (give the grid another experiment)."
+        )
+
+
+def cell_name(algo: str, task: str) -> str:
+    return f"{algo}/{task}"
+
+
+def cell_looks(
+    rule: StoppingRule, per_run: pd.DataFrame, paper: Callable[[str, str], float | None]
+) -> dict[str, Look | None]:
+    """Every declared cell at its latest complete look, from a per-run table of finished runs
+    (``metrics.per_run_table``: task, algo, safety, seed, exp_length); ``paper(algo, task)``:
+    the paper's change in %, or None."""
+    out: dict[str, Look | None] = {}
+    if per_run.empty:  # no finished run yet: every cell before its first look
+        return dict.fromkeys(rule.cells)
+    for cell in rule.cells:
+        algo, task = cell.split("/", 1)
+        rows = per_run[(per_run.algo == algo) & (per_run.task == task)]
+        arms = [
+            {int(r.seed): float(r.exp_length) for r in rows[rows.safety == safety].itertuples()}
+            for safety in (False, True)
+        ]
+        out[cell] = look_at(rule, cell, *arms, paper_pct=paper(algo, task))
+    return out
+
+
+def decision_lines(
+    rule: StoppingRule, looks: dict[str, Look | None], paper: Callable[[str, str], float | None]
+) -> list[str]:
+    """The report's section on the rule: each declared cell's decision, seeds, sequential
+    interval, the smallest symmetric margin the interval lies inside and whether it excludes the
+    paper's change; the rule itself; and the scope of the inference."""
+    lines = [
+        "## Decisions by the stopping rule",
+        "",
+        f"Looks {', '.join(map(str, rule.looks))} seeds per arm; {len(rule.cells)} declared "
+        f"cells, each at {100 * rule.cell_alpha:.3g}% of the family's {100 * (1 - rule.level):.3g}%"
+        f" (Bonferroni); every look's interval at the level {rule.look_alpha:.4g}, simultaneous "
+        f"over the looks (docs/statistics.md); equivalence margin +-{rule.margin_pct:g}%.",
+        "",
+        "| cell | seeds | decision | change [sequential interval] | inside +- | paper | paper's"
+        " change excluded | design |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for cell in rule.cells:
+        look = looks.get(cell)
+        algo, task = cell.split("/", 1)
+        change = paper(algo, task)
+        shown = "" if change is None else f"{change:+.1f}%"
+        if look is None:
+            lines.append(f"| {cell} | - | no complete look yet | | | {shown} | | |")
+            continue
+        est, low, high = look.change_pct
+        excluded = "" if change is None else ("yes" if high < change else "no")
+        note = f" ({look.note})" if look.note else ""
+        lines.append(
+            f"| {cell} | {look.n} | {look.decision}{note} | {est:+.1f}% [{low:+.1f}%, "
+            f"{high:+.1f}%] | {look.smallest_margin_pct:.1f}% | {shown} | {excluded} | "
+            f"{look.design} |"
+        )
+    lines += [
+        "",
+        "'inside +-' is the smallest symmetric margin the interval lies inside: the change the "
+        "data rule out at the declared level. The inference holds for the one demonstrator and "
+        "the one pretrained safety model each task's cell uses; another demonstration set is "
+        "another experiment.",
+        "",
+    ]
+    return lines
