@@ -86,3 +86,21 @@ def test_table_floor_bench_prices_a_published_slice_below_its_measured_steps():
         logs = (published / arm).glob("seed-*/episodes.csv")
         assert int(m[6]) == sum(pd.read_csv(log).length.sum() for log in logs)  # warm-ups too
     assert re.search(r"the table on 2 workers: floor [\d.]+ h", out), out
+
+
+def test_sequential_bench_runs_both_rules_on_every_scenario():
+    """A row per scenario with both rules' shares in [0, 1] and seeds within the looks; the
+    paper-sized change is found by both on these few experiments."""
+    text = bench("sequential", "--experiments", "4")
+    assert "cores" in text.splitlines()[0]  # the CPU beside the figures
+    rows = [
+        line.split("|")[1:-1]
+        for line in text.splitlines()
+        if line.startswith("| ") and "---" not in line
+    ][1:]
+    assert len(rows) == 8
+    for name, *cells in rows:
+        shares = [float(cells[i]) for i in (0, 1, 2, 4, 5)]
+        assert all(0 <= s <= 1 for s in shares) and 3 <= float(cells[3]) <= 9, (name, cells)
+        if "+60%" in name:
+            assert float(cells[0]) == 1.0 and float(cells[4]) == 1.0, (name, cells)
