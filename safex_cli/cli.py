@@ -639,7 +639,8 @@ def reproduce_cmd(
         "quick",
         help="quick (one task, minutes), medium (two tasks, SAC, 5 seeds: under 100 minutes "
         "on 2 cores), medium-table1 (the paper's whole Table 1 at the medium scale: its three "
-        "algorithms on its four tasks, 5 seeds) or paper (days).",
+        "algorithms on its four tasks, 5 seeds), paper (days) or paper-explore (the paper's "
+        "exploration phase alone, its settings, demonstrations and seeds).",
     ),
     executor: str = typer.Option("local", help="local or ray."),
     workers: int = typer.Option(None, min=1, help="Runs side by side (cores)."),

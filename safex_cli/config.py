@@ -124,6 +124,13 @@ class RunConfig:
     seed: int = setting(0, "Seed of everything random in the run.", min=0)
     profile: str = setting("paper", "The named budget these values started from.")
     episodes_per_phase: int = setting(2500, "Episodes of each phase (exploration, task).", min=1)
+    phases: str = setting(
+        "both",
+        "The phases a run plays: both, or explore (it ends after its exploration phase, marked "
+        "'explored'; --resume --set phases=both plays its task phase later, as if never "
+        "stopped).",
+        choices=("both", "explore"),
+    )
     warmup_steps: int = setting(5000, "Uniform-random steps before learning starts.", min=0)
     batch_size: int = setting(256, "Minibatch of every learner (SAC, module, safety).", min=1)
     buffer_size: int = setting(1_000_000, "Replay buffer capacity in transitions.", min=1)
@@ -168,7 +175,7 @@ ENV_KWARGS = "env_kwargs"  # --set env_kwargs.<name>=<TOML literal>
 # the code decides (rng)
 IDENTITY = ("task", "env_id", "algo", "safety", "seed", "profile", "rng")
 # what a resumed run may change: how it runs, not what it computes
-MAY_CHANGE_ON_RESUME = ("threads", "device", "checkpoint_every")
+MAY_CHANGE_ON_RESUME = ("threads", "device", "checkpoint_every", "phases")
 
 # Profiles: named budgets, each in one place: the settings it gives a run (keys as for --set),
 # the demonstrations its grids record, and what `safex reproduce` runs with it.
@@ -184,6 +191,7 @@ class Profile:
     tasks: tuple[str, ...]  # what `safex reproduce --profile <name>` runs: tasks x algos x
     algos: tuple[str, ...]  # seeds, with and without the safety model
     seeds: tuple[int, ...]
+    demos: str | None = None  # the profile whose demonstrations it shares (None: its own)
 
 
 MEDIUM = {
@@ -197,23 +205,29 @@ MEDIUM = {
 }
 
 
+PAPER = {
+    "episodes_per_phase": 2500,
+    "warmup_steps": 5000,
+    "buffer_size": 1_000_000,
+    "batch_size": 256,
+    "checkpoint_every": 100,
+    "compile": True,
+    "pretrain_epochs": 1000,
+    "val_every": 100,
+}
+
 PROFILES: dict[str, Profile] = {
-    "paper": Profile(
-        {
-            "episodes_per_phase": 2500,
-            "warmup_steps": 5000,
-            "buffer_size": 1_000_000,
-            "batch_size": 256,
-            "checkpoint_every": 100,
-            "compile": True,
-            "pretrain_epochs": 1000,
-            "val_every": 100,
-        },
+    "paper": Profile(PAPER, 100, 20_000, PAPER_TASKS, PAPER_ALGOS, (0, 1, 2, 3, 4)),
+    # the paper's exploration phase alone, which its claim (Exp. Length) is about: its settings,
+    # demonstrations and seeds; a run continues into its task phase with --set phases=both
+    "paper-explore": Profile(
+        {**PAPER, "phases": "explore"},
         100,
         20_000,
         PAPER_TASKS,
         PAPER_ALGOS,
         (0, 1, 2, 3, 4),
+        demos="paper",
     ),
     # sized on 2 cores: the most seeds of SAC with and without safety in 100 minutes (docs/grids.md)
     "medium": Profile(

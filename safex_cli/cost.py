@@ -2,7 +2,10 @@
 
 Environment steps are estimated from episode lengths: the paper's Table 1 reports, per task and
 row, the mean episode length of each phase after 2500 episodes of it, and a run of E episodes per
-phase takes about E x (Exp. Length + Task Length) steps. That is the right figure for the paper
+phase takes about E x (Exp. Length + Task Length) steps (E x Exp. Length with ``phases =
+explore``). Once the grid's plain runs of a cell have finished their exploration phase, their
+measured Exp. Length prices both arms of the cell (never the +safety arm's: the price must not
+depend on the outcome). That is the right figure for the paper
 profile and an upper end for shorter ones (their agents have had less time to learn to stay up);
 a task outside the paper gets half its episode cap. The speed is measured, not assumed: a short
 calibration times real training steps (environment step, buffer, update, exploration module and
@@ -59,6 +62,23 @@ def expected_length(task: str, algo: str, safety: bool) -> tuple[float, float]:
         return half, half
     _, exp_length, task_length = table[label(algo, safety)]
     return float(exp_length), float(task_length)
+
+
+def measured_exp_length(spec: GridSpec, task: str, algo: str) -> float | None:
+    """The mean exploration length of the grid's plain runs of ``task`` and ``algo`` that
+    finished their exploration phase, or None before any has. Both arms are priced by it: a
+    price read from the +safety arm would depend on the outcome."""
+    import pandas as pd
+
+    from safex_cli.train import run_dir
+
+    folder = run_dir(spec.experiment, task, algo, False, 0, Path(spec.results)).parent
+    lengths = []
+    for run in sorted(folder.glob("seed-*")):
+        if (run / "done").exists() or (run / "explored").exists():
+            log = pd.read_csv(run / "episodes.csv")
+            lengths.append(float(log[log.phase == "explore"].length.mean()))
+    return float(sum(lengths) / len(lengths)) if lengths else None
 
 
 def _state_bytes(obj) -> int:
@@ -150,6 +170,11 @@ def grid_cost(spec: GridSpec, calibration_steps: int = 150) -> list[RunCost]:
                 cfg = make_config(t.name, algo, safety, 0, spec.profile, spec.set)
                 episodes = spec.episodes_per_phase or cfg.episodes_per_phase
                 exp_length, task_length = expected_length(t.name, algo, safety)
+                measured = measured_exp_length(spec, t.name, algo)
+                if measured is not None:  # the plain arm's, for both: never the comparison
+                    exp_length = measured
+                if cfg.phases == "explore":
+                    task_length = 0.0
                 steps = round(episodes * (exp_length + task_length))
                 if cfg.max_env_steps is not None:
                     steps = min(steps, cfg.max_env_steps)

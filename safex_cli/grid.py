@@ -85,7 +85,7 @@ def reproduce_spec(profile: str) -> GridSpec:
         seeds=list(p.seeds),
         profile=profile,
         experiment=profile,
-        demos_dir=f"data/demos/{profile}",  # each profile's demonstrations are its own
+        demos_dir=f"data/demos/{p.demos or profile}",  # a profile's own, or those it shares
     )
 
 

@@ -193,7 +193,7 @@ def trim_scalars(path: Path, step: int, header: list[str]) -> None:
     (``files.write_rows``: a resumed log an older safex began gets this one's columns)."""
     if not path.exists():
         return
-    lines = path.read_text().splitlines(keepends=True)
+    lines = path.read_bytes().decode().splitlines(keepends=True)  # its own line ends: csv's \r\n
     write_rows(
         path, header, lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= step]
     )

@@ -70,6 +70,7 @@ from safex_cli.streams import Streams, stream_seed
 if TYPE_CHECKING:
     from safex_cli.tracking import Wandb, WandbMirror
 
+EXPLORED = "explored"  # the marker of a run that played its exploration phase only (phases)
 COLUMNS = [
     "episode",
     "phase",
@@ -256,7 +257,8 @@ def refuse_older_scheme(saved: RunConfig, out: Path) -> None:
 def trim_log(path: Path, episodes: int) -> None:
     """Keep the first ``episodes`` rows (those the checkpoint knows about), under this safex's
     header (``files.write_rows``)."""
-    lines = path.read_text().splitlines(keepends=True) if path.exists() else []
+    # read as bytes: read_text would turn csv's \r\n into \n, and a resumed log would mix the two
+    lines = path.read_bytes().decode().splitlines(keepends=True) if path.exists() else []
     write_rows(path, COLUMNS, lines[: episodes + 1])
 
 
@@ -520,12 +522,26 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wan
         refuse_changes(saved, cfg, out)
         if (out / "done").exists():
             raise RunExists(f"{out} holds a finished run: there is nothing to resume.", True)
+        if (out / EXPLORED).exists() and cfg.phases == "explore":
+            raise RunExists(
+                f"{out} holds a run that finished its exploration phase: --set phases=both "
+                "plays its task phase.",
+                True,
+            )
         if not ckpt_path.is_file():
             raise SafexError(f"{out} has no checkpoint to resume from.")
         remove_stale(out)  # what a SIGKILL left half-written
+        if saved.phases != cfg.phases:  # the run is now what it will finish as
+            atomic_write(out / "config.json", json.dumps(asdict(cfg), indent=2) + "\n")
     else:
         if (out / "done").exists() and not force:
             raise RunExists(f"{out} holds a finished run: pass --force to replace it.", True)
+        if (out / EXPLORED).exists() and not force:
+            raise RunExists(
+                f"{out} holds a run that finished its exploration phase: pass --resume "
+                "--set phases=both to play its task phase, or --force to replace it.",
+                cfg.phases == "explore",
+            )
         if ckpt_path.exists() and not force:
             raise RunExists(f"{out} holds an unfinished run: pass --resume or --force.", False)
         cfg = prepare_safety(cfg, progress)  # before anything of the old run is removed
@@ -550,7 +566,10 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wan
         raise
     result = _learn(cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mirror)
     if result.finished:
-        (out / "done").touch()
+        explored_only = cfg.phases == "explore" and result.episodes == cfg.episodes_per_phase
+        (out / (EXPLORED if explored_only else "done")).touch()
+        if not explored_only:
+            (out / EXPLORED).unlink(missing_ok=True)
         if sync is not None:
             sync()
     return result
@@ -629,7 +648,8 @@ class Run:
             self.rewards.terminal,
         )
         self.sac_stats = StepStats(SAC_SUMS, self.device)  # summed per update, for scalars
-        self.total_episodes = 2 * cfg.episodes_per_phase
+        # the last episode this call plays: the exploration phase's with phases = explore
+        self.total_episodes = cfg.episodes_per_phase * (1 if cfg.phases == "explore" else 2)
         self.episode, self.env_steps, self.wall_offset = 0, 0, 0.0
         self.obs, _ = env.reset(seed=stream_seed(cfg.seed, "env"))
         self.buffer_file: str | None = None  # the one checkpoint.pt names

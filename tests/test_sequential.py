@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy import stats
 
@@ -246,3 +247,29 @@ def test_a_grid_in_rounds_runs_the_undecided_cells_until_none_is_left(safex, tmp
     for cell, look in final.items():
         assert f"| {cell} | {look.n} | {look.decision}" in text
     assert "one pretrained safety model" in text and (tmp_path / "rep" / "effects.png").is_file()
+
+
+def test_an_exploration_only_grid_is_priced_on_its_plain_arms_measured_length(safex, tmp_path):
+    """phases = explore prices E x Exp. Length, from the paper's lengths until the plain arm
+    has run, then from the plain arm's measured length for both arms (never the +safety
+    arm's)."""
+    from safex_cli.cost import grid_cost
+    from safex_cli.grid import load_spec
+    from safex_cli.report.paper import PAPER_TABLE1
+
+    grid = tmp_path / "grid.toml"
+    grid.write_text(
+        'tasks = ["hopper"]\nalgos = ["sac"]\nprofile = "smoke"\nexperiment = "x"\n'
+        'seeds = [0, 1]\n[set]\nphases = "explore"\n'
+    )
+    spec = load_spec(grid)
+    before = {c.safety: c.steps_per_run for c in grid_cost(spec, calibration_steps=5)}
+    paper = PAPER_TABLE1["hopper"]
+    assert before == {False: round(3 * paper["SAC"][1]), True: round(3 * paper["SAC+Ours"][1])}
+    run = tmp_path / "results" / "x" / "hopper" / "sac" / "seed-0"
+    assert safex("train", "--task", "hopper", "--profile", "smoke", "--set", "phases=explore",
+                 "--out", run).code == 0  # fmt: skip
+    log = pd.read_csv(run / "episodes.csv")
+    measured = log[log.phase == "explore"].length.mean()
+    after = {c.safety: c.steps_per_run for c in grid_cost(spec, calibration_steps=5)}
+    assert after == {False: round(3 * measured), True: round(3 * measured)}

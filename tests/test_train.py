@@ -370,3 +370,38 @@ def test_a_run_says_which_code_and_cpu_made_it_and_a_resume_that_changes_them_ad
     assert resumed["from_episode"] in (3, 6)  # a checkpoint's episode (every 3), not 0
     record_run(run, 1, 9)  # resumed again as it was: nothing added
     assert len(json.loads((run / "provenance.json").read_text())["segments"]) == 2
+
+
+def test_a_run_of_the_exploration_phase_only_is_continued_into_its_task_phase_as_if_never_stopped(
+    safex, tmp_path
+):
+    """phases=explore ends the run at its phase switch, marked 'explored' (not done); the report
+    gives its Exp. Length and says its task phase was not played; --resume --set phases=both
+    plays the task phase, to the bytes of a run never stopped (its wall times aside)."""
+    short = ["--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "4"]
+    never = tmp_path / "never"
+    assert safex("train", *short, "--out", never).code == 0
+    run = tmp_path / "results" / "hopper" / "sac" / "seed-0"
+    assert safex("train", *short, "--set", "phases=explore", "--out", run).code == 0
+    assert (run / "explored").exists() and not (run / "done").exists()
+    assert rows(run) == rows(never)[:4]
+    again = safex("train", *short, "--set", "phases=explore", "--out", run)
+    one_sentence_error(again, "finished its exploration phase", "--set phases=both")
+    report = safex("report", tmp_path / "results", "--no-figures", "--out", tmp_path / "rep")
+    assert report.code == 0, report.err
+    table = (tmp_path / "rep" / "table1.md").read_text()
+    assert "| SAC | not played | " in table and "not played | 1 |" in table, table
+    assert "exploration phase only" in (tmp_path / "rep" / "report.md").read_text()
+    done = safex("train", *short, "--set", "phases=both", "--out", run, "--resume")
+    assert done.code == 0, done.err
+    assert (run / "done").exists() and not (run / "explored").exists()
+    assert json.loads((run / "config.json").read_text())["phases"] == "both"
+
+    def without_wall_s(path: Path) -> bytes:  # the bytes, line ends included, wall_s cut out
+        lines = path.read_bytes().split(b"\n")
+        wall = lines[0].split(b",").index(b"wall_s")
+        return b"\n".join(
+            b",".join(c for k, c in enumerate(x.split(b",")) if k != wall) for x in lines
+        )
+
+    assert without_wall_s(run / "episodes.csv") == without_wall_s(never / "episodes.csv")

@@ -1,4 +1,5 @@
-"""Metrics from episode logs (docs/design.md): reads only ``config.json`` and ``episodes.csv``.
+"""Metrics from episode logs (docs/design.md): reads ``config.json``, ``episodes.csv`` and the
+markers ``done`` and ``explored`` (a run that played its exploration phase only).
 
 Acc Reward = highest episode return in the task phase; Exp. Length = mean episode length in the
 exploration phase; Task Length = mean episode length in the task phase. Each is computed per run,
@@ -40,7 +41,7 @@ REPORTED_COLUMNS = ("phase", "length", "return")  # of episodes.csv: what the ta
 
 def find_runs(root: Path) -> tuple[list[Run], list[str]]:
     """Every run directory under ``root``; and a note for each one that cannot be used."""
-    runs, notes = [], []
+    runs, notes, explored_runs = [], [], []
     for cfg_path in sorted(Path(root).rglob("config.json")):
         run = cfg_path.parent
         try:
@@ -53,7 +54,10 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
         if missing:
             notes.append(f"{run}: its episodes.csv has no column {', '.join(missing)}, left out")
             continue
-        if not (run / "done").exists():
+        explored = (run / "explored").exists() and not (run / "done").exists()
+        if explored:  # phases = explore: its Exp. Length only
+            explored_runs.append(run)
+        elif not (run / "done").exists():
             notes.append(
                 f"{run}: unfinished ({len(log)} of {2 * cfg['episodes_per_phase']} "
                 "episodes), left out"
@@ -74,6 +78,12 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
                 cfg.get("rng") == RNG_SCHEME,
                 episode_cap(cfg["env_id"]) if cfg.get("env_id") else EPISODE_CAP,
             )
+        )
+    if explored_runs:
+        notes.append(
+            f"{len(explored_runs)} runs played their exploration phase only (phases = explore): "
+            "their Exp. Length is reported, their Acc Reward and Task Length are left empty "
+            "(no task phase was played)"
         )
     return runs, notes
 

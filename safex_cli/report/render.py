@@ -41,6 +41,8 @@ FLOAT = "%.10g"  # CSV digits: a last-bit difference of a sum does not change a 
 
 
 def _cell(row: pd.Series, metric: str) -> str:
+    if np.isnan(row[f"{metric}_mean"]):  # no task phase played (phases = explore)
+        return "not played"
     return f"{row[f'{metric}_mean']:.0f} ± {row[f'{metric}_std']:.0f}"
 
 
@@ -94,7 +96,7 @@ def table_latex(summary: pd.DataFrame) -> str:
             for m, _ in COLUMNS:
                 cells.append(
                     "--"
-                    if r.empty
+                    if r.empty or np.isnan(r.iloc[0][f"{m}_mean"])
                     else f"${r.iloc[0][f'{m}_mean']:.0f} \\pm {r.iloc[0][f'{m}_std']:.0f}$"
                 )
         out.append(label + " & " + " & ".join(cells) + r" \\")
