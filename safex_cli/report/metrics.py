@@ -1,5 +1,6 @@
-"""Metrics from episode logs (docs/design.md): reads ``config.json``, ``episodes.csv`` and the
-markers ``done`` and ``explored`` (a run that played its exploration phase only).
+"""Metrics from episode logs (docs/design.md): reads ``config.json``, ``episodes.csv``, the
+markers ``done`` and ``explored`` (a run that played its exploration phase only) and
+``provenance.json`` (which code and CPU ran it).
 
 Acc Reward = highest episode return in the task phase; Exp. Length = mean episode length in the
 exploration phase; Task Length = mean episode length in the task phase. Each is computed per run,
@@ -34,6 +35,16 @@ class Run:
     log: pd.DataFrame
     crn: bool = False  # shares its seed's random numbers with its other arm (RNG_SCHEME)
     cap: int = EPISODE_CAP  # its task's step cap
+    provenance: list[dict] | None = None  # provenance.json's segments; None: an older run's
+
+
+def read_provenance(run: Path) -> list[dict] | None:
+    """The segments of a run's ``provenance.json`` (which code and CPU ran it, from which
+    episode), or None for a run made before safex kept them, or a damaged file."""
+    try:
+        return list(json.loads((run / "provenance.json").read_text())["segments"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 REPORTED_COLUMNS = ("phase", "length", "return")  # of episodes.csv: what the tables need
@@ -77,6 +88,7 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
                 log,
                 cfg.get("rng") == RNG_SCHEME,
                 episode_cap(cfg["env_id"]) if cfg.get("env_id") else EPISODE_CAP,
+                read_provenance(run),
             )
         )
     if explored_runs:

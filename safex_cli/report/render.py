@@ -503,10 +503,53 @@ def make_report(
             "",
             *[f"![{tag}](scalar-{tag.replace('/', '-')}.png)\n" for tag in scalars or []],
         ]
+    report += provenance_lines(runs)
     if notes:
         report += ["## Runs left out", "", *[f"- {n}" for n in notes], ""]
     atomic_write(files["report"], "\n".join(report))
     return Report(files, notes)
+
+
+def provenance_lines(runs: list[Run]) -> list[str]:
+    """The report's section on which code and CPUs made its runs: each commit and CPU with the
+    runs (segments) it ran, the runs that keep no provenance, and every seed whose two arms ran
+    on another commit or CPU (their pairing is weaker; nothing is biased)."""
+    made: dict[tuple[str, str], int] = {}
+    unknown = 0
+    for r in runs:
+        if r.provenance is None:
+            unknown += 1
+            continue
+        for seg in r.provenance:
+            key = (str(seg.get("commit") or "no git commit"), str(seg.get("cpu")))
+            made[key] = made.get(key, 0) + 1
+    lines = ["## Code and CPUs", ""]
+    for (commit, cpu), n in sorted(made.items()):
+        lines.append(f"- {n} run segment{'s' if n > 1 else ''}: commit {commit[:12]}, {cpu}")
+    if unknown:
+        lines.append(
+            f"- {unknown} runs keep no provenance (made before safex recorded it: the "
+            "experiment's own pages say where they ran)"
+        )
+    arms: dict[tuple, dict[bool, Run]] = {}
+    for r in runs:
+        arms.setdefault((r.task, r.algo, r.seed), {})[r.safety] = r
+    mixed = []
+    for (task, algo, seed), pair in sorted(arms.items()):
+        if len(pair) < 2 or pair[False].provenance is None or pair[True].provenance is None:
+            continue
+        sides = [
+            {(s.get("commit"), s.get("cpu")) for s in pair[arm].provenance} for arm in (False, True)
+        ]
+        if sides[0] != sides[1]:
+            mixed.append(f"{task} {algo} seed {seed}")
+    if len(made) > 1 or mixed:
+        lines.append(
+            "- this table mixes " + f"{len(made)} commit-and-CPU combinations"
+            + (f"; arms of one seed on different ones: {', '.join(mixed)}" if mixed else
+               "; the two arms of every seed ran on the same one")
+        )  # fmt: skip
+    return [*lines, ""]
 
 
 # what the tables and the scalar figures are drawn from, and which code and CPU made them (not
