@@ -461,7 +461,8 @@ def make_report(
     looks = cell_looks(rule, per_run, paper_change) if rule is not None else {}
     if figures:
         decided = {cell: (look.decision, look.change_pct) for cell, look in looks.items() if look}
-        files["effects"] = effects_figure(gain, decided, out / "effects")[0]
+        if not gain.empty:  # a comparison to draw: both arms of some task
+            files["effects"] = effects_figure(gain, decided, out / "effects")[0]
         for stem, column, label, title in (
             ("figure2", "return", "accumulated reward", "Figure 2: accumulated reward per episode"),
             ("figure3", "length", "episode length", "Figure 3: episode length per episode"),
@@ -495,8 +496,11 @@ def make_report(
         report += [
             "## Figures",
             "",
-            "![The change in exploration length, per algorithm and task](effects.png)",
-            "",
+            *(
+                ["![The change in exploration length, per algorithm and task](effects.png)", ""]
+                if "effects" in files
+                else []
+            ),
             "![Figure 2](figure2.png)",
             "",
             "![Figure 3](figure3.png)",
