@@ -55,12 +55,13 @@ class RunCost:
 
 
 def expected_length(task: str, algo: str, safety: bool) -> tuple[float, float]:
-    """Mean episode length of the exploration and the task phase, from the paper's Table 1."""
-    table = PAPER_TABLE1.get(task)
-    if table is None:
+    """Mean episode length of the exploration and the task phase, from the paper's Table 1; half
+    the step cap for a task or a method the paper did not run (RND, say)."""
+    row = PAPER_TABLE1.get(task, {}).get(label(algo, safety))
+    if row is None:
         half = episode_cap(resolve_task(task).env_id) / 2
         return half, half
-    _, exp_length, task_length = table[label(algo, safety)]
+    _, exp_length, task_length = row
     return float(exp_length), float(task_length)
 
 

@@ -255,6 +255,12 @@ def test_dry_run_prices_the_grid_and_runs_nothing(safex, tmp_path):
     text = " ".join(r.out.split())
     assert "136 kB of replay buffer per running run" in text, text
     assert f"{3 * (241 + 486):,}" in r.out
+    # a method the paper did not run (RND) is priced at half the step cap per episode
+    r = safex(
+        "grid", "--tasks", "hopper", "--algos", "rnd", "--dry-run", "--episodes-per-phase", "3"
+    )
+    assert r.code == 0, r.err
+    assert f"{3 * (250 + 250):,}" in r.out, r.out
 
 
 class ConstantReward(torch.nn.Module):
