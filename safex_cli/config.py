@@ -169,7 +169,12 @@ class RunConfig:
     )
 
 
-SECTIONS = ("sac", "proto", "l2e", "rnd", "shaping")
+# the sections of RunConfig (one per learner, and the shaping), read from it, not kept by hand
+SECTIONS = tuple(
+    f.name
+    for f in dataclasses.fields(RunConfig)
+    if f.default_factory is not dataclasses.MISSING and dataclasses.is_dataclass(f.default_factory)
+)
 ENV_KWARGS = "env_kwargs"  # --set env_kwargs.<name>=<TOML literal>
 # the run's identity: its own options and its run directory's name, never --set; and what
 # the code decides (rng)
