@@ -273,3 +273,22 @@ def test_an_exploration_only_grid_is_priced_on_its_plain_arms_measured_length(sa
     measured = log[log.phase == "explore"].length.mean()
     after = {c.safety: c.steps_per_run for c in grid_cost(spec, calibration_steps=5)}
     assert after == {False: round(3 * measured), True: round(3 * measured)}
+
+
+def test_an_algorithm_over_its_tasks_takes_the_mean_of_its_cells_intervals():
+    """Where every cell's interval covers its change, their mean covers the mean change; the
+    decision is the rule's, from that interval, and only once every cell has a look."""
+    from safex_cli.report.sequential import Look, over_tasks
+
+    rule = StoppingRule((3, 5), ("sac/hopper", "sac/humanoid", "l2e/hopper"))
+    looks = {
+        "sac/hopper": Look("sac/hopper", 5, "paired", 0.05, -0.02, 0.12, UNDECIDED),
+        "sac/humanoid": Look("sac/humanoid", 3, "paired", 0.01, -0.04, 0.06, EQUIVALENT),
+        "l2e/hopper": None,
+    }
+    paper = {"hopper": 60.0, "humanoid": 104.0}
+    out = over_tasks(rule, looks, lambda algo, task: paper[task])
+    assert list(out) == ["sac/all"]  # L2E's one cell has no look yet
+    mean = out["sac/all"]
+    assert (mean.estimate, mean.low, mean.high) == pytest.approx((0.03, -0.03, 0.09))
+    assert mean.decision == EQUIVALENT and mean.n == 3  # inside +-10%

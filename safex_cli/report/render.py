@@ -21,7 +21,13 @@ from safex_cli.report.metrics import (
     summary_table,
 )
 from safex_cli.report.paper import IDP_NOTE, PAPER_TABLE1, PAPER_TEXT_GAIN, exp_length_gains
-from safex_cli.report.sequential import RULE_FILE, cell_looks, decision_lines, read_rule
+from safex_cli.report.sequential import (
+    RULE_FILE,
+    cell_looks,
+    decision_lines,
+    over_tasks,
+    read_rule,
+)
 from safex_cli.report.stats import (
     compare_arms,
     conclusion,
@@ -460,7 +466,8 @@ def make_report(
     rule = read_rule(results)
     looks = cell_looks(rule, per_run, paper_change) if rule is not None else {}
     if figures:
-        decided = {cell: (look.decision, look.change_pct) for cell, look in looks.items() if look}
+        every = {**looks, **(over_tasks(rule, looks, paper_change) if rule is not None else {})}
+        decided = {cell: (look.decision, look.change_pct) for cell, look in every.items() if look}
         if not gain.empty:  # a comparison to draw: both arms of some task
             files["effects"] = effects_figure(gain, decided, out / "effects")[0]
         for stem, column, label, title in (

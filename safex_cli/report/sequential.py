@@ -316,6 +316,32 @@ def cell_looks(
     return out
 
 
+def over_tasks(
+    rule: StoppingRule, looks: dict[str, Look | None], paper: Callable[[str, str], float | None]
+) -> dict[str, Look]:
+    """Per algorithm whose every declared cell has a look: the mean of its cells' log ratios,
+    with the mean of their sequential intervals as its interval, and the rule's decision from
+    it. Where every cell's interval covers its own change (the family's 95%, simultaneously),
+    their mean covers the mean change: valid at the family's level, conservative."""
+    out = {}
+    for algo in dict.fromkeys(cell.split("/", 1)[0] for cell in rule.cells):
+        cells = [c for c in rule.cells if c.split("/", 1)[0] == algo]
+        got = [looks.get(c) for c in cells]
+        if not got or any(g is None for g in got):
+            continue
+        papers = [paper(algo, c.split("/", 1)[1]) for c in cells]
+        mean_paper = None if None in papers else float(np.mean(papers))
+        low = float(np.mean([g.low for g in got]))
+        high = float(np.mean([g.high for g in got]))
+        out[f"{algo}/all"] = Look(
+            f"{algo}/all", min(g.n for g in got), "mean of the cells' intervals",
+            float(np.mean([g.estimate for g in got])), low, high,
+            decide(low, high, rule.margin_pct, mean_paper),
+            f"{len(cells)} task{'s' if len(cells) > 1 else ''}",
+        )  # fmt: skip
+    return out
+
+
 def decision_lines(
     rule: StoppingRule, looks: dict[str, Look | None], paper: Callable[[str, str], float | None]
 ) -> list[str]:
@@ -350,8 +376,23 @@ def decision_lines(
             f"{high:+.1f}%] | {look.smallest_margin_pct:.1f}% | {shown} | {excluded} | "
             f"{look.design} |"
         )
+    for cell, look in over_tasks(rule, looks, paper).items():
+        algo = cell.split("/", 1)[0]
+        papers = [paper(algo, c.split("/", 1)[1]) for c in rule.cells if c.startswith(algo + "/")]
+        change = None if None in papers else float(np.mean(papers))
+        shown = "" if change is None else f"{change:+.1f}%"
+        est, low, high = look.change_pct
+        excluded = "" if change is None else ("yes" if high < change else "no")
+        lines.append(
+            f"| {algo} over {look.note} | {look.n}+ | {look.decision} | {est:+.1f}% [{low:+.1f}%, "
+            f"{high:+.1f}%] | {look.smallest_margin_pct:.1f}% | {shown} | {excluded} | "
+            f"{look.design} |"
+        )
     lines += [
         "",
+        "An algorithm over its tasks: the mean of its cells' log ratios, its interval the mean of "
+        "their sequential intervals (where each covers its cell's change, as all do together at "
+        "the family's level, the mean covers the mean change: valid, conservative).",
         "'inside +-' is the smallest symmetric margin the interval lies inside: the change the "
         "data rule out at the declared level. The inference holds for the one demonstrator and "
         "the one pretrained safety model each task's cell uses; another demonstration set is "
