@@ -28,6 +28,13 @@ RECORD = [
 ]  # fmt: skip
 
 
+def terminal_ctrl_c() -> None:
+    """In the child, before it starts: SIGINT as a terminal gives it. A suite started in the
+    background (``cmd &``, as CI may be) hands its children SIGINT ignored, and Python then
+    keeps it ignored; the recording would never see the Ctrl-C this test sends."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _logged_steps(run_root: Path) -> int:
     """The environment steps the (one) demonstrator under ``run_root`` has logged."""
     logs = list(run_root.glob("*/episodes.csv"))
@@ -51,7 +58,7 @@ def test_a_stopped_demonstrator_records_nothing_and_the_same_command_resumes_it(
     root = tmp_path / "data" / "demonstrators"
     proc = subprocess.Popen(
         [SAFEX, *RECORD], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-        text=True,
+        text=True, preexec_fn=terminal_ctrl_c,
     )  # fmt: skip
     wait_for(lambda: _logged_steps(root) > 300, proc)  # past the warm-up, learning
     proc.send_signal(sig)
@@ -100,7 +107,7 @@ def cut_short(tmp_path) -> Path:
     args = ["record-demos", "hopper", "--episodes", "3000", "--seed", "1", "--out", out]
     proc = subprocess.Popen(
         [SAFEX, *map(str, args)], cwd=tmp_path, stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE, text=True,
+        stderr=subprocess.PIPE, text=True, preexec_fn=terminal_ctrl_c,
     )  # fmt: skip
     wait_for(out.exists, proc)
     proc.send_signal(signal.SIGINT)
