@@ -19,20 +19,13 @@ import pytest
 from safex_cli.demonstrators import demonstrator_config, demonstrator_dir
 from safex_cli.demos.store import incomplete, read_attrs
 from tests.conftest import one_sentence_error
-from tests.test_interrupts import SAFEX, leftovers, wait_for
+from tests.test_interrupts import SAFEX, leftovers, terminal_ctrl_c, wait_for
 
 STEPS = 1500  # warm-up of 300: the stop comes inside learning
 RECORD = [
     "record-demos", "hopper", "--policy", "sac", "--demonstrator-steps", str(STEPS),
     "--episodes", "4", "--threads", "1", "--out", "demos.h5",
 ]  # fmt: skip
-
-
-def terminal_ctrl_c() -> None:
-    """In the child, before it starts: SIGINT as a terminal gives it. A suite started in the
-    background (``cmd &``, as CI may be) hands its children SIGINT ignored, and Python then
-    keeps it ignored; the recording would never see the Ctrl-C this test sends."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def _logged_steps(run_root: Path) -> int:

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from safex_cli.cli import app
+from tests.test_interrupts import terminal_ctrl_c
 
 SAFEX = str(Path(sys.executable).parent / "safex")
 
@@ -37,6 +38,7 @@ def start(*args, cwd: Path) -> subprocess.Popen:
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        preexec_fn=terminal_ctrl_c,  # a terminal's SIGINT, though the suite runs in the background
     )
 
 

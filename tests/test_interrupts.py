@@ -175,6 +175,7 @@ def test_ctrl_c_twice_four_times_in_a_row(tmp_path):
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
+            preexec_fn=terminal_ctrl_c,
         )
         wait_for(partial(_new_row, log, logged), proc)  # past its start, in its loop
         proc.send_signal(signal.SIGINT)
@@ -193,7 +194,16 @@ def test_ctrl_c_twice_four_times_in_a_row(tmp_path):
 
 
 def _new_row(log: Path, logged: int) -> bool:
-    return log.exists() and len(log.read_text().splitlines()) > logged
+    """A row past the ``logged`` lines, and past the header: the run is in its loop (the header
+    is written before the run's signal handlers are set)."""
+    return log.exists() and len(log.read_text().splitlines()) > max(logged, 1)
+
+
+def terminal_ctrl_c() -> None:
+    """In the child, before it starts: SIGINT as a terminal gives it. A suite started in the
+    background (``cmd &``, as CI may be) hands its children SIGINT ignored, and Python keeps it
+    so until safex sets its own handler; a Ctrl-C sent before would be lost."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def wait_for(condition, proc: subprocess.Popen, timeout: float = 120) -> None:
