@@ -444,13 +444,13 @@ def _print_cost(spec) -> None:
     from safex_cli.machine import cpu_model
 
     cores = os.cpu_count() or 1
-    if spec.rule is not None:
-        from safex_cli.grid import round_seeds
+    from safex_cli.grid import round_seeds
 
-        for line in round_seeds(spec)[1]:
-            out.print(line, highlight=False, markup=False)
+    cells, lines = round_seeds(spec)  # a grid in rounds: where each cell stands
+    for line in lines:
+        out.print(line, highlight=False, markup=False)
     out.print(f"calibrating on {cpu_model()} (one thread per run) ...")
-    costs = grid_cost(spec)
+    costs = grid_cost(spec, cells=cells)
     if not costs:
         out.print("nothing to run: every cell is decided, or its runs are finished")
         return

@@ -66,19 +66,15 @@ def expected_length(task: str, algo: str, safety: bool) -> tuple[float, float]:
 
 
 def measured_exp_length(spec: GridSpec, task: str, algo: str) -> float | None:
-    """The mean exploration length of the grid's plain runs of ``task`` and ``algo`` that
-    finished their exploration phase, or None before any has. Both arms are priced by it: a
-    price read from the +safety arm would depend on the outcome."""
-    import pandas as pd
-
+    """The mean Exp. Length of the grid's plain runs of ``task`` and ``algo`` that finished
+    their exploration phase (``metrics.find_runs``: done or explored), or None before any has.
+    Both arms are priced by it: a price read from the +safety arm would depend on the outcome."""
+    from safex_cli.report.metrics import find_runs, run_metrics
     from safex_cli.train import run_dir
 
     folder = run_dir(spec.experiment, task, algo, False, 0, Path(spec.results)).parent
-    lengths = []
-    for run in sorted(folder.glob("seed-*")):
-        if (run / "done").exists() or (run / "explored").exists():
-            log = pd.read_csv(run / "episodes.csv")
-            lengths.append(float(log[log.phase == "explore"].length.mean()))
+    runs = find_runs(folder)[0] if folder.is_dir() else []
+    lengths = [run_metrics(r.log)["exp_length"] for r in runs]
     return float(sum(lengths) / len(lengths)) if lengths else None
 
 
@@ -133,33 +129,41 @@ def calibrate(cfg: RunConfig, steps: int = 150) -> tuple:
         torch.set_num_threads(threads)
 
 
-def runs_to_go(spec: GridSpec) -> dict[tuple[str, str, bool], int]:
+def runs_to_go(
+    spec: GridSpec, cells: dict[tuple[str, str], list[int]] | None = None
+) -> dict[tuple[str, str, bool], int]:
     """The runs of each kind the grid's next call starts or resumes: every seed of a plain
-    grid; for a grid in rounds, this round's seeds whose runs are not finished."""
+    grid; for a grid in rounds, this round's seeds (``cells``, by default ``round_seeds``')
+    whose runs are not finished."""
     from safex_cli.grid import round_seeds
     from safex_cli.train import run_dir
 
-    cells, _ = round_seeds(spec)
-    counts = {}
-    for (task, algo), seeds in cells.items():
-        for safety in spec.variants:
-            if spec.rule is None:
-                counts[(task, algo, safety)] = len(seeds)
-                continue
-            counts[(task, algo, safety)] = sum(
-                not (
-                    run_dir(spec.experiment, task, algo, safety, s, Path(spec.results)) / "done"
-                ).exists()
-                for s in seeds
-            )
-    return counts
+    cells = cells if cells is not None else round_seeds(spec)[0]
+    root = Path(spec.results)
+
+    def to_go(task: str, algo: str, safety: bool, seed: int) -> bool:
+        return (
+            spec.rule is None
+            or not (run_dir(spec.experiment, task, algo, safety, seed, root) / "done").exists()
+        )
+
+    return {
+        (task, algo, safety): sum(to_go(task, algo, safety, s) for s in seeds)
+        for (task, algo), seeds in cells.items()
+        for safety in spec.variants
+    }
 
 
-def grid_cost(spec: GridSpec, calibration_steps: int = 150) -> list[RunCost]:
-    """The cost of each kind of run of ``spec`` that its next call runs, with its speed measured
-    here (a kind with no run to go is left out)."""
+def grid_cost(
+    spec: GridSpec,
+    calibration_steps: int = 150,
+    cells: dict[tuple[str, str], list[int]] | None = None,
+) -> list[RunCost]:
+    """The cost of each kind of run of ``spec`` that its next call runs (``cells``: its seeds,
+    as ``grid.round_seeds`` gives them), with its speed measured here (a kind with no run to go
+    is left out)."""
     out = []
-    to_go = runs_to_go(spec)
+    to_go = runs_to_go(spec, cells)
     for task in spec.tasks:
         t = resolve_task(task)
         per_transition = 4 * (2 * t.obs_dim + t.act_dim + 5) + 2 * 8  # buffer.py's fields

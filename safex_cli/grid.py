@@ -188,12 +188,15 @@ def round_seeds(spec: GridSpec) -> tuple[dict[tuple[str, str], list[int]], list[
     return seeds, lines
 
 
-def plan(spec: GridSpec, models: dict[str, str]) -> list[dict[str, Any]]:
-    """One job per run: the arguments of ``train.start_run`` and the run directory (for a grid
-    in rounds, the runs of this round: :func:`round_seeds`)."""
+def plan(
+    spec: GridSpec, models: dict[str, str], cells: dict[tuple[str, str], list[int]] | None = None
+) -> list[dict[str, Any]]:
+    """One job per run: the arguments of ``train.start_run`` and the run directory, for the
+    seeds ``cells`` gives each (task, algo) (by default :func:`round_seeds`': a grid in rounds
+    runs this round's)."""
     jobs = []
     root = scratch_dir() if spec.storage else Path(spec.results)
-    cells, _ = round_seeds(spec)
+    cells = cells if cells is not None else round_seeds(spec)[0]
     for task in spec.tasks:
         for algo in spec.algos:
             for safety in spec.variants:
@@ -415,16 +418,16 @@ def run_grid(
     workers = workers or _default_workers()
     if spec.rule is not None:
         keep_rule(spec.rule, spec.folder)  # before any run: the rule is declared first
-        cells, lines = round_seeds(spec)
-        for line in lines:
-            note(line)
-        if not any(cells.values()):
-            note("every cell is decided or past its last look: this round runs nothing")
-            return []
+    cells, lines = round_seeds(spec)
+    for line in lines:
+        note(line)
+    if spec.rule is not None and not any(cells.values()):
+        note("every cell is decided or past its last look: this round runs nothing")
+        return []
     models = prepare_tasks(spec, progress)
     if spec.storage:
         upload_models(spec, models)
-    jobs = plan(spec, models)
+    jobs = plan(spec, models, cells)
     threads = max(1, _default_workers() // workers)  # workers x threads = cores: no fighting
     if executor == "ray":
         return _run_ray(jobs, workers, threads, address, progress, retries)

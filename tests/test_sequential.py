@@ -148,8 +148,10 @@ def test_a_look_uses_seeds_0_to_n_minus_1_and_says_what_it_ignores_or_awaits():
     assert next_seeds(RULE, None) == 3
     look = look_at(RULE, "sac/humanoid", plain, safe, paper_pct=104.2)
     assert look.n == 5 and "seeds 5, 6 ignored" in look.note
+    assert "missing" not in look.note  # nothing awaited: seeds 0-6 all there
     del safe[3]  # a failed or missing run below the look: the look before it, awaiting it
-    assert look_at(RULE, "sac/humanoid", plain, safe).n == 3
+    held = look_at(RULE, "sac/humanoid", plain, safe)
+    assert held.n == 3 and "seed 3 missing in an arm: the next look waits for it" in held.note
     with pytest.raises(SafexError, match="not one of the rule's declared cells"):
         look_at(RULE, "ppo/hopper", plain, safe)
 
@@ -282,13 +284,13 @@ def test_an_algorithm_over_its_tasks_takes_the_mean_of_its_cells_intervals():
 
     rule = StoppingRule((3, 5), ("sac/hopper", "sac/humanoid", "l2e/hopper"))
     looks = {
-        "sac/hopper": Look("sac/hopper", 5, "paired", 0.05, -0.02, 0.12, UNDECIDED),
-        "sac/humanoid": Look("sac/humanoid", 3, "paired", 0.01, -0.04, 0.06, EQUIVALENT),
+        "sac/hopper": Look("sac/hopper", 5, "paired", 0.05, -0.02, 0.12, UNDECIDED, "", 60.0),
+        "sac/humanoid": Look("sac/humanoid", 3, "paired", 0.01, -0.04, 0.06, EQUIVALENT, "", 104.0),
         "l2e/hopper": None,
     }
-    paper = {"hopper": 60.0, "humanoid": 104.0}
-    out = over_tasks(rule, looks, lambda algo, task: paper[task])
+    out = over_tasks(rule, looks)
     assert list(out) == ["sac/all"]  # L2E's one cell has no look yet
     mean = out["sac/all"]
     assert (mean.estimate, mean.low, mean.high) == pytest.approx((0.03, -0.03, 0.09))
     assert mean.decision == EQUIVALENT and mean.n == 3  # inside +-10%
+    assert mean.paper_pct == pytest.approx(82.0)  # the mean of the cells' paper changes

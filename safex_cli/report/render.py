@@ -466,7 +466,7 @@ def make_report(
     rule = read_rule(results)
     looks = cell_looks(rule, per_run, paper_change) if rule is not None else {}
     if figures:
-        every = {**looks, **(over_tasks(rule, looks, paper_change) if rule is not None else {})}
+        every = {**looks, **(over_tasks(rule, looks) if rule is not None else {})}
         decided = {cell: (look.decision, look.change_pct) for cell, look in every.items() if look}
         if not gain.empty:  # a comparison to draw: both arms of some task
             files["effects"] = effects_figure(gain, decided, out / "effects")[0]

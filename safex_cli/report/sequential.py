@@ -127,6 +127,7 @@ class Look:
     high: float
     decision: str
     note: str = ""  # what was ignored or is awaited
+    paper_pct: float | None = None  # the paper's change for the cell, which the decision used
 
     @property
     def change_pct(self) -> tuple[float, float, float]:
@@ -187,12 +188,14 @@ def look_at(
     extra = sorted(s for s in set(plain) | set(safe) if s >= n)
     if extra:
         notes.append(f"seeds {', '.join(map(str, extra))} ignored (beyond the look at {n})")
+    if any(s > whole for s in extra):  # seeds past a hole: the hole is a failed or missing run
+        notes.append(f"seed {whole} missing in an arm: the next look waits for it")
     xs = np.array([plain[s] for s in range(n)], dtype=float)
     ys = np.array([safe[s] for s in range(n)], dtype=float)
     design, est, crit = interval(rule, xs, ys)
     low, high = est.value - crit * est.se, est.value + crit * est.se
     decision = decide(low, high, rule.margin_pct, paper_pct)
-    return Look(cell, n, design, est.value, low, high, decision, "; ".join(notes))
+    return Look(cell, n, design, est.value, low, high, decision, "; ".join(notes), paper_pct)
 
 
 def next_seeds(rule: StoppingRule, look: Look | None) -> int | None:
@@ -316,9 +319,7 @@ def cell_looks(
     return out
 
 
-def over_tasks(
-    rule: StoppingRule, looks: dict[str, Look | None], paper: Callable[[str, str], float | None]
-) -> dict[str, Look]:
+def over_tasks(rule: StoppingRule, looks: dict[str, Look | None]) -> dict[str, Look]:
     """Per algorithm whose every declared cell has a look: the mean of its cells' log ratios,
     with the mean of their sequential intervals as its interval, and the rule's decision from
     it. Where every cell's interval covers its own change (the family's 95%, simultaneously),
@@ -329,7 +330,7 @@ def over_tasks(
         got = [looks.get(c) for c in cells]
         if not got or any(g is None for g in got):
             continue
-        papers = [paper(algo, c.split("/", 1)[1]) for c in cells]
+        papers = [g.paper_pct for g in got]
         mean_paper = None if None in papers else float(np.mean(papers))
         low = float(np.mean([g.low for g in got]))
         high = float(np.mean([g.high for g in got]))
@@ -337,9 +338,22 @@ def over_tasks(
             f"{algo}/all", min(g.n for g in got), "mean of the cells' intervals",
             float(np.mean([g.estimate for g in got])), low, high,
             decide(low, high, rule.margin_pct, mean_paper),
-            f"{len(cells)} task{'s' if len(cells) > 1 else ''}",
+            f"{len(cells)} task{'s' if len(cells) > 1 else ''}", mean_paper,
         )  # fmt: skip
     return out
+
+
+def _decision_row(name: str, seeds: str, look: Look) -> str:
+    """One row of the report's decisions table."""
+    est, low, high = look.change_pct
+    paper = look.paper_pct
+    shown = "" if paper is None else f"{paper:+.1f}%"
+    excluded = "" if paper is None else ("yes" if high < paper else "no")
+    note = f" ({look.note})" if look.note and not name.endswith(look.note) else ""
+    return (
+        f"| {name} | {seeds} | {look.decision}{note} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%] | "
+        f"{look.smallest_margin_pct:.1f}% | {shown} | {excluded} | {look.design} |"
+    )
 
 
 def decision_lines(
@@ -362,32 +376,14 @@ def decision_lines(
     ]
     for cell in rule.cells:
         look = looks.get(cell)
-        algo, task = cell.split("/", 1)
-        change = paper(algo, task)
-        shown = "" if change is None else f"{change:+.1f}%"
         if look is None:
+            change = paper(*cell.split("/", 1))
+            shown = "" if change is None else f"{change:+.1f}%"
             lines.append(f"| {cell} | - | no complete look yet | | | {shown} | | |")
-            continue
-        est, low, high = look.change_pct
-        excluded = "" if change is None else ("yes" if high < change else "no")
-        note = f" ({look.note})" if look.note else ""
-        lines.append(
-            f"| {cell} | {look.n} | {look.decision}{note} | {est:+.1f}% [{low:+.1f}%, "
-            f"{high:+.1f}%] | {look.smallest_margin_pct:.1f}% | {shown} | {excluded} | "
-            f"{look.design} |"
-        )
-    for cell, look in over_tasks(rule, looks, paper).items():
-        algo = cell.split("/", 1)[0]
-        papers = [paper(algo, c.split("/", 1)[1]) for c in rule.cells if c.startswith(algo + "/")]
-        change = None if None in papers else float(np.mean(papers))
-        shown = "" if change is None else f"{change:+.1f}%"
-        est, low, high = look.change_pct
-        excluded = "" if change is None else ("yes" if high < change else "no")
-        lines.append(
-            f"| {algo} over {look.note} | {look.n}+ | {look.decision} | {est:+.1f}% [{low:+.1f}%, "
-            f"{high:+.1f}%] | {look.smallest_margin_pct:.1f}% | {shown} | {excluded} | "
-            f"{look.design} |"
-        )
+        else:
+            lines.append(_decision_row(cell, str(look.n), look))
+    for cell, look in over_tasks(rule, looks).items():
+        lines.append(_decision_row(f"{cell.split('/', 1)[0]} over {look.note}", f"{look.n}+", look))
     lines += [
         "",
         "An algorithm over its tasks: the mean of its cells' log ratios, its interval the mean of "
