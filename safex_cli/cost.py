@@ -164,39 +164,38 @@ def grid_cost(
     is left out)."""
     out = []
     to_go = runs_to_go(spec, cells)
-    for task in spec.tasks:
+    for task, algo in spec.pairs:
         t = resolve_task(task)
         per_transition = 4 * (2 * t.obs_dim + t.act_dim + 5) + 2 * 8  # buffer.py's fields
-        for algo in spec.algos:
-            for safety in spec.variants:
-                if not to_go[(t.name, algo, safety)]:
-                    continue
-                # the grid's own settings: the profile, then its [set] table
-                cfg = make_config(t.name, algo, safety, 0, spec.profile, spec.set)
-                episodes = spec.episodes_per_phase or cfg.episodes_per_phase
-                exp_length, task_length = expected_length(t.name, algo, safety)
-                measured = measured_exp_length(spec, t.name, algo)
-                if measured is not None:  # the plain arm's, for both: never the comparison
-                    exp_length = measured
-                if cfg.phases == "explore":
-                    task_length = 0.0
-                steps = round(episodes * (exp_length + task_length))
-                if cfg.max_env_steps is not None:
-                    steps = min(steps, cfg.max_env_steps)
-                sps, nets = calibrate(cfg, calibration_steps)
-                kept = min(steps, cfg.buffer_size)
-                out.append(
-                    RunCost(
-                        t.name,
-                        algo,
-                        safety,
-                        to_go[(t.name, algo, safety)],
-                        steps,
-                        sps,
-                        CHECKPOINTS_ON_DISK * (kept * per_transition + nets),
-                        cfg.buffer_size * per_transition,
-                    )
+        for safety in spec.variants:
+            if not to_go[(t.name, algo, safety)]:
+                continue
+            # the grid's own settings: the profile, then its [set] table
+            cfg = make_config(t.name, algo, safety, 0, spec.profile, spec.set)
+            episodes = spec.episodes_per_phase or cfg.episodes_per_phase
+            exp_length, task_length = expected_length(t.name, algo, safety)
+            measured = measured_exp_length(spec, t.name, algo)
+            if measured is not None:  # the plain arm's, for both: never the comparison
+                exp_length = measured
+            if cfg.phases == "explore":
+                task_length = 0.0
+            steps = round(episodes * (exp_length + task_length))
+            if cfg.max_env_steps is not None:
+                steps = min(steps, cfg.max_env_steps)
+            sps, nets = calibrate(cfg, calibration_steps)
+            kept = min(steps, cfg.buffer_size)
+            out.append(
+                RunCost(
+                    t.name,
+                    algo,
+                    safety,
+                    to_go[(t.name, algo, safety)],
+                    steps,
+                    sps,
+                    CHECKPOINTS_ON_DISK * (kept * per_transition + nets),
+                    cfg.buffer_size * per_transition,
                 )
+            )
     return out
 
 

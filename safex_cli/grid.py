@@ -55,8 +55,11 @@ class GridSpec:
     set: dict[str, Any] = field(default_factory=dict)  # settings of every run, as for --set
     storage: str | None = None  # runs live there (storage.py); workers work in scratch_dir()
     wandb: str | None = None  # a Weights & Biases project each run is mirrored to
+    # the (algorithm, task) cells in their declared order, as "algo/task" (None: tasks x algos);
+    # given, they make tasks and algos, and the grid runs them in this order
+    cells: list[str] | None = None
     # rounds of seeds under the stopping rule (report/sequential.py, docs/statistics.md): the
-    # looks replace `seeds`; the family is the grid's tasks x algos
+    # looks replace `seeds`; the family is the grid's cells
     looks: list[int] | None = None
     margin_pct: float = 10.0
     level: float = 0.95
@@ -66,8 +69,15 @@ class GridSpec:
         """The stopping rule of a grid run in rounds (None otherwise)."""
         if self.looks is None:
             return None
-        cells = tuple(cell_name(a, t) for t in self.tasks for a in self.algos)
+        cells = tuple(cell_name(a, t) for t, a in self.pairs)
         return StoppingRule(tuple(self.looks), cells, self.margin_pct, self.level)
+
+    @property
+    def pairs(self) -> list[tuple[str, str]]:
+        """The grid's (task, algo) cells, in the order it runs them."""
+        if self.cells is None:
+            return [(t, a) for t in self.tasks for a in self.algos]
+        return [(task, algo) for algo, task in (c.split("/", 1) for c in self.cells)]
 
     @property
     def folder(self) -> Path:
@@ -104,6 +114,14 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
             raise SafexError(f"{config} has unknown keys: {', '.join(sorted(strange))}.")
     settings = flatten(values.pop("set", None) or {})
     settings.update(flags.pop("set", None) or {})  # --set on top of the file's [set]
+    if values.get("cells") is not None:
+        given = [k for k in ("tasks", "algos") if k in values or flags.get(k) is not None]
+        if given:
+            raise SafexError(
+                f"{config} declares its cells: give them without {' or '.join(given)} (a cell "
+                "is 'algo/task')."
+            )
+        values.update(_cells(values["cells"], config))
     values.update({k: v for k, v in flags.items() if v is not None})
     values["set"] = settings
     if not values.get("tasks"):
@@ -152,6 +170,29 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
     return spec
 
 
+def _cells(cells: Any, config: Path | None) -> dict[str, list[str]]:
+    """A grid file's declared cells ("algo/task"), checked and spelled as the tool spells them,
+    with the tasks and algorithms they make (in order of first appearance)."""
+    if not isinstance(cells, list) or not cells:
+        raise SafexError(f"{config}: cells must be a list of 'algo/task', e.g. 'sac/hopper'.")
+    out = []
+    for cell in cells:
+        if not isinstance(cell, str) or cell.count("/") != 1:
+            raise SafexError(f"{config}: the cell {cell!r} is not 'algo/task' (e.g. 'sac/hopper').")
+        algo, task = cell.split("/")
+        if algo not in REGISTRY:
+            raise unknown("algorithm", algo, REGISTRY)
+        out.append(cell_name(algo, resolve_task(task).name))
+    if len(set(out)) != len(out):
+        raise SafexError(f"{config} declares a cell twice: {', '.join(out)}.")
+    pairs = [c.split("/") for c in out]
+    return {
+        "cells": out,
+        "tasks": list(dict.fromkeys(t for _, t in pairs)),
+        "algos": list(dict.fromkeys(a for a, _ in pairs)),
+    }
+
+
 def scratch_dir() -> Path:
     """Where a worker keeps the runs it works on when they live in storage (``SAFEX_SCRATCH``,
     else the temporary folder): the same path on every node, so a run's config.json holds the
@@ -166,25 +207,24 @@ def round_seeds(spec: GridSpec) -> tuple[dict[tuple[str, str], list[int]], list[
     where it stands. A grid not in rounds: every cell its seeds, no lines."""
     rule = spec.rule
     if rule is None:
-        return {(t, a): list(spec.seeds) for t in spec.tasks for a in spec.algos}, []
+        return {pair: list(spec.seeds) for pair in spec.pairs}, []
     from safex_cli.report.metrics import find_runs, per_run_table
     from safex_cli.report.stats import paper_change
 
     runs, _ = find_runs(spec.folder) if spec.folder.is_dir() else ([], [])
     looks = cell_looks(rule, per_run_table(runs), paper_change)
     seeds, lines = {}, []
-    for task in spec.tasks:
-        for algo in spec.algos:
-            cell = cell_name(algo, task)
-            look = looks[cell]
-            n = next_seeds(rule, look)
-            seeds[(task, algo)] = list(range(n)) if n is not None else []
-            now = "no complete look yet" if look is None else (
-                f"at {look.n} seeds: {look.decision}, "
-                + "{:+.1f}% [{:+.1f}%, {:+.1f}%]".format(*look.change_pct)
-            )  # fmt: skip
-            then = f"runs seeds 0-{n - 1}" if n is not None else "runs nothing more"
-            lines.append(f"{cell}: {now}; {then}")
+    for task, algo in spec.pairs:
+        cell = cell_name(algo, task)
+        look = looks[cell]
+        n = next_seeds(rule, look)
+        seeds[(task, algo)] = list(range(n)) if n is not None else []
+        now = "no complete look yet" if look is None else (
+            f"at {look.n} seeds: {look.decision}, "
+            + "{:+.1f}% [{:+.1f}%, {:+.1f}%]".format(*look.change_pct)
+        )  # fmt: skip
+        then = f"runs seeds 0-{n - 1}" if n is not None else "runs nothing more"
+        lines.append(f"{cell}: {now}; {then}")
     return seeds, lines
 
 
@@ -193,38 +233,38 @@ def plan(
 ) -> list[dict[str, Any]]:
     """One job per run: the arguments of ``train.start_run`` and the run directory, for the
     seeds ``cells`` gives each (task, algo) (by default :func:`round_seeds`': a grid in rounds
-    runs this round's)."""
+    runs this round's), cell by cell in the grid's order, a seed's arms side by side (two
+    workers run them together, on one machine)."""
     jobs = []
     root = scratch_dir() if spec.storage else Path(spec.results)
     cells = cells if cells is not None else round_seeds(spec)[0]
-    for task in spec.tasks:
-        for algo in spec.algos:
+    for task, algo in spec.pairs:
+        for seed in cells[(task, algo)]:
             for safety in spec.variants:
-                for seed in cells[(task, algo)]:
-                    out = run_dir(spec.experiment, task, algo, safety, seed, root)
-                    model = models.get(task) if safety else None
-                    job = {
-                        "task": task,
-                        "algo": algo,
-                        "safety": safety,
-                        "seed": seed,
-                        "profile": spec.profile,
-                        "experiment": spec.experiment,
-                        "out": str(out),
-                        "episodes_per_phase": spec.episodes_per_phase,
-                        "safety_model": model,
-                        "settings": spec.set,
-                        "storage": spec.storage,
-                        "wandb": spec.wandb,
-                    }
-                    if spec.storage:  # the run's key in storage, and where that is
-                        key = run_dir(spec.experiment, task, algo, safety, seed, Path())
-                        job["key"] = key.as_posix()
-                        job["where"] = f"{spec.storage.rstrip('/')}/{job['key']}"
-                    if spec.storage and model:  # each worker fetches the model from storage
-                        key = f"_models/{spec.experiment}/{task}/safety.pt"
-                        job.update(safety_model=str(scratch_dir() / key), model_key=key)
-                    jobs.append(job)
+                out = run_dir(spec.experiment, task, algo, safety, seed, root)
+                model = models.get(task) if safety else None
+                job = {
+                    "task": task,
+                    "algo": algo,
+                    "safety": safety,
+                    "seed": seed,
+                    "profile": spec.profile,
+                    "experiment": spec.experiment,
+                    "out": str(out),
+                    "episodes_per_phase": spec.episodes_per_phase,
+                    "safety_model": model,
+                    "settings": spec.set,
+                    "storage": spec.storage,
+                    "wandb": spec.wandb,
+                }
+                if spec.storage:  # the run's key in storage, and where that is
+                    key = run_dir(spec.experiment, task, algo, safety, seed, Path())
+                    job["key"] = key.as_posix()
+                    job["where"] = f"{spec.storage.rstrip('/')}/{job['key']}"
+                if spec.storage and model:  # each worker fetches the model from storage
+                    key = f"_models/{spec.experiment}/{task}/safety.pt"
+                    job.update(safety_model=str(scratch_dir() / key), model_key=key)
+                jobs.append(job)
     return jobs
 
 

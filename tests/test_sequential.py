@@ -251,6 +251,39 @@ def test_a_grid_in_rounds_runs_the_undecided_cells_until_none_is_left(safex, tmp
     assert "one pretrained safety model" in text and (tmp_path / "rep" / "effects.png").is_file()
 
 
+def test_a_grid_file_declares_its_cells_and_their_order(safex, tmp_path):
+    """`cells` declares the family (not tasks x algos) and the order runs start in: cell by cell,
+    a seed's two arms side by side; a file that also names tasks or algos, a cell given twice or
+    one that is not 'algo/task' is refused in one sentence."""
+    from safex_cli.grid import load_spec, plan
+
+    grid = tmp_path / "grid.toml"
+    grid.write_text(
+        'cells = ["sac/humanoid", "sac/InvertedDoublePendulum-v5", "l2e/walker2d"]\n'
+        'profile = "smoke"\nexperiment = "c"\nlooks = [2, 3]\n'
+    )
+    spec = load_spec(grid)
+    assert spec.tasks == ["humanoid", "idp", "walker2d"] and spec.algos == ["sac", "l2e"]
+    assert spec.rule.cells == ("sac/humanoid", "sac/idp", "l2e/walker2d")
+    jobs = plan(spec, dict.fromkeys(spec.tasks, "m.pt"))
+    order = [(j["algo"], j["task"], j["seed"], j["safety"]) for j in jobs]
+    assert order[:4] == [
+        ("sac", "humanoid", 0, False), ("sac", "humanoid", 0, True),
+        ("sac", "humanoid", 1, False), ("sac", "humanoid", 1, True),
+    ]  # fmt: skip
+    assert [(a, t) for a, t, _, _ in order[::4]] == [
+        ("sac", "humanoid"), ("sac", "idp"), ("l2e", "walker2d")
+    ]  # the product's l2e/humanoid, sac/walker2d... are not planned
+    assert len(jobs) == 3 * 2 * 2
+    dry = safex("grid", "--config", grid, "--tasks", "hopper", "--dry-run")
+    one_sentence_error(dry, str(grid), "declares its cells")
+    for cells, says in (('["sac/hopper", "sac/Hopper-v5"]', "a cell twice"),
+                        ('["sac-hopper"]', "is not 'algo/task'"),
+                        ('["ppo/hopper"]', "Unknown algorithm")):  # fmt: skip
+        grid.write_text(f'cells = {cells}\nprofile = "smoke"\n')
+        one_sentence_error(safex("grid", "--config", grid, "--dry-run"), says)
+
+
 def test_an_exploration_only_grid_is_priced_on_its_plain_arms_measured_length(safex, tmp_path):
     """phases = explore prices E x Exp. Length, from the paper's lengths until the plain arm
     has run, then from the plain arm's measured length for both arms (never the +safety

@@ -1,0 +1,45 @@
+#!/bin/bash
+# The paper's exploration phase at its own scale, one round at a time, from the repository root:
+#   bash docs/results/paper-explore/run.sh [COMMIT]
+# Runs the grid of grid.toml (its cells in their declared order, this round's seeds of each
+# undecided cell) from a git worktree pinned at COMMIT (default: the commit in `commit`, written
+# at the first round), so that no later change of the code can change a run in flight; a round
+# moves to a newer commit only between rounds, by naming it. Start it in the background
+# (setsid nohup ... &) at a sitting's start; stop it with Ctrl-C (or SIGINT to its group).
+#
+# This machine keeps nothing but the repository between sittings: a run must finish within
+# one (its checkpoints are lost with the sitting), so what makes a cell's inference whole is
+# committed as it is made: the demonstrations and pretrained models once (one demonstrator and
+# one model per task, every round), each finished run's small files (runs/), and the rule.
+# Every call first restores them into the worktree, then runs, then publishes what finished.
+set -uo pipefail
+cd "$(dirname "$0")/../../.."
+ROOT=$PWD
+HERE=$ROOT/docs/results/paper-explore
+COMMIT=${1:-$(cat $HERE/commit 2>/dev/null || git rev-parse --short HEAD)}
+PIN=/tmp/safex-paper-explore-$COMMIT
+[ -d $PIN ] || git worktree add -f --detach $PIN $COMMIT || exit 2
+[ -e $PIN/.venv ] || ln -s $ROOT/.venv $PIN/.venv
+[ -f $HERE/commit ] || echo $COMMIT > $HERE/commit
+export PYTHONPATH=$PIN  # the pinned safex, whatever the virtual environment's own points at
+cd $PIN
+# restore: demonstrations, models and finished runs as committed
+mkdir -p docs/results/paper-explore/demos results/paper-explore
+cp -n $HERE/demos/*.h5 docs/results/paper-explore/demos/ 2>/dev/null
+for model in $HERE/models/*/; do
+    [ -d $model ] && mkdir -p data/models/demos && cp -rn $model data/models/demos/
+done
+[ -d $HERE/runs ] && cp -rn $HERE/runs/. results/paper-explore/
+echo "round from $(date -u +%FT%TZ) on $(lscpu | sed -n 's/^Model name: *//p' | head -1), commit $COMMIT"
+.venv/bin/safex grid --config $HERE/grid.toml --workers 2
+echo "grid ended with status $? at $(date -u +%FT%TZ)"
+# publish: the demonstrations and models made here (once), every finished run, the report
+cp -n docs/results/paper-explore/demos/*.h5 $HERE/demos/ 2>/dev/null
+for model in data/models/demos/*/; do
+    [ -d $model ] && mkdir -p $HERE/models && cp -rn $model $HERE/models/
+done
+rm -f $HERE/models/*/*.pdf
+if find results/paper-explore -name done | grep -q .; then
+    .venv/bin/safex report results/paper-explore --out $HERE --keep-runs > /dev/null
+    rm -f $HERE/*.pdf $HERE/table1.tex
+fi
