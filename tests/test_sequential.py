@@ -272,7 +272,9 @@ def test_a_grid_file_declares_its_cells_and_their_order(safex, tmp_path):
         ("sac", "humanoid", 1, False), ("sac", "humanoid", 1, True),
     ]  # fmt: skip
     assert [(a, t) for a, t, _, _ in order[::4]] == [
-        ("sac", "humanoid"), ("sac", "idp"), ("l2e", "walker2d")
+        ("sac", "humanoid"),
+        ("sac", "idp"),
+        ("l2e", "walker2d"),
     ]  # the product's l2e/humanoid, sac/walker2d... are not planned
     assert len(jobs) == 3 * 2 * 2
     dry = safex("grid", "--config", grid, "--tasks", "hopper", "--dry-run")
