@@ -248,6 +248,10 @@ def test_a_grid_in_rounds_runs_the_undecided_cells_until_none_is_left(safex, tmp
     final = cell_looks(rule, per_run_table(find_runs(folder)[0]), paper_change)
     for cell, look in final.items():
         assert f"| {cell} | {look.n} | {look.decision}" in text
+        page = (tmp_path / "rep" / "cells" / f"{cell.replace('/', '-')}.md").read_text()
+        assert f"**{look.decision}** at the look of {look.n} seeds per arm" in page, page
+        assert "identical in both arms on every seed" in page  # the warm-up's episodes
+        assert page.count("\n| 0-") == 1  # the first tenth of the exploration phase
     assert "one pretrained safety model" in text and (tmp_path / "rep" / "effects.png").is_file()
 
 

@@ -13,6 +13,7 @@ from safex_cli import algorithms
 from safex_cli.algorithms import colour, rows
 from safex_cli.errors import SafexError, did_you_mean
 from safex_cli.files import atomic_write, replacing
+from safex_cli.report.cells import write_cell_pages
 from safex_cli.report.metrics import (
     Run,
     bootstrap_mean_ci,
@@ -497,6 +498,9 @@ def make_report(
     ]
     if rule is not None:  # an experiment run in rounds: its rule's decisions, its rule kept
         report += decision_lines(rule, looks, paper_change)
+        pages = write_cell_pages(runs, rule, looks, out)
+        report += ["Each cell's page: " + ", ".join(
+            f"[{p.stem}](cells/{p.name})" for p in pages) + ".", ""]  # fmt: skip
         if keep_runs and copies:
             atomic_write(out / "runs" / RULE_FILE, (results / RULE_FILE).read_bytes())
     if figures:

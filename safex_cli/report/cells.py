@@ -1,0 +1,199 @@
+"""One page per declared cell of an experiment run in rounds (``cells/<algo>-<task>.md``): the
+rule's decision, the arms' exploration lengths beside the paper's, how the gap moves as the
+agents learn, the warm-up's share, and what the shaping did, from the cell's runs alone."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+from safex_cli.files import atomic_write
+from safex_cli.report.metrics import Run
+from safex_cli.report.paper import PAPER_TABLE1
+from safex_cli.report.sequential import Look, StoppingRule
+
+BLOCKS = 10  # the exploration phase in tenths: 250 episodes each at the paper's 2500
+SCALARS = ("safety/rank_corr", "safety/pred_max", "losses/critic")
+
+
+def explore_log(run: Run) -> pd.DataFrame:
+    return run.log[run.log.phase == "explore"].reset_index(drop=True)
+
+
+def warmup_steps(run: Run) -> int:
+    return int(json.loads((run.path / "config.json").read_text())["warmup_steps"])
+
+
+def in_warmup(run: Run) -> pd.Series:
+    """Which exploration episodes end inside the warm-up (random actions, no update yet)."""
+    log = explore_log(run)
+    return log.env_steps <= warmup_steps(run)
+
+
+def blocks(run: Run) -> pd.DataFrame:
+    """Per tenth of the exploration phase: mean episode length, and over the scalar windows
+    logged in it, the mean rank correlation, the largest prediction, the largest reward factor
+    ``1 + alpha * prediction`` (alpha as its episodes logged it) and the mean critic loss."""
+    log = explore_log(run)
+    size = max(1, math.ceil(run.episodes_per_phase / BLOCKS))
+    log = log.assign(block=log.episode // size)
+    out = log.groupby("block").agg(length=("length", "mean"), last_step=("env_steps", "max"))
+    path = run.path / "scalars.csv"
+    scalars = pd.read_csv(path) if path.is_file() else pd.DataFrame({"step": []})
+    scalars = scalars[scalars.step <= log.env_steps.iloc[-1]].sort_values("step")
+    if scalars.empty:
+        return out
+    # each window read with the episode it ended in: its block and its shaping alpha
+    ends = log[["env_steps", "block", "alpha"]].sort_values("env_steps")
+    windows = pd.merge_asof(
+        scalars, ends, left_on="step", right_on="env_steps", direction="forward"
+    )
+    if "safety/pred_max" in windows:
+        windows["factor"] = 1 + windows.alpha * windows["safety/pred_max"]
+    named = {"safety/rank_corr": "rank_corr", "safety/pred_max": "pred_max",
+             "factor": "factor", "losses/critic": "critic"}  # fmt: skip
+    how = {"rank_corr": "mean", "pred_max": "max", "factor": "max", "critic": "mean"}
+    present = {tag: name for tag, name in named.items() if tag in windows}
+    per_block = (
+        windows.rename(columns=present)
+        .groupby("block")
+        .agg({name: how[name] for name in present.values()})
+    )
+    return out.join(per_block)
+
+
+def _mean_over(runs: list[Run], column: str) -> pd.Series:
+    tables = [blocks(r) for r in runs]
+    present = [t[column] for t in tables if column in t]
+    return pd.concat(present, axis=1).mean(axis=1) if present else pd.Series(dtype=float)
+
+
+def _fmt(v: float, spec: str = ".1f") -> str:
+    return "" if v is None or not np.isfinite(v) else format(v, spec)
+
+
+def _pct(v: float) -> str:
+    return f"{100 * math.expm1(v):+.1f}%"
+
+
+def cell_page(
+    algo: str, task: str, plain: list[Run], safe: list[Run], look: Look | None, rule: StoppingRule
+) -> str:
+    """The page of one cell, from its runs by seed (both arms) and its latest look."""
+    from safex_cli.algorithms import REGISTRY
+    from safex_cli.tasks import TASKS
+
+    label = REGISTRY[algo].label
+    title = f"{label} on {TASKS[task].env_id if task in TASKS else task}"
+    n = look.n if look is not None else min(len(plain), len(safe))
+    by_seed = [{r.seed: r for r in arm} for arm in (plain, safe)]
+    seeds = [s for s in range(n) if s in by_seed[0] and s in by_seed[1]]
+    plain = [by_seed[0][s] for s in seeds]
+    safe = [by_seed[1][s] for s in seeds]
+    lines = [f"# {title} (`{algo}/{task}`)", ""]
+    if look is None:
+        lines += ["No complete look yet: the rule's first look needs seeds "
+                  f"0-{rule.looks[0] - 1} of both arms.", ""]  # fmt: skip
+    else:
+        paper = "" if look.paper_pct is None else f"; the paper's change {look.paper_pct:+.1f}%"
+        low, high = _pct(look.low), _pct(look.high)
+        lines += [
+            f"**{look.decision}** at the look of {look.n} seeds per arm: "
+            f"{_pct(look.estimate)} [{low}, {high}] ({look.design}, the rule's sequential "
+            f"interval{paper}; inside +-{look.smallest_margin_pct:.1f}%)."
+            + (f" {look.note}." if look.note else ""),
+            "",
+        ]
+    if not seeds:
+        return "\n".join(lines)
+    lengths = [[explore_log(r).length.mean() for r in arm] for arm in (plain, safe)]
+    spread = [np.std(v, ddof=1) if len(v) > 1 else 0.0 for v in lengths]
+    row = PAPER_TABLE1.get(task, {})
+    paper_plain, paper_safe = (row.get(key, (None, None))[1] for key in (label, f"{label}+Ours"))
+    lines += [
+        "| arm | Exp. Length, mean +- sd over seeds | the paper's |",
+        "|---|---|---|",
+        f"| {label} | {np.mean(lengths[0]):.1f} +- {spread[0]:.1f} | {_fmt(paper_plain, 'g')} |",
+        f"| {label}+safety | {np.mean(lengths[1]):.1f} +- {spread[1]:.1f} | "
+        f"{_fmt(paper_safe, 'g')} |",
+        "",
+    ]
+    warm = [[in_warmup(r) for r in arm] for arm in (plain, safe)]
+    share = np.mean([w.mean() for w in warm[0]])
+    same = all(a.equals(b) for a, b in zip(*warm, strict=True))
+    lines.append(
+        f"Warm-up: {100 * share:.1f}% of the exploration episodes end inside the first "
+        f"{warmup_steps(plain[0]):,} steps ("
+        + ("identical in both arms on every seed" if same else "not identical in both arms")
+        + ")."
+    )
+    after = [[explore_log(r)[~w].length.mean() for r, w in zip(arm, ws, strict=True)]
+             for arm, ws in zip((plain, safe), warm, strict=True)]  # fmt: skip
+    ratios = np.log(np.array(after[1]) / np.array(after[0]))
+    if len(ratios) > 1 and np.isfinite(ratios).all():
+        half = stats.t.ppf(0.975, len(ratios) - 1) * ratios.std(ddof=1) / math.sqrt(len(ratios))
+        lines.append(
+            f"Without them (a secondary analysis: a fixed-sample paired 95% interval, not the "
+            f"rule's): {_pct(ratios.mean())} [{_pct(ratios.mean() - half)}, "
+            f"{_pct(ratios.mean() + half)}]."
+        )
+    lines += ["", f"## As the agents learn (mean over seeds {seeds[0]}-{seeds[-1]}, per tenth of "
+              "the exploration phase)", ""]  # fmt: skip
+    table = pd.DataFrame(
+        {
+            "plain": _mean_over(plain, "length"),
+            "safe": _mean_over(safe, "length"),
+            "rank_corr": _mean_over(safe, "rank_corr"),
+            "pred_max": _mean_over(safe, "pred_max"),
+            "factor": _mean_over(safe, "factor"),
+            "critic_plain": _mean_over(plain, "critic"),
+            "critic_safe": _mean_over(safe, "critic"),
+        }
+    )
+    size = max(1, math.ceil(plain[0].episodes_per_phase / BLOCKS))
+    lines += [
+        f"| episodes | {label} length | +safety length | change | rank corr | largest "
+        "prediction | largest reward factor | critic loss, plain | critic loss, +safety |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for block, r in table.iterrows():
+        first, last = int(block) * size, int(block) * size + size - 1
+        change = _pct(math.log(r.safe / r.plain)) if r.plain > 0 and r.safe > 0 else ""
+        lines.append(
+            f"| {first}-{last} | {_fmt(r.plain)} | {_fmt(r.safe)} | {change} | "
+            f"{_fmt(r.rank_corr, '.2f')} | {_fmt(r.pred_max, '.3f')} | {_fmt(r.factor, '.3f')} | "
+            f"{_fmt(r.critic_plain, '.3g')} | {_fmt(r.critic_safe, '.3g')} |"
+        )
+    lines += [
+        "",
+        "Rank corr: the safety model's rank correlation with the true steps to the end on the "
+        "agent's own states (mean over the logged windows); largest prediction and reward "
+        "factor `1 + alpha * prediction`: the largest over the windows (alpha falls to 0 over "
+        "the phase); critic loss: the mean over the windows.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def write_cell_pages(
+    runs: list[Run], rule: StoppingRule, looks: dict[str, Look | None], out: Path
+) -> list[Path]:
+    """``out/cells/<algo>-<task>.md`` for every declared cell; returns the pages written."""
+    written = []
+    for cell in rule.cells:
+        algo, task = cell.split("/", 1)
+        arms = [
+            sorted((r for r in runs if (r.algo, r.task, r.safety) == (algo, task, s)),
+                   key=lambda r: r.seed)
+            for s in (False, True)
+        ]  # fmt: skip
+        path = Path(out) / "cells" / f"{algo}-{task}.md"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, cell_page(algo, task, *arms, looks.get(cell), rule))
+        written.append(path)
+    return written
