@@ -501,7 +501,7 @@ def grid_cmd(
         "arm, e.g. 3,5,8 (or 'looks' in --config; with 'margin_pct', default 10, and 'level', "
         "0.95). Each call runs the next round: the first look's seeds, then only the undecided "
         "cells' next seeds; called when every cell is decided, it runs nothing. The family is "
-        "the grid's tasks x algorithms.",
+        "the grid's tasks x algorithms, or the 'cells' its --config declares.",
     ),
     profile: str = typer.Option(None, help=f"{_profiles()} (default: quick)."),
     experiment: str = typer.Option(
@@ -622,13 +622,28 @@ def compare_cmd(
     figures: bool = typer.Option(
         True, help="Draw the scalars' figures; --no-figures writes the tables alone."
     ),
+    looks: str = typer.Option(
+        None,
+        help="Also decide each arm by the stopping rule (docs/statistics.md) with these looks, "
+        "seeds per arm, e.g. 3,5,8 (those its seeds were run by): the family is the arms; each "
+        "arm's decision, seeds, sequential interval and the smallest margin it lies inside.",
+    ),
+    margin: float = typer.Option(
+        10.0, min=0, help="With --looks: the equivalence margin, in % (+-)."
+    ),
+    level: float = typer.Option(
+        0.95, min=0.5, max=0.999, help="With --looks: the level over the family of arms."
+    ),
 ) -> None:
     """Several arms against one baseline (ablations), adjusted for the many comparisons:
     Dunnett's test, or paired t tests with Holm's adjustment where the arms share their
     random numbers with the baseline."""
     from safex_cli.report.render import make_comparison
 
-    path = make_comparison(baseline, arms, out_dir, scalar or [], figures)
+    rule = None
+    if looks is not None:
+        rule = (tuple(_csv(looks, int, "--looks")), margin, level)
+    path = make_comparison(baseline, arms, out_dir, scalar or [], figures, rule)
     out.print(path.read_text(), highlight=False, markup=False)
     out.print(f"wrote {path} and {path.with_suffix('.csv')}")
 

@@ -4,6 +4,7 @@ the naive rule that pays nothing for looking several times, and against a fixed 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -333,3 +334,31 @@ def test_an_algorithm_over_its_tasks_takes_the_mean_of_its_cells_intervals():
     assert (mean.estimate, mean.low, mean.high) == pytest.approx((0.03, -0.03, 0.09))
     assert mean.decision == EQUIVALENT and mean.n == 3  # inside +-10%
     assert mean.paper_pct == pytest.approx(82.0)  # the mean of the cells' paper changes
+
+
+def test_compare_decides_each_arm_by_the_rule_with_the_arms_as_its_family(safex, tmp_path):
+    """`safex compare --looks`: each arm's row is the rule's look at the arm against the
+    baseline (the family: the arms), from committed runs; a bad look list is refused."""
+    from safex_cli.report.metrics import find_runs, per_run_table
+    from safex_cli.report.sequential import StoppingRule, look_at
+    from safex_cli.report.stats import paper_change
+
+    root = Path(__file__).parents[1] / "docs" / "results" / "ablations"
+    base = root / "reference" / "runs" / "hopper" / "sac"
+    arms = {n: root / n / "runs" / "hopper" / "sac+safety" for n in ("reference", "frozen")}
+    done = safex("compare", base, *[f"{n}={p}" for n, p in arms.items()], "--out", "c",
+                 "--looks", "3,5", "--margin", "5", "--no-figures")  # fmt: skip
+    assert done.code == 0, done.err
+    text = (tmp_path / "c" / "comparison.md").read_text()
+    rule = StoppingRule((3, 5), tuple(arms), 5.0, 0.95)
+
+    def lengths(folder: Path) -> dict[int, float]:
+        table = per_run_table(find_runs(folder)[0])
+        return dict(zip(table.seed, table.exp_length, strict=True))
+
+    paper = paper_change("sac", "hopper")
+    for name, folder in arms.items():
+        look = look_at(rule, name, lengths(base), lengths(folder), paper_pct=paper)
+        est, low, high = look.change_pct
+        assert f"| {name} | 5 | {look.decision} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%]" in text
+    one_sentence_error(safex("compare", base, arms["frozen"], "--looks", "3,x"), "--looks")

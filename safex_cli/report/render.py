@@ -24,8 +24,11 @@ from safex_cli.report.metrics import (
 from safex_cli.report.paper import IDP_NOTE, PAPER_TABLE1, PAPER_TEXT_GAIN, exp_length_gains
 from safex_cli.report.sequential import (
     RULE_FILE,
+    StoppingRule,
     cell_looks,
     decision_lines,
+    decision_row,
+    look_at,
     over_tasks,
     read_rule,
 )
@@ -618,12 +621,14 @@ def make_comparison(
     out: Path,
     scalars: list[str] | None = None,
     figures: bool = True,
+    rule: tuple[tuple[int, ...], float, float] | None = None,
 ) -> Path:
     """``safex compare``: several arms against one baseline (``comparison.md`` and ``.csv`` in
     ``out``). Each argument is a folder of finished runs of one task, an arm optionally named
     ``NAME=FOLDER``; the statistics are ``stats.compare_arms``'s. Each training scalar in
     ``scalars`` gets one figure with every arm that logged it (``comparison-<tag>.png``), unless
-    not ``figures``."""
+    not ``figures``. With ``rule`` (looks, margin in %, level), each arm is also decided by the
+    stopping rule, the arms its family."""
     arm_runs: dict[str, list[Run]] = {}
 
     def load(spec: str) -> tuple[str, pd.DataFrame]:
@@ -673,6 +678,9 @@ def make_comparison(
             f"| {mark}{r.change_pct:+.1f}%{mark} | [{r.low:+.1f}%, {r.high:+.1f}%] "
             f"| {r.p_adjusted:.3f} |"
         )
+    if rule is not None:
+        lines += arm_decisions(base, arm_tables, StoppingRule(tuple(rule[0]), tuple(arm_tables),
+                                                              rule[1], rule[2]))  # fmt: skip
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for tag in scalars or []:
@@ -718,6 +726,36 @@ def make_comparison(
     atomic_write(out / "comparison.csv", result.to_csv(index=False, float_format=FLOAT))
     atomic_write(out / "comparison.md", "\n".join(lines) + "\n")
     return out / "comparison.md"
+
+
+def arm_decisions(
+    base: pd.DataFrame, arms: dict[str, pd.DataFrame], rule: StoppingRule
+) -> list[str]:
+    """``safex compare --looks``: each arm against the baseline decided by the stopping rule,
+    the arms its family; the paper's change is the baseline's algorithm's on its task where the
+    arm's runs are its +safety variant."""
+    algo, task = base.algo.iloc[0], base.task.iloc[0]
+    plain = dict(zip(base.seed.astype(int), base.exp_length.astype(float), strict=True))
+    lines = [
+        "",
+        f"## Decisions by the stopping rule (looks {', '.join(map(str, rule.looks))}; the "
+        f"{len(rule.cells)} arms the family, each at {100 * rule.cell_alpha:.3g}%; margin "
+        f"+-{rule.margin_pct:g}%)",
+        "",
+        "| arm | seeds | decision | change [sequential interval] | inside +- | paper | paper's"
+        " change excluded | design |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, table in arms.items():
+        safe = dict(zip(table.seed.astype(int), table.exp_length.astype(float), strict=True))
+        own = bool(table.safety.all()) and set(table.algo) == {algo} and not base.safety.any()
+        look = look_at(rule, name, plain, safe, paper_change(algo, task) if own else None)
+        if look is None:
+            lines.append(f"| {name} | - | no complete look yet (seeds 0-{rule.looks[0] - 1}) "
+                         "| | | | | |")  # fmt: skip
+        else:
+            lines.append(decision_row(name, str(look.n), look))
+    return lines
 
 
 def exploration_means(runs: list[Run], tag: str) -> list[float]:

@@ -343,7 +343,7 @@ def over_tasks(rule: StoppingRule, looks: dict[str, Look | None]) -> dict[str, L
     return out
 
 
-def _decision_row(name: str, seeds: str, look: Look) -> str:
+def decision_row(name: str, seeds: str, look: Look) -> str:
     """One row of the report's decisions table."""
     est, low, high = look.change_pct
     paper = look.paper_pct
@@ -381,9 +381,9 @@ def decision_lines(
             shown = "" if change is None else f"{change:+.1f}%"
             lines.append(f"| {cell} | - | no complete look yet | | | {shown} | | |")
         else:
-            lines.append(_decision_row(cell, str(look.n), look))
+            lines.append(decision_row(cell, str(look.n), look))
     for cell, look in over_tasks(rule, looks).items():
-        lines.append(_decision_row(f"{cell.split('/', 1)[0]} over {look.note}", f"{look.n}+", look))
+        lines.append(decision_row(f"{cell.split('/', 1)[0]} over {look.note}", f"{look.n}+", look))
     lines += [
         "",
         "An algorithm over its tasks: the mean of its cells' log ratios, its interval the mean of "
