@@ -37,7 +37,8 @@ def measure(updates: int) -> dict:
     import torch
 
     from safex_cli.agents.sac import SAC, extrinsic
-    from safex_cli.envs import make_env, random_buffer
+    from safex_cli.buffer import random_buffer
+    from safex_cli.envs import make_env
 
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)

@@ -28,8 +28,9 @@ from torch.utils._python_dispatch import TorchDispatchMode
 
 from safex_cli.agents.base import learning_reward
 from safex_cli.agents.sac import SAC, extrinsic
+from safex_cli.buffer import random_buffer
 from safex_cli.config import RunConfig
-from safex_cli.envs import make_env, random_buffer
+from safex_cli.envs import make_env
 from safex_cli.machine import cpu_model
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping

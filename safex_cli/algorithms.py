@@ -8,15 +8,8 @@ if it has settings, its section in ``config.RunConfig``).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass
-from typing import TYPE_CHECKING, Any
-
-if TYPE_CHECKING:
-    from safex_cli.agents.base import RewardModule
-    from safex_cli.config import RunConfig
-
-ModuleFactory = Callable[["RunConfig", int, int], "RewardModule"]
+from collections.abc import Iterable
+from dataclasses import dataclass
 
 
 @dataclass(frozen=True)
@@ -24,38 +17,20 @@ class Algorithm:
     name: str
     label: str
     colour: str
-    module: ModuleFactory | None = None  # (config, obs_dim, act_dim) -> reward module
-
-
-def _proto(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
-    from safex_cli.agents.proto import Proto
-    from safex_cli.agents.reference import ReferenceProto
-
-    twin = ReferenceProto if cfg.impl == "reference" else Proto
-    return twin(obs_dim, **asdict(cfg.proto))
-
-
-def _l2e(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
-    from safex_cli.agents.l2e import Disagreement
-    from safex_cli.agents.reference import ReferenceDisagreement
-
-    twin = ReferenceDisagreement if cfg.impl == "reference" else Disagreement
-    return twin(obs_dim, act_dim, **asdict(cfg.l2e))
-
-
-def _rnd(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
-    from safex_cli.agents.rnd import RND
-
-    return RND(obs_dim, **asdict(cfg.rnd))
+    # where the exploration module's factory is, "package.module:function", a function of
+    # (run config, obs_dim, act_dim) -> reward module; None for plain SAC. Imported only when a
+    # run builds it: reading the registry loads no learner (no torch, no import circle).
+    module: str | None = None
 
 
 REGISTRY: dict[str, Algorithm] = {
     a.name: a
     for a in (
         Algorithm("sac", "SAC", "C0"),
-        Algorithm("proto", "Proto", "C1", _proto),
-        Algorithm("l2e", "L2E", "C2", _l2e),
-        Algorithm("rnd", "RND", "C4", _rnd),  # not in the paper: reproduce and grids leave it out
+        Algorithm("proto", "Proto", "C1", "safex_cli.agents.base:build_proto"),
+        Algorithm("l2e", "L2E", "C2", "safex_cli.agents.base:build_disagreement"),
+        # not in the paper: reproduce and grids leave it out
+        Algorithm("rnd", "RND", "C4", "safex_cli.agents.rnd:build"),
     )
 }
 

@@ -9,11 +9,15 @@ not shaped here: the buffer stores the environment's reward, and reward function
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from safex_cli.safety.labels import DEFAULT_C, DEFAULT_EPS, safety_of_steps, terminal_label
+
+if TYPE_CHECKING:
+    import gymnasium as gym
 
 
 @dataclass
@@ -142,3 +146,18 @@ class ReplayBuffer:
         with np.load(path, allow_pickle=False) as z:
             for k, v in self._np.items():
                 v[: self.size] = z[k]
+
+
+def random_buffer(env: gym.Env, steps: int, capacity: int | None = None, seed: int = 0):
+    """A replay buffer (of ``capacity``, default ``steps``) holding ``steps`` transitions of the
+    uniform random policy, each episode closed as it ends so that its states are labelled (for
+    benches and tests)."""
+    from safex_cli.envs import random_transitions
+
+    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
+    buffer = ReplayBuffer(capacity or steps, obs_dim, act_dim, seed)
+    for *transition, ended in random_transitions(env, steps, seed):
+        buffer.add(*transition)
+        if ended:
+            buffer.finish_episode()
+    return buffer

@@ -549,7 +549,8 @@ def settings_cmd(
     profile: str = typer.Option(None, help=f"Show the values of a profile: {_profiles()}."),
 ) -> None:
     """Every setting 'safex train --set KEY=VALUE' and a grid's [set] table accept."""
-    from safex_cli.config import PROFILES, default_of, settable, unknown
+    from safex_cli.config import PROFILES, default_of, settable
+    from safex_cli.errors import unknown
 
     if profile is not None and profile not in PROFILES:
         raise unknown("profile", profile, PROFILES)

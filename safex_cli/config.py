@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from safex_cli.algorithms import REGISTRY
-from safex_cli.errors import SafexError, did_you_mean
+from safex_cli.errors import SafexError, did_you_mean, unknown
 from safex_cli.tasks import TASK_HELP, TASKS
 
 
@@ -465,14 +465,6 @@ def check_config(cfg: RunConfig) -> None:
         )
     if cfg.device == "cuda" and not _cuda():
         raise SafexError("--device cuda was asked for, but this machine has no CUDA device.")
-
-
-def unknown(what: str, name: str, known) -> SafexError:
-    """The error for a name not among ``known``, e.g. "Unknown algorithm 'sack' (did you mean
-    'sac'?): use one of sac, proto, l2e."."""
-    return SafexError(
-        f"Unknown {what} '{name}'{did_you_mean(name, known)}: use one of {', '.join(known)}."
-    )
 
 
 def make_config(

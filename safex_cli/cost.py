@@ -24,12 +24,14 @@ import torch
 from safex_cli.agents.base import learning_reward, make_module
 from safex_cli.agents.sac import SAC, extrinsic
 from safex_cli.algorithms import label
+from safex_cli.buffer import random_buffer
 from safex_cli.config import PROFILES, RunConfig, make_config
-from safex_cli.envs import episode_cap, make_env, random_buffer, resolve_task
+from safex_cli.envs import make_env, resolve_task
 from safex_cli.grid import GridSpec
 from safex_cli.report.paper import PAPER_TABLE1
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
+from safex_cli.tasks import episode_cap
 
 # While a checkpoint is written a run holds three, each with its buffer file: the new one, the
 # current one and the one before it, kept to fall back on until the new one is whole (train.py).

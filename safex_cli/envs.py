@@ -9,9 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from safex_cli.errors import SafexError, did_you_mean
-from safex_cli.tasks import TASKS
-
-EPISODE_CAP = 500  # the cap of an id registered without a step limit (the paper's C)
+from safex_cli.tasks import TASKS, episode_cap
 
 
 @dataclass(frozen=True)
@@ -47,15 +45,6 @@ def resolve_task(name: str) -> Task:
         raise SafexError(f"Task '{name}' ({env_id}) needs Box observation and action spaces.")
     short = next((k for k, v in TASKS.items() if v.env_id == env_id), env_id)
     return Task(short, env_id, int(np.prod(obs_space.shape)), int(np.prod(act_space.shape)))
-
-
-def episode_cap(env_id: str) -> int:
-    """A task's own cap (tasks.py: 500 for the paper's four); another id keeps its registered
-    limit (or 500)."""
-    for spec in TASKS.values():
-        if spec.env_id == env_id:
-            return spec.cap
-    return gym.spec(env_id).max_episode_steps or EPISODE_CAP
 
 
 def make_env(
@@ -116,18 +105,3 @@ def random_transitions(env: gym.Env, steps: int, seed: int = 0):
         next_obs, reward, terminated, truncated, _ = env.step(action)
         yield obs, action, float(reward), next_obs, terminated, terminated or truncated
         obs = env.reset()[0] if terminated or truncated else next_obs
-
-
-def random_buffer(env: gym.Env, steps: int, capacity: int | None = None, seed: int = 0):
-    """A replay buffer (of ``capacity``, default ``steps``) holding ``steps`` transitions of the
-    uniform random policy, each episode closed as it ends so that its states are labelled (for
-    benches and tests)."""
-    from safex_cli.buffer import ReplayBuffer
-
-    obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    buffer = ReplayBuffer(capacity or steps, obs_dim, act_dim, seed)
-    for *transition, ended in random_transitions(env, steps, seed):
-        buffer.add(*transition)
-        if ended:
-            buffer.finish_episode()
-    return buffer

@@ -18,6 +18,14 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
     return f" (did you mean '{by_lower[close[0]]}'?)" if close else ""
 
 
+def unknown(what: str, name: str, known) -> SafexError:
+    """The error for a name not among ``known``, e.g. "Unknown algorithm 'sack' (did you mean
+    'sac'?): use one of sac, proto, l2e."."""
+    return SafexError(
+        f"Unknown {what} '{name}'{did_you_mean(name, known)}: use one of {', '.join(known)}."
+    )
+
+
 class Interrupted(Exception):
     """The user stopped the work (Ctrl-C, SIGTERM) where nothing of it is kept but what resumes
     it; the CLI prints its one sentence and exits with status 130."""

@@ -26,9 +26,9 @@ from typing import Any
 import tomllib
 
 from safex_cli.algorithms import REGISTRY
-from safex_cli.config import PAPER_ALGOS, PROFILES, flatten, make_config, unknown
+from safex_cli.config import PAPER_ALGOS, PROFILES, flatten, make_config
 from safex_cli.envs import env_kwargs_text, resolve_task
-from safex_cli.errors import SafexError
+from safex_cli.errors import SafexError, unknown
 from safex_cli.files import Busy, remove_stale
 from safex_cli.progress import LineSink, PlainProgress, note, progress_bar
 from safex_cli.report.sequential import (

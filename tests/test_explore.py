@@ -11,8 +11,8 @@ import torch.nn.functional as F
 from safex_cli.agents.base import learning_reward
 from safex_cli.agents.l2e import Disagreement, ForwardModels
 from safex_cli.agents.proto import Proto, kth_largest, sinkhorn_knopp
-from safex_cli.buffer import Batch, ReplayBuffer
-from safex_cli.envs import make_env, random_buffer
+from safex_cli.buffer import Batch, ReplayBuffer, random_buffer
+from safex_cli.envs import make_env
 from tests.test_train import kill_and_resume, rows
 
 

@@ -34,3 +34,54 @@ def test_a_module_does_not_pull_in_the_stages_after_it():
         out, err = proc.communicate(timeout=120)
         assert proc.returncode == 0, err
         assert out.strip() == "[]", f"{module} imports {out.strip()}"
+
+
+def _imports(path, modules: set[str]) -> set[str]:
+    """The safex modules a file imports, at its top or inside a function (not for type hints
+    alone): an import inside a function still runs, and a circle through one is still a circle."""
+    import ast
+
+    tree = ast.parse(path.read_text())
+    hints = {
+        id(n)
+        for node in tree.body
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+        for n in ast.walk(node)
+    }
+    found = set()
+    for node in ast.walk(tree):
+        if id(node) in hints:
+            continue
+        if isinstance(node, ast.ImportFrom) and node.module:
+            found.add(node.module)
+            found.update(f"{node.module}.{a.name}" for a in node.names)
+        elif isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+    return found & modules
+
+
+def test_no_import_circle():
+    from pathlib import Path
+
+    root = Path(__file__).parents[1] / "safex_cli"
+    files = {
+        ".".join(p.relative_to(root.parent).with_suffix("").parts).removesuffix(".__init__"): p
+        for p in root.rglob("*.py")
+    }
+    graph = {m: _imports(p, set(files)) for m, p in files.items()}
+    done: set[str] = set()
+
+    def visit(module: str, path: list[str]) -> None:
+        if module in path:
+            raise AssertionError(
+                "import circle: " + " -> ".join([*path[path.index(module) :], module])
+            )
+        if module in done:
+            return
+        for nxt in graph[module]:
+            visit(nxt, [*path, module])
+        done.add(module)
+
+    for module in graph:
+        visit(module, [])
+    assert graph["safex_cli.config"] and graph["safex_cli.train"]  # the graph was read

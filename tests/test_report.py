@@ -275,10 +275,15 @@ class ConstantReward(torch.nn.Module):
         return torch.ones_like(batch.reward)
 
 
+def constant_reward(cfg, obs_dim: int, act_dim: int) -> ConstantReward:
+    """The toy method's factory, named by its registry entry."""
+    return ConstantReward()
+
+
 def test_a_registered_method_trains_and_gets_its_row(safex, monkeypatch):
     from safex_cli.algorithms import REGISTRY, Algorithm
 
-    toy = Algorithm("toy", "Toy", "C5", lambda cfg, obs_dim, act_dim: ConstantReward())
+    toy = Algorithm("toy", "Toy", "C5", "tests.test_report:constant_reward")
     monkeypatch.setitem(REGISTRY, "toy", toy)
     args = ["--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "2"]
     for algo in ("sac", "toy"):

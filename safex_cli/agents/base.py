@@ -9,7 +9,9 @@ reward.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, ClassVar, Protocol
+import importlib
+from dataclasses import asdict
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import torch
 
@@ -61,8 +63,33 @@ def learning_reward(
 def make_module(
     cfg: RunConfig, obs_dim: int, act_dim: int, device: torch.device | str
 ) -> RewardModule | None:
-    """The exploration module of a run's algorithm, with its section's settings (None for SAC)."""
+    """The exploration module of a run's algorithm, with its section's settings (None for SAC),
+    from the factory its registry entry names."""
     from safex_cli.algorithms import REGISTRY
 
-    factory = REGISTRY[cfg.algo].module
-    return None if factory is None else factory(cfg, obs_dim, act_dim).to(device)
+    where = REGISTRY[cfg.algo].module
+    if where is None:
+        return None
+    module, _, name = where.partition(":")
+    factory = getattr(importlib.import_module(module), name)
+    return factory(cfg, obs_dim, act_dim).to(device)
+
+
+# The factories of the methods with two implementations (``impl``): the hand-written fast one
+# and its reference twin (agents/reference.py), chosen here, where both are imported.
+
+
+def build_proto(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
+    from safex_cli.agents.proto import Proto
+    from safex_cli.agents.reference import ReferenceProto
+
+    twin = ReferenceProto if cfg.impl == "reference" else Proto
+    return twin(obs_dim, **asdict(cfg.proto))
+
+
+def build_disagreement(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
+    from safex_cli.agents.l2e import Disagreement
+    from safex_cli.agents.reference import ReferenceDisagreement
+
+    twin = ReferenceDisagreement if cfg.impl == "reference" else Disagreement
+    return twin(obs_dim, act_dim, **asdict(cfg.l2e))

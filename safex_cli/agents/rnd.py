@@ -19,10 +19,16 @@ never leaves train mode, so it never reads them).
 
 from __future__ import annotations
 
+from dataclasses import asdict
+from typing import TYPE_CHECKING
+
 import torch
 from torch import nn
 
 from safex_cli.buffer import Batch
+
+if TYPE_CHECKING:
+    from safex_cli.config import RunConfig
 
 BN_EPS = 1e-5  # nn.BatchNorm1d's
 
@@ -125,3 +131,8 @@ class RND(nn.Module):
         super().load_state_dict(state["module"], strict=strict)
         if "opt" in state:
             self.optimiser().load_state_dict(state["opt"])
+
+
+def build(cfg: RunConfig, obs_dim: int, act_dim: int) -> RND:
+    """RND from a run's config (its registry entry names this factory)."""
+    return RND(obs_dim, **asdict(cfg.rnd))

@@ -25,9 +25,10 @@ from safex_cli.demos.store import (
     read_demos,
     refuse_existing,
 )
-from safex_cli.envs import EPISODE_CAP, Task, resolve_task
+from safex_cli.envs import Task, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import exclusive
+from safex_cli.tasks import EPISODE_CAP
 
 
 def minari_root() -> Path:

@@ -336,7 +336,7 @@ def label_file(
     if (c is not None and c <= 0) or eps <= 0:
         raise SafexError("--c and --eps must be positive.")
     if terminal not in TERMINAL_LABELS:
-        from safex_cli.config import unknown
+        from safex_cli.errors import unknown
 
         raise unknown("terminal label reading", terminal, TERMINAL_LABELS)
     path = Path(path)

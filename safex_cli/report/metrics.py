@@ -19,7 +19,8 @@ import pandas as pd
 
 from safex_cli.algorithms import label
 from safex_cli.config import RNG_SCHEME  # one stream per purpose: the arms of a seed share them
-from safex_cli.envs import EPISODE_CAP, env_kwargs_text, episode_cap
+from safex_cli.envs import env_kwargs_text
+from safex_cli.tasks import EPISODE_CAP, episode_cap
 
 METRICS = ("acc_reward", "exp_length", "task_length")
 

@@ -32,8 +32,8 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, stats
 
-from safex_cli.envs import EPISODE_CAP
 from safex_cli.report.paper import PAPER_ROWS, PAPER_TABLE1, exp_length_gains
+from safex_cli.tasks import EPISODE_CAP
 
 LEVEL = 0.95
 POWER = 0.8

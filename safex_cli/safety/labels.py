@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from safex_cli.envs import EPISODE_CAP, episode_cap
+from safex_cli.tasks import EPISODE_CAP, episode_cap
 
 DEFAULT_EPS = 1e-10
 DEFAULT_C = float(EPISODE_CAP)
