@@ -32,9 +32,9 @@ from safex_cli.buffer import random_buffer
 from safex_cli.config import RunConfig
 from safex_cli.envs import make_env
 from safex_cli.machine import cpu_model
+from safex_cli.rewards import Rewards
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
-from safex_cli.train import Rewards
 
 aten = torch.ops.aten
 MATRIX_PRODUCTS = {

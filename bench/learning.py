@@ -45,7 +45,9 @@ print(np.mean(rets))
 
 
 def safex_return(steps: int, warmup: int, seed: int) -> float:
-    from safex_cli.train import evaluate, load_policy, make_config, train
+    from safex_cli.config import make_config
+    from safex_cli.policies import evaluate, load_policy
+    from safex_cli.train import train
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg = make_config(

@@ -29,10 +29,10 @@ from safex_cli.buffer import ReplayBuffer, random_buffer
 from safex_cli.config import RunConfig
 from safex_cli.envs import make_env
 from safex_cli.machine import cpu_model
+from safex_cli.rewards import Rewards
 from safex_cli.safety.model import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 from safex_cli.scalars import SAC_SUMS, OwnStates, StepStats
-from safex_cli.train import Rewards
 
 TARGET = 0.02
 LOG_EVERY = 1000

@@ -22,14 +22,16 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from safex_cli.checkpoints import read_config
 from safex_cli.config import RunConfig, make_config
 from safex_cli.demos.record import Policy, record_episodes
 from safex_cli.demos.store import refuse_existing
 from safex_cli.envs import Task, check_env_kwargs, make_env, resolve_task
 from safex_cli.errors import Interrupted, SafexError, unknown
 from safex_cli.files import exclusive
+from safex_cli.policies import load_policy
 from safex_cli.safety.labels import TERMINAL_LABELS
-from safex_cli.train import load_policy, read_config, train
+from safex_cli.train import train
 
 
 @dataclass

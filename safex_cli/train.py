@@ -14,14 +14,10 @@ same rows as an uninterrupted one.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import json
-import os
 import shutil
 import signal
 import time
-import zipfile
-from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -30,45 +26,42 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from safex_cli.agents.base import learning_reward, make_module
-from safex_cli.agents.reference import ReferenceSAC, ReferenceSafetyLearner
-from safex_cli.agents.sac import SAC, extrinsic
-from safex_cli.buffer import Batch, ReplayBuffer
+from safex_cli.agents.reference import ReferenceSAC
+from safex_cli.agents.sac import SAC
+from safex_cli.buffer import ReplayBuffer
+from safex_cli.callbacks import Callback, ProgressCallback, ScalarsCallback, SyncCallback
+from safex_cli.checkpoints import (
+    read_config,
+    refuse_changes,
+    refuse_older_scheme,
+    resume_point,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+    trim_log,
+)
 from safex_cli.config import (
-    RNG_SCHEME,
     RunConfig,
     apply_settings,
-    changed_settings,
     check_config,
-    config_from_dict,
     get,
     make_config,
 )
-from safex_cli.demos.store import read_attrs
-from safex_cli.envs import env_kwargs_text, make_env, resolve_task
+from safex_cli.envs import make_env, resolve_task
 from safex_cli.errors import SafexError
-from safex_cli.files import RowLog, atomic_write, exclusive, remove_stale, replacing, write_rows
+from safex_cli.files import RowLog, atomic_write, exclusive, remove_stale
+from safex_cli.pretraining import prepare_safety
 from safex_cli.progress import note, progress_bar
 from safex_cli.provenance import record_run
-from safex_cli.safety.labels import DEFAULT_EPS, default_c
-from safex_cli.safety.model import INPUT_NORM, SafetyLearner, load_safety_model, pretrain
-from safex_cli.safety.shaping import SafetyShaping, alpha_at
+from safex_cli.rewards import Rewards
 from safex_cli.scalars import (
     SAC_SUMS,
-    SAC_TAGS,
-    SAFETY_TAGS,
-    OwnStates,
-    ScalarLog,
     StepStats,
-    explore_row,
-    explore_tags,
-    sac_means,
-    safety_row,
 )
 from safex_cli.streams import Streams, stream_seed
 
 if TYPE_CHECKING:
-    from safex_cli.tracking import Wandb, WandbMirror
+    from safex_cli.tracking import Wandb
 
 EXPLORED = "explored"  # the marker of a run that played its exploration phase only (phases)
 COLUMNS = [
@@ -91,333 +84,6 @@ def run_dir(
 ) -> Path:
     """``results/<experiment>/<task>/<algo>[+safety]/seed-<n>`` (docs/design.md)."""
     return root / experiment / task / (algo + ("+safety" if safety else "")) / f"seed-{seed}"
-
-
-# --- files ----------------------------------------------------------------------------------
-
-
-PREVIOUS = "checkpoint.prev.pt"  # the checkpoint before checkpoint.pt, kept to fall back on
-
-
-def save_checkpoint(
-    path: Path, state: dict, buffer: ReplayBuffer | None = None, current_buffer: str | None = None
-) -> str | None:
-    """Write ``checkpoint.pt`` and the buffer's transitions, keeping the checkpoint before it
-    (``checkpoint.prev.pt``) and its buffer file (``current_buffer``, the one the present
-    ``checkpoint.pt`` names); returns the new buffer file's name.
-
-    In this order, so that a kill at any moment leaves a checkpoint whose buffer file exists,
-    and from the second checkpoint on a previous one to fall back on:
-
-    1. the transitions go to a new ``buffer-<token>.npz``, the file the checkpoint names;
-    2. the checkpoint goes to ``checkpoint.pt.tmp``, flushed and read back;
-    3. the current checkpoint becomes the previous one (a hard link: ``checkpoint.pt`` itself
-       is never missing);
-    4. the new checkpoint is renamed onto ``checkpoint.pt``;
-    5. buffer files that neither checkpoint names are removed.
-
-    A write that fails or is interrupted removes what it had not committed, the new buffer file
-    too while the checkpoint naming it is not in place.
-    """
-    run = path.parent
-    name = f"buffer-{os.urandom(6).hex()}.npz" if buffer is not None else None
-    checkpoint = None
-    try:
-        if buffer is not None:
-            with replacing(run / name) as w:
-                buffer.save_data(w.tmp)
-            state = {**state, "buffer_file": name}
-        with replacing(path) as checkpoint:
-            torch.save(state, checkpoint.tmp)
-            load_checkpoint(checkpoint.tmp)  # complete and readable, or the old one stays
-            if path.exists() and not _same_file(path, run / PREVIOUS):
-                with replacing(run / PREVIOUS) as previous:
-                    os.link(path, previous.tmp)
-    except BaseException:
-        if name is not None and not (checkpoint is not None and checkpoint.committed):
-            (run / name).unlink(missing_ok=True)
-        raise
-    for old in run.glob("buffer-*.npz"):
-        if old.name not in (name, current_buffer):
-            old.unlink()
-    return name
-
-
-def _remove_orphans(run: Path, state: dict) -> None:
-    """Remove the buffer files that neither checkpoint names (a SIGKILL between a buffer file
-    and the checkpoint naming it leaves one)."""
-    keep = {state.get("buffer_file")}
-    if (run / PREVIOUS).is_file():
-        with contextlib.suppress(SafexError, AttributeError):
-            keep.add(load_checkpoint(run / PREVIOUS).get("buffer_file"))
-    for old in run.glob("buffer-*.npz"):
-        if old.name not in keep:
-            old.unlink()
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    """Whether ``b`` is already ``a`` (a save stopped after its hard link, before its rename)."""
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return False
-
-
-def load_checkpoint(path: Path) -> dict:
-    """Read a checkpoint with ``weights_only=True``: tensors and plain containers, never pickle."""
-    if not path.is_file():
-        raise SafexError(f"{path.parent} has no checkpoint to resume from.")
-    try:
-        return torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as e:
-        raise SafexError(f"{path} is damaged or truncated and cannot be loaded.") from e
-
-
-def load_buffer(run: Path, state: dict, buffer: ReplayBuffer) -> None:
-    path = run / state.get("buffer_file", "buffer.npz")
-    try:
-        buffer.load_data(path)
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
-        raise SafexError(f"{path} is missing, damaged or truncated.") from e
-
-
-def resume_point(run: Path, buffer: ReplayBuffer) -> tuple[dict, str | None]:
-    """The newest checkpoint of ``run`` that loads whole, its transitions read into
-    ``buffer``; and, where the newest was damaged and the previous one is used, one sentence
-    saying so. The previous one then becomes ``checkpoint.pt``, so that the next checkpoint
-    keeps it as its fallback instead of the damaged file."""
-    path = run / "checkpoint.pt"
-    try:
-        state = load_checkpoint(path)
-        buffer.load_state_dict(state["buffer"])
-        load_buffer(run, state, buffer)
-        _remove_orphans(run, state)
-        return state, None
-    except SafexError as newest:
-        if not (run / PREVIOUS).is_file():
-            raise
-        damaged = newest
-    try:
-        state = load_checkpoint(run / PREVIOUS)
-        buffer.load_state_dict(state["buffer"])
-        load_buffer(run, state, buffer)
-    except SafexError:
-        raise damaged from None
-    os.replace(run / PREVIOUS, path)
-    _remove_orphans(run, state)
-    note = (
-        f"{str(damaged).rstrip('.')}: resuming from the checkpoint before it, at episode "
-        f"{state['episode']}."
-    )
-    return state, note
-
-
-def read_config(run: Path) -> RunConfig:
-    path = run / "config.json"
-    try:
-        return config_from_dict(json.loads(path.read_text()))
-    except FileNotFoundError:
-        raise SafexError(f"{run} has no config.json: it is not a run directory.") from None
-    except (ValueError, TypeError, AttributeError) as e:
-        raise SafexError(f"{path} is damaged and cannot be read.") from e
-
-
-# the settings `safex train` has an option of its own for (the others are --set KEY=VALUE)
-OPTIONS = (
-    "demos", "safety_model", "episodes_per_phase", "warmup_steps", "batch_size", "buffer_size",
-    "checkpoint_every", "max_env_steps", "log_every", "threads", "device", "compile",
-)  # fmt: skip
-
-
-def refuse_changes(saved: RunConfig, given: RunConfig, out: Path) -> None:
-    """Refuse, naming the option or setting, a value given for a resumed run that its config
-    contradicts (only threads, device and checkpoint_every may change)."""
-    for key, old, new in changed_settings(saved, given):
-        if key == "env_kwargs":
-            what, old = f"env_kwargs {env_kwargs_text(new) or '(none)'}", env_kwargs_text(old)
-            old = old or "the environment's defaults"
-        elif "." in key or key not in OPTIONS:
-            what = f"--set {key}={new}"
-        else:
-            what = f"--{key.replace('_', '-')} {new}"
-        raise SafexError(f"{what} contradicts the run in {out}, which has {old}.")
-
-
-def refuse_older_scheme(saved: RunConfig, out: Path) -> None:
-    """A run of a safex that drew everything from one generator is not resumed by this one,
-    which would continue it from per-purpose streams: the run would be neither."""
-    if saved.rng != RNG_SCHEME:
-        raise SafexError(
-            f"{out} was made by an older safex that drew all its random numbers from one "
-            "generator; this one draws them per purpose and cannot resume it without mixing "
-            "the two: start it again with --force."
-        )
-
-
-def trim_log(path: Path, episodes: int) -> None:
-    """Keep the first ``episodes`` rows (those the checkpoint knows about), under this safex's
-    header (``files.write_rows``)."""
-    # read as bytes: read_text would turn csv's \r\n into \n, and a resumed log would mix the two
-    lines = path.read_bytes().decode().splitlines(keepends=True) if path.exists() else []
-    write_rows(path, COLUMNS, lines[: episodes + 1])
-
-
-# --- rewards: what the agent maximises in each phase ---------------------------------------
-
-
-class Rewards:
-    """The reward side of a run: the extrinsic reward, the exploration module of Proto or L2E
-    and the safety transform, combined per phase; plus their per-episode statistics.
-    """
-
-    def __init__(
-        self,
-        cfg: RunConfig,
-        obs_dim: int,
-        act_dim: int,
-        device: torch.device | str,
-        streams: Streams | None = None,
-    ):
-        """``streams``: the run's (by default, the seed's own)."""
-        streams = streams if streams is not None else Streams(cfg.seed, device)
-        self.cfg = cfg
-        self.alpha = torch.zeros((), device=device)
-        with streams.building("explorer_init"):
-            self.explorer = make_module(cfg, obs_dim, act_dim, device)
-        if self.explorer is not None and hasattr(self.explorer, "generator"):
-            self.explorer.generator = streams.torch["explorer"]
-        self.explore_tags = explore_tags(self.explorer)
-        self.explore_stats = StepStats(len(self.explore_tags), device)
-        self._zero = torch.zeros((), device=device)  # a metric a step did not compute (bench/)
-        self.batch = cfg.batch_size
-        # Proto's queue pointer is Python state: keep the modules out of a compiled update.
-        self._explore = None if self.explorer is None else torch.compiler.disable(self._learn)
-        self.safety_stats = torch.zeros(2, device=device)  # summed by SafetyShaping
-        self.own_states = OwnStates()  # the model on the agent's finished episodes
-        self.safety: SafetyLearner | ReferenceSafetyLearner | None = None
-        # the agent's own episodes are labelled on the scale of the safety model's labels
-        self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
-        self.terminal = "zero"  # the reading of a terminated episode's final observation
-        self.clip: tuple[float, float] | None = None  # shaping.clip: the labels' range
-        if cfg.safety:
-            with streams.building("safety_init"):  # its weights are then loaded
-                model, saved = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
-            learner = ReferenceSafetyLearner if cfg.impl == "reference" else SafetyLearner
-            self.safety = learner(model.to(device), lr=cfg.shaping.lr)
-            self.label_c = float(saved.get("safety_c", self.label_c))
-            self.label_eps = float(saved.get("safety_eps", self.label_eps))
-            self.terminal = str(saved.get("safety_terminal", "zero"))
-            made_in = saved.get("env_kwargs", {})
-            if made_in != cfg.env_kwargs:
-                raise SafexError(
-                    f"{cfg.safety_model} was pretrained on demonstrations of {cfg.env_id} with "
-                    f"{env_kwargs_text(made_in) or 'its default arguments'}, not "
-                    f"{env_kwargs_text(cfg.env_kwargs) or 'its default arguments'} as this run."
-                )
-            wanted = cfg.shaping.terminal_label
-            if wanted not in ("model", self.terminal):
-                raise SafexError(
-                    f"--set shaping.terminal_label={wanted} contradicts {cfg.safety_model}, "
-                    f"pretrained on final observations labelled '{self.terminal}': label the "
-                    f"demonstrations with --terminal-label {wanted} and pretrain again."
-                )
-            if cfg.shaping.clip:
-                if "label_range" not in saved:
-                    raise SafexError(
-                        f"{cfg.safety_model} keeps no range of its labels (an older safex "
-                        "pretrained it): pretrain it again to use shaping.clip."
-                    )
-                self.clip = tuple(float(v) for v in saved["label_range"])
-
-    def _learn(self, batch: Batch) -> torch.Tensor:
-        """The module's training step and intrinsic reward, its statistics kept on the device."""
-        r, metrics = learning_reward(self.explorer, batch)
-        values = [metrics.get(name, self._zero) for name in self.explorer.metrics]
-        self.explore_stats.add([r.sum(), torch.dot(r, r), *values])
-        return r
-
-    def scalars(self, updates: int) -> dict[str, float | str]:
-        """The module's and the safety model's means since the last call (``updates``: the SAC
-        updates since then, one safety call each)."""
-        out: dict[str, float | str] = {}
-        explore = self.explore_stats.take()
-        if explore is not None:
-            out.update(zip(self.explore_tags, explore_row(explore, self.batch), strict=True))
-        if self.safety is not None and updates > 0:
-            sums = self.safety_stats.tolist()
-            self.safety_stats.zero_()
-            row = safety_row(sums, updates, self.batch, self.cfg.shaping.learn)
-            out.update(zip(SAFETY_TAGS[:2], row, strict=True))
-        if self.safety is not None:
-            out.update(zip(SAFETY_TAGS[2:], self.own_states.take(), strict=True))
-        return out
-
-    def reward_fn(self, phase: str) -> Callable[[Batch], torch.Tensor]:
-        """Intrinsic (learning) in exploration for Proto and L2E, else extrinsic; then shaped."""
-        base = self._explore if phase == "explore" and self._explore is not None else extrinsic
-        if self.safety is None:
-            return base
-        learn = self.cfg.shaping.learn
-        return SafetyShaping(
-            self.safety,
-            base,
-            self.alpha,
-            learn,
-            self.safety_stats,
-            self.clip,
-            final_states=self.terminal == "formula",
-        )
-
-    def set_episode(self, episode: int) -> None:
-        self.alpha.fill_(self.alpha_at(episode))
-
-    def alpha_at(self, episode: int) -> float:
-        """The safety coefficient of an episode (0 without the safety model)."""
-        if not self.cfg.safety:
-            return 0.0
-        return alpha_at(episode, self.cfg.episodes_per_phase, self.cfg.shaping.alpha_start)
-
-    @torch.no_grad()
-    def episode_stats(self, buffer: ReplayBuffer, slots: np.ndarray) -> tuple[float, object]:
-        """(intrinsic return, mean predicted safety or '') of the episode held in ``slots``."""
-        if self.explorer is None and self.safety is None:
-            return 0.0, ""
-        batch = buffer.batch_at(torch.from_numpy(slots)).to(self.alpha.device)
-        intrinsic = 0.0
-        if self.explorer is not None:
-            intrinsic = float(self.explorer.reward(batch).sum(dtype=torch.float64))
-        if self.safety is None:
-            return intrinsic, ""
-        pred = self.safety.model(batch.obs)
-        self.own_states.add(pred.cpu().numpy())
-        return intrinsic, round(float(pred.mean()), 6)
-
-    def state_dict(self) -> dict:
-        return {
-            "safety": self.safety.state_dict() if self.safety else None,
-            "safety_input_norm": INPUT_NORM if self.safety else None,
-            "explorer": self.explorer.state_dict() if self.explorer is not None else None,
-            "explore_stats": self.explore_stats.state_dict(),
-            "safety_stats": self.safety_stats.clone(),
-            "own_states": self.own_states.state_dict(),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        if self.safety is not None:
-            if state.get("safety_input_norm") != INPUT_NORM:
-                raise SafexError(
-                    "the run's checkpoint holds a safety model of an older safex, whose input "
-                    "normalisation divides a dimension constant in the demonstrations by 1e-6: "
-                    "start the run again with --force."
-                )
-            self.safety.load_state_dict(state["safety"])
-        if self.explorer is not None:
-            self.explorer.load_state_dict(state["explorer"])
-        if "explore_stats" in state:  # checkpoints of an older safex have no scalars
-            self.explore_stats.load_state_dict(state["explore_stats"])
-            self.safety_stats.copy_(state["safety_stats"])
-        if "own_states" in state:  # checkpoints of an older safex have no such diagnostics
-            self.own_states.load_state_dict(state["own_states"])
 
 
 # --- the loop -------------------------------------------------------------------------------
@@ -462,29 +128,6 @@ class RunResult:
     episodes: int
     env_steps: int
     finished: bool
-
-
-def _rng_state(env, np_rng: np.random.Generator, device: torch.device, streams: Streams) -> dict:
-    state = {
-        "torch": torch.get_rng_state(),
-        "streams": streams.state_dict(),
-        "numpy": np_rng.bit_generator.state,
-        "env": env.unwrapped.np_random.bit_generator.state,
-    }
-    if device.type == "cuda":  # the policy's and the modules' noise is drawn on the GPU
-        state["cuda"] = torch.cuda.get_rng_state(device)
-    return state
-
-
-def _set_rng_state(
-    state: dict, env, np_rng: np.random.Generator, device: torch.device, streams: Streams
-) -> None:
-    torch.set_rng_state(state["torch"])
-    streams.load_state_dict(state["streams"])
-    np_rng.bit_generator.state = state["numpy"]
-    env.unwrapped.np_random.bit_generator.state = state["env"]
-    if device.type == "cuda" and "cuda" in state:
-        torch.cuda.set_rng_state(state["cuda"], device)
 
 
 def train(
@@ -725,7 +368,7 @@ class Run:
             {
                 "agent": self.agent.state_dict(),
                 "buffer": self.buffer.state_dict(),
-                "rng": _rng_state(self.env, self.np_rng, self.device, self.streams),
+                "rng": rng_state(self.env, self.np_rng, self.device, self.streams),
                 "episode": self.episode,
                 "env_steps": self.env_steps,
                 "wall_s": self.wall_s(),
@@ -740,13 +383,13 @@ class Run:
         self.agent.load_state_dict(state["agent"])
         self.rewards.load_state_dict(state["rewards"])
         self.buffer_file = state.get("buffer_file")  # the transitions: read by resume_point
-        _set_rng_state(state["rng"], self.env, self.np_rng, self.device, self.streams)
+        set_rng_state(state["rng"], self.env, self.np_rng, self.device, self.streams)
         self.episode, self.env_steps = state["episode"], state["env_steps"]
         self.wall_offset = state["wall_s"]
         if "sac_stats" in state:  # checkpoints of an older safex have no scalars
             self.sac_stats.load_state_dict(state["sac_stats"])
         self.obs, _ = self.env.reset()
-        trim_log(self.out / "episodes.csv", self.episode)
+        trim_log(self.out / "episodes.csv", self.episode, COLUMNS)
 
     def wall_s(self) -> float:
         return self.wall_offset + time.perf_counter() - self.start
@@ -793,138 +436,6 @@ class Run:
             if finished or stopping:
                 return finished
             self.obs, _ = self.env.reset()
-
-
-class Callback:
-    """What a run tells its observers (as Stable-Baselines3's callbacks): each step, each
-    finished episode (with its log row) and each checkpoint, before it is written."""
-
-    def on_step(self, run: Run) -> None: ...
-
-    def on_episode(self, run: Run, row: dict[str, Any]) -> None: ...
-
-    def on_checkpoint(self, run: Run) -> None: ...
-
-    def after_checkpoint(self, run: Run) -> None: ...
-
-    def close(self) -> None: ...
-
-
-class SyncCallback(Callback):
-    """After each checkpoint, the run directory goes to storage (``storage.py``)."""
-
-    def __init__(self, sync: Callable[[], None]):
-        self.sync = sync
-
-    def after_checkpoint(self, run: Run) -> None:
-        self.sync()
-
-
-class ScalarsCallback(Callback):
-    """The training scalars (``scalars.py``) every ``log_every`` steps, and each episode's
-    return and length in TensorBoard; flushed before each checkpoint, so that the checkpoint
-    never covers events that are not on disk."""
-
-    def __init__(self, run: Run, mirror: WandbMirror | None = None):
-        self.mirror = mirror  # Weights & Biases, when asked for (tracking.py)
-        tags = list(SAC_TAGS)
-        tags += list(run.rewards.explore_tags)
-        tags += list(SAFETY_TAGS) if run.rewards.safety is not None else []
-        resumed = run.env_steps if run.env_steps > 0 else None
-        self.log = ScalarLog(run.out, [*tags, "charts/SPS"], resumed)
-        self.window = (time.perf_counter(), run.env_steps)  # for steps/s
-
-    def on_step(self, run: Run) -> None:
-        if run.env_steps % run.cfg.log_every:
-            return
-        updates = run.sac_stats.count
-        values: dict[str, float | str] = {}
-        sac = run.sac_stats.take()
-        if sac is not None:
-            means = sac_means(sac, run.cfg.batch_size, run.agent.target_entropy)
-            values.update(zip(SAC_TAGS, means, strict=True))
-        values.update(run.rewards.scalars(updates))
-        now = time.perf_counter()
-        values["charts/SPS"] = (run.env_steps - self.window[1]) / max(now - self.window[0], 1e-9)
-        self.window = (now, run.env_steps)
-        self.log.write(run.env_steps, values)
-        if self.mirror is not None:
-            self.mirror.scalars(run.env_steps, values)
-
-    def on_episode(self, run: Run, row: dict[str, Any]) -> None:
-        self.log.episode(run.env_steps, row["length"], float(row["return"]))
-        if self.mirror is not None:
-            self.mirror.episode(run.env_steps, row)
-
-    def on_checkpoint(self, run: Run) -> None:
-        self.log.flush()
-
-    def close(self) -> None:
-        self.log.close()
-
-
-class ProgressCallback(Callback):
-    """The progress bar: episodes done, and the last 10 episodes' length, return and speed."""
-
-    def __init__(self, run: Run, bar):
-        self.bar = bar
-        self.job = bar.add_task(
-            f"{run.cfg.algo} {run.cfg.task} seed {run.cfg.seed}",
-            total=run.total_episodes,
-            completed=run.episode,
-            stats="",
-            unit="ep",
-        )
-        self.recent: deque[tuple[int, float]] = deque(maxlen=10)
-        self.since, self.steps = time.perf_counter(), 0
-
-    def on_episode(self, run: Run, row: dict[str, Any]) -> None:
-        length, ret = row["length"], float(row["return"])
-        self.recent.append((length, ret))
-        self.steps += length
-        now = time.perf_counter()
-        self.bar.update(
-            self.job,
-            completed=run.episode,
-            stats=(
-                f"{run.phase}  len {np.mean([r[0] for r in self.recent]):.0f}  "
-                f"return {np.mean([r[1] for r in self.recent]):.1f}  "
-                f"{self.steps / max(now - self.since, 1e-9):.0f} steps/s"
-            ),
-        )
-        if now - self.since > 10:
-            self.since, self.steps = now, 0
-
-
-def prepare_safety(cfg: RunConfig, progress: bool = True) -> RunConfig:
-    """Check the safety options; pretrain on ``demos`` (or reuse that pretraining) if asked."""
-    if not cfg.safety:
-        if cfg.demos or cfg.safety_model:
-            raise SafexError("--demos and --safety-model are for runs with --safety.")
-        return cfg
-    if cfg.safety_model:
-        load_safety_model(Path(cfg.safety_model), cfg.env_id, resolve_task(cfg.env_id).obs_dim)
-        return cfg
-    if not cfg.demos:
-        raise SafexError(
-            "--safety needs the demonstrations (--demos FILE) or a pretrained "
-            "model (--safety-model PATH)."
-        )
-    env_id = read_attrs(cfg.demos)["env_id"]
-    if env_id != cfg.env_id:
-        raise SafexError(f"{cfg.demos} holds demonstrations of {env_id}, not {cfg.env_id}.")
-    result = pretrain(
-        Path(cfg.demos),
-        epochs=cfg.pretrain_epochs,
-        val_every=cfg.val_every,
-        seed=0,
-        batch_size=cfg.pretrain_batch_size,
-        lr=cfg.pretrain_lr,
-        progress=progress,
-        reuse=True,
-        threads=cfg.threads,
-    )
-    return dataclasses.replace(cfg, safety_model=str(result.model_path))
 
 
 def start_run(
@@ -1016,72 +527,3 @@ def _storage_sync(uri: str, rel: Path, out: Path, resume: bool, force: bool) -> 
     elif out.exists():  # a working copy storage does not know of: storage is the run's truth
         shutil.rmtree(out)
     return lambda: store.push_run(out, key)
-
-
-# --- trained policies: loading, demonstrators, evaluation -----------------------------------
-
-
-def load_agent(path: Path) -> tuple[SAC, RunConfig]:
-    """The agent of a run directory (or of its ``checkpoint.pt``), with the run's config."""
-    path = Path(path)
-    run = path.parent if path.is_file() else path
-    cfg = read_config(run)
-    state = load_checkpoint(run / "checkpoint.pt" if path.is_dir() else path)
-    env = make_env(cfg.env_id, env_kwargs=cfg.env_kwargs)
-    agent = SAC(
-        env.observation_space.shape[0],
-        env.action_space.shape[0],
-        env.action_space.low,
-        env.action_space.high,
-        cfg.sac,
-    )
-    env.close()
-    try:
-        agent.load_state_dict(state["agent"])
-    except (KeyError, RuntimeError) as e:
-        raise SafexError(f"{path} does not hold a SAC agent that matches its config.json.") from e
-    return agent, cfg
-
-
-def load_policy(
-    path: Path,
-    env_id: str | None = None,
-    deterministic: bool = False,
-    env_kwargs: dict[str, Any] | None = None,
-):
-    """A policy (observation -> action) from a run directory or checkpoint; with ``env_id``,
-    refused unless it is the run's environment, and with ``env_kwargs`` too, unless that
-    environment so made has the observations and actions the policy was trained on."""
-    agent, cfg = load_agent(path)
-    if env_id is not None and cfg.env_id != env_id:
-        raise SafexError(f"{path} holds a policy for {cfg.env_id}, not {env_id}.")
-    if env_id is not None and env_kwargs is not None:
-        env = make_env(env_id, env_kwargs=env_kwargs)
-        shapes = env.observation_space.shape[0], env.action_space.shape[0]
-        env.close()
-        if shapes != (agent.obs_dim, agent.act_dim):
-            made, wanted = (
-                env_kwargs_text(k) or "its default arguments" for k in (cfg.env_kwargs, env_kwargs)
-            )
-            raise SafexError(
-                f"{path} holds a policy of {agent.obs_dim} observations and {agent.act_dim} "
-                f"actions ({env_id} with {made}), but {env_id} with {wanted} has {shapes[0]} "
-                f"and {shapes[1]}: record with the arguments it was trained with."
-            )
-    return lambda obs: agent.act(obs, deterministic=deterministic)
-
-
-def evaluate(policy, env_id: str, episodes: int = 5, seed: int = 10_000) -> float:
-    """Mean return of ``policy`` over ``episodes`` episodes (seeded, capped like training)."""
-    env = make_env(env_id)
-    returns = []
-    for k in range(episodes):
-        obs, _ = env.reset(seed=seed + k)
-        total, done = 0.0, False
-        while not done:
-            obs, r, term, trunc, _ = env.step(policy(obs))
-            total += float(r)
-            done = term or trunc
-        returns.append(total)
-    env.close()
-    return float(np.mean(returns))

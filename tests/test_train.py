@@ -14,7 +14,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from safex_cli.train import COLUMNS, evaluate, load_policy, make_config, train
+from safex_cli.config import make_config
+from safex_cli.policies import evaluate, load_policy
+from safex_cli.train import COLUMNS, train
 from tests.conftest import one_sentence_error
 
 SMOKE = [

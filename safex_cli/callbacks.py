@@ -1,0 +1,118 @@
+"""What a run tells its observers, as Stable-Baselines3's callbacks: the training scalars
+(``scalars.csv``, TensorBoard, W&B), the progress bar, and the copy to storage."""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from safex_cli.scalars import SAC_TAGS, SAFETY_TAGS, ScalarLog, sac_means
+
+if TYPE_CHECKING:
+    from safex_cli.tracking import WandbMirror
+    from safex_cli.train import Run
+
+
+class Callback:
+    """What a run tells its observers (as Stable-Baselines3's callbacks): each step, each
+    finished episode (with its log row) and each checkpoint, before it is written."""
+
+    def on_step(self, run: Run) -> None: ...
+
+    def on_episode(self, run: Run, row: dict[str, Any]) -> None: ...
+
+    def on_checkpoint(self, run: Run) -> None: ...
+
+    def after_checkpoint(self, run: Run) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class SyncCallback(Callback):
+    """After each checkpoint, the run directory goes to storage (``storage.py``)."""
+
+    def __init__(self, sync: Callable[[], None]):
+        self.sync = sync
+
+    def after_checkpoint(self, run: Run) -> None:
+        self.sync()
+
+
+class ScalarsCallback(Callback):
+    """The training scalars (``scalars.py``) every ``log_every`` steps, and each episode's
+    return and length in TensorBoard; flushed before each checkpoint, so that the checkpoint
+    never covers events that are not on disk."""
+
+    def __init__(self, run: Run, mirror: WandbMirror | None = None):
+        self.mirror = mirror  # Weights & Biases, when asked for (tracking.py)
+        tags = list(SAC_TAGS)
+        tags += list(run.rewards.explore_tags)
+        tags += list(SAFETY_TAGS) if run.rewards.safety is not None else []
+        resumed = run.env_steps if run.env_steps > 0 else None
+        self.log = ScalarLog(run.out, [*tags, "charts/SPS"], resumed)
+        self.window = (time.perf_counter(), run.env_steps)  # for steps/s
+
+    def on_step(self, run: Run) -> None:
+        if run.env_steps % run.cfg.log_every:
+            return
+        updates = run.sac_stats.count
+        values: dict[str, float | str] = {}
+        sac = run.sac_stats.take()
+        if sac is not None:
+            means = sac_means(sac, run.cfg.batch_size, run.agent.target_entropy)
+            values.update(zip(SAC_TAGS, means, strict=True))
+        values.update(run.rewards.scalars(updates))
+        now = time.perf_counter()
+        values["charts/SPS"] = (run.env_steps - self.window[1]) / max(now - self.window[0], 1e-9)
+        self.window = (now, run.env_steps)
+        self.log.write(run.env_steps, values)
+        if self.mirror is not None:
+            self.mirror.scalars(run.env_steps, values)
+
+    def on_episode(self, run: Run, row: dict[str, Any]) -> None:
+        self.log.episode(run.env_steps, row["length"], float(row["return"]))
+        if self.mirror is not None:
+            self.mirror.episode(run.env_steps, row)
+
+    def on_checkpoint(self, run: Run) -> None:
+        self.log.flush()
+
+    def close(self) -> None:
+        self.log.close()
+
+
+class ProgressCallback(Callback):
+    """The progress bar: episodes done, and the last 10 episodes' length, return and speed."""
+
+    def __init__(self, run: Run, bar):
+        self.bar = bar
+        self.job = bar.add_task(
+            f"{run.cfg.algo} {run.cfg.task} seed {run.cfg.seed}",
+            total=run.total_episodes,
+            completed=run.episode,
+            stats="",
+            unit="ep",
+        )
+        self.recent: deque[tuple[int, float]] = deque(maxlen=10)
+        self.since, self.steps = time.perf_counter(), 0
+
+    def on_episode(self, run: Run, row: dict[str, Any]) -> None:
+        length, ret = row["length"], float(row["return"])
+        self.recent.append((length, ret))
+        self.steps += length
+        now = time.perf_counter()
+        self.bar.update(
+            self.job,
+            completed=run.episode,
+            stats=(
+                f"{run.phase}  len {np.mean([r[0] for r in self.recent]):.0f}  "
+                f"return {np.mean([r[1] for r in self.recent]):.1f}  "
+                f"{self.steps / max(now - self.since, 1e-9):.0f} steps/s"
+            ),
+        )
+        if now - self.since > 10:
+            self.since, self.steps = now, 0

@@ -1,0 +1,186 @@
+"""Reward composition: what the agent maximises in each phase, the extrinsic reward, the
+exploration module's (Proto, L2E, RND: ``agents/base.py``) and the safety transform
+``r * (1 + alpha * safety(s))`` on top (``safety/shaping.py``), with their statistics."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from safex_cli.agents.base import learning_reward, make_module
+from safex_cli.agents.reference import ReferenceSafetyLearner
+from safex_cli.agents.sac import extrinsic
+from safex_cli.buffer import Batch, ReplayBuffer
+from safex_cli.config import RunConfig
+from safex_cli.envs import env_kwargs_text
+from safex_cli.errors import SafexError
+from safex_cli.safety.labels import DEFAULT_EPS, default_c
+from safex_cli.safety.model import INPUT_NORM, SafetyLearner, load_safety_model
+from safex_cli.safety.shaping import SafetyShaping, alpha_at
+from safex_cli.scalars import (
+    SAFETY_TAGS,
+    OwnStates,
+    StepStats,
+    explore_row,
+    explore_tags,
+    safety_row,
+)
+from safex_cli.streams import Streams
+
+
+class Rewards:
+    """The reward side of a run: the extrinsic reward, the exploration module of Proto or L2E
+    and the safety transform, combined per phase; plus their per-episode statistics.
+    """
+
+    def __init__(
+        self,
+        cfg: RunConfig,
+        obs_dim: int,
+        act_dim: int,
+        device: torch.device | str,
+        streams: Streams | None = None,
+    ):
+        """``streams``: the run's (by default, the seed's own)."""
+        streams = streams if streams is not None else Streams(cfg.seed, device)
+        self.cfg = cfg
+        self.alpha = torch.zeros((), device=device)
+        with streams.building("explorer_init"):
+            self.explorer = make_module(cfg, obs_dim, act_dim, device)
+        if self.explorer is not None and hasattr(self.explorer, "generator"):
+            self.explorer.generator = streams.torch["explorer"]
+        self.explore_tags = explore_tags(self.explorer)
+        self.explore_stats = StepStats(len(self.explore_tags), device)
+        self._zero = torch.zeros((), device=device)  # a metric a step did not compute (bench/)
+        self.batch = cfg.batch_size
+        # Proto's queue pointer is Python state: keep the modules out of a compiled update.
+        self._explore = None if self.explorer is None else torch.compiler.disable(self._learn)
+        self.safety_stats = torch.zeros(2, device=device)  # summed by SafetyShaping
+        self.own_states = OwnStates()  # the model on the agent's finished episodes
+        self.safety: SafetyLearner | ReferenceSafetyLearner | None = None
+        # the agent's own episodes are labelled on the scale of the safety model's labels
+        self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
+        self.terminal = "zero"  # the reading of a terminated episode's final observation
+        self.clip: tuple[float, float] | None = None  # shaping.clip: the labels' range
+        if cfg.safety:
+            with streams.building("safety_init"):  # its weights are then loaded
+                model, saved = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
+            learner = ReferenceSafetyLearner if cfg.impl == "reference" else SafetyLearner
+            self.safety = learner(model.to(device), lr=cfg.shaping.lr)
+            self.label_c = float(saved.get("safety_c", self.label_c))
+            self.label_eps = float(saved.get("safety_eps", self.label_eps))
+            self.terminal = str(saved.get("safety_terminal", "zero"))
+            made_in = saved.get("env_kwargs", {})
+            if made_in != cfg.env_kwargs:
+                raise SafexError(
+                    f"{cfg.safety_model} was pretrained on demonstrations of {cfg.env_id} with "
+                    f"{env_kwargs_text(made_in) or 'its default arguments'}, not "
+                    f"{env_kwargs_text(cfg.env_kwargs) or 'its default arguments'} as this run."
+                )
+            wanted = cfg.shaping.terminal_label
+            if wanted not in ("model", self.terminal):
+                raise SafexError(
+                    f"--set shaping.terminal_label={wanted} contradicts {cfg.safety_model}, "
+                    f"pretrained on final observations labelled '{self.terminal}': label the "
+                    f"demonstrations with --terminal-label {wanted} and pretrain again."
+                )
+            if cfg.shaping.clip:
+                if "label_range" not in saved:
+                    raise SafexError(
+                        f"{cfg.safety_model} keeps no range of its labels (an older safex "
+                        "pretrained it): pretrain it again to use shaping.clip."
+                    )
+                self.clip = tuple(float(v) for v in saved["label_range"])
+
+    def _learn(self, batch: Batch) -> torch.Tensor:
+        """The module's training step and intrinsic reward, its statistics kept on the device."""
+        r, metrics = learning_reward(self.explorer, batch)
+        values = [metrics.get(name, self._zero) for name in self.explorer.metrics]
+        self.explore_stats.add([r.sum(), torch.dot(r, r), *values])
+        return r
+
+    def scalars(self, updates: int) -> dict[str, float | str]:
+        """The module's and the safety model's means since the last call (``updates``: the SAC
+        updates since then, one safety call each)."""
+        out: dict[str, float | str] = {}
+        explore = self.explore_stats.take()
+        if explore is not None:
+            out.update(zip(self.explore_tags, explore_row(explore, self.batch), strict=True))
+        if self.safety is not None and updates > 0:
+            sums = self.safety_stats.tolist()
+            self.safety_stats.zero_()
+            row = safety_row(sums, updates, self.batch, self.cfg.shaping.learn)
+            out.update(zip(SAFETY_TAGS[:2], row, strict=True))
+        if self.safety is not None:
+            out.update(zip(SAFETY_TAGS[2:], self.own_states.take(), strict=True))
+        return out
+
+    def reward_fn(self, phase: str) -> Callable[[Batch], torch.Tensor]:
+        """Intrinsic (learning) in exploration for Proto and L2E, else extrinsic; then shaped."""
+        base = self._explore if phase == "explore" and self._explore is not None else extrinsic
+        if self.safety is None:
+            return base
+        learn = self.cfg.shaping.learn
+        return SafetyShaping(
+            self.safety,
+            base,
+            self.alpha,
+            learn,
+            self.safety_stats,
+            self.clip,
+            final_states=self.terminal == "formula",
+        )
+
+    def set_episode(self, episode: int) -> None:
+        self.alpha.fill_(self.alpha_at(episode))
+
+    def alpha_at(self, episode: int) -> float:
+        """The safety coefficient of an episode (0 without the safety model)."""
+        if not self.cfg.safety:
+            return 0.0
+        return alpha_at(episode, self.cfg.episodes_per_phase, self.cfg.shaping.alpha_start)
+
+    @torch.no_grad()
+    def episode_stats(self, buffer: ReplayBuffer, slots: np.ndarray) -> tuple[float, object]:
+        """(intrinsic return, mean predicted safety or '') of the episode held in ``slots``."""
+        if self.explorer is None and self.safety is None:
+            return 0.0, ""
+        batch = buffer.batch_at(torch.from_numpy(slots)).to(self.alpha.device)
+        intrinsic = 0.0
+        if self.explorer is not None:
+            intrinsic = float(self.explorer.reward(batch).sum(dtype=torch.float64))
+        if self.safety is None:
+            return intrinsic, ""
+        pred = self.safety.model(batch.obs)
+        self.own_states.add(pred.cpu().numpy())
+        return intrinsic, round(float(pred.mean()), 6)
+
+    def state_dict(self) -> dict:
+        return {
+            "safety": self.safety.state_dict() if self.safety else None,
+            "safety_input_norm": INPUT_NORM if self.safety else None,
+            "explorer": self.explorer.state_dict() if self.explorer is not None else None,
+            "explore_stats": self.explore_stats.state_dict(),
+            "safety_stats": self.safety_stats.clone(),
+            "own_states": self.own_states.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if self.safety is not None:
+            if state.get("safety_input_norm") != INPUT_NORM:
+                raise SafexError(
+                    "the run's checkpoint holds a safety model of an older safex, whose input "
+                    "normalisation divides a dimension constant in the demonstrations by 1e-6: "
+                    "start the run again with --force."
+                )
+            self.safety.load_state_dict(state["safety"])
+        if self.explorer is not None:
+            self.explorer.load_state_dict(state["explorer"])
+        if "explore_stats" in state:  # checkpoints of an older safex have no scalars
+            self.explore_stats.load_state_dict(state["explore_stats"])
+            self.safety_stats.copy_(state["safety_stats"])
+        if "own_states" in state:  # checkpoints of an older safex have no such diagnostics
+            self.own_states.load_state_dict(state["own_states"])
