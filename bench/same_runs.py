@@ -1,0 +1,90 @@
+"""Does a change of the code change what runs compute? The same short runs made by two commits
+side by side on this machine, their episode logs compared row for row (every column but the
+wall clock): a refactor must leave them equal; a golden file would fail on another CPU.
+
+    .venv/bin/python bench/same_runs.py BEFORE [AFTER]     (AFTER: the working tree)
+
+Each commit is checked out into a temporary git worktree and run with this virtual environment;
+the runs are smoke-sized (a few hundred steps past warm-up), of every registered algorithm plain
+and of SAC with the safety model (one demonstration file and model, made once by BEFORE, shared),
+on Hopper, one thread each, one after another.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = [  # (algo, safety)
+    ("sac", False), ("proto", False), ("l2e", False), ("rnd", False), ("sac", True),
+]  # fmt: skip
+SETTINGS = ["--profile", "smoke", "--episodes-per-phase", "6", "--threads", "1"]
+
+
+def tree(commit: str | None, where: Path) -> Path:
+    """A worktree of ``commit`` (None: this working tree itself)."""
+    if commit is None:
+        return ROOT
+    subprocess.run(["git", "-C", ROOT, "worktree", "add", "-f", "--detach", where, commit],
+                   check=True, capture_output=True)  # fmt: skip
+    return where
+
+
+def safex(code: Path, *args, cwd: Path) -> None:
+    env = {**os.environ, "PYTHONPATH": str(code), "CI": "true"}
+    cmd = [sys.executable, "-m", "safex_cli", *map(str, args)]
+    done = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed in {code}:\n{done.stderr[-2000:]}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("before")
+    parser.add_argument("after", nargs="?")
+    args = parser.parse_args()
+    cpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+    model = next((ln.split(":", 1)[1].strip() for ln in cpu.splitlines()
+                  if ln.startswith("Model name")), "unknown CPU")  # fmt: skip
+    print(f"{args.before} against {args.after or 'the working tree'} on {model}")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        codes = [tree(args.before, tmp / "before"), tree(args.after, tmp / "after")]
+        work = tmp / "work"
+        work.mkdir()
+        demos = work / "hopper.h5"
+        safex(codes[0], "record-demos", "hopper", "--policy", "random", "--episodes", "12",
+              "--out", demos, "--threads", "1", cwd=work)  # fmt: skip
+        model_file = work / "safety.pt"
+        safex(codes[0], "pretrain", demos, "--epochs", "20", "--val-every", "10",
+              "--out", model_file, "--threads", "1", cwd=work)  # fmt: skip
+        unequal = 0
+        for algo, safety in RUNS:
+            logs = []
+            for side, code in zip(("before", "after"), codes, strict=True):
+                out = work / side / f"{algo}{'+safety' if safety else ''}"
+                extra = ["--safety", "--safety-model", model_file] if safety else []
+                safex(code, "train", "--task", "hopper", "--algo", algo, *SETTINGS, *extra,
+                      "--out", out, cwd=work)  # fmt: skip
+                logs.append(pd.read_csv(out / "episodes.csv").drop(columns="wall_s"))
+            same = logs[0].equals(logs[1])
+            unequal += not same
+            name = f"{algo}{'+safety' if safety else ''}"
+            print(f"{name:12s} {len(logs[0])} episodes, {int(logs[0].length.sum())} steps: "
+                  f"{'the same' if same else 'DIFFERENT'}")  # fmt: skip
+        for code in codes:
+            if code != ROOT:
+                subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", code],
+                               capture_output=True)  # fmt: skip
+    raise SystemExit(1 if unequal else 0)
+
+
+if __name__ == "__main__":
+    main()
