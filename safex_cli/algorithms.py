@@ -31,6 +31,7 @@ REGISTRY: dict[str, Algorithm] = {
         Algorithm("l2e", "L2E", "C2", "safex_cli.agents.base:build_disagreement"),
         # not in the paper: reproduce and grids leave it out
         Algorithm("rnd", "RND", "C4", "safex_cli.agents.rnd:build"),
+        Algorithm("icm", "ICM", "C5", "safex_cli.agents.icm:build"),
     )
 }
 

@@ -84,6 +84,15 @@ class RNDConfig:
 
 
 @dataclass
+class ICMConfig:
+    """ICM's settings (``--set icm.<name>=...``); the defaults are URLB's ``icm.yaml``."""
+
+    hidden: int = setting(1024, "Hidden units of the forward and the inverse model.", min=1)
+    lr: float = setting(1e-4, "Adam learning rate of both models.", gt=0)
+    scale: float = setting(1.0, "Factor of the forward error inside the reward's log.", gt=0)
+
+
+@dataclass
 class ShapingConfig:
     """How the safety model shapes a run's reward (``--set shaping.<name>=...``)."""
 
@@ -157,6 +166,7 @@ class RunConfig:
     proto: ProtoConfig = field(default_factory=ProtoConfig)
     l2e: L2EConfig = field(default_factory=L2EConfig)
     rnd: RNDConfig = field(default_factory=RNDConfig)
+    icm: ICMConfig = field(default_factory=ICMConfig)
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
     # keyword arguments of gym.make (--set env_kwargs.healthy_reward=0): part of what the run
     # computes, checked against the environment's signature (envs.check_env_kwargs)

@@ -280,7 +280,7 @@ def test_disagreement_models_learn_the_dynamics():
     assert after < before / 10
 
 
-@pytest.mark.parametrize("algo", ["proto", "l2e", "rnd"])
+@pytest.mark.parametrize("algo", ["proto", "l2e", "rnd", "icm"])
 def test_smoke_run_has_intrinsic_returns_and_resumes(safex, tmp_path, algo):
     args = [
         "--algo",
@@ -390,7 +390,66 @@ def test_rnd_networks_start_orthogonal_and_rnd_is_left_out_of_the_papers_grids()
     w = net.predictor[0].weight  # (64, 11): orthonormal columns
     torch.testing.assert_close(w.T @ w, torch.eye(11), atol=1e-5, rtol=0)
     assert all(float(layer.bias.abs().sum()) == 0 for layer in net.target if hasattr(layer, "bias"))
-    assert "rnd" not in GridSpec(["hopper"]).algos and "rnd" not in reproduce_spec("paper").algos
+    for algo in ("rnd", "icm"):
+        assert algo not in GridSpec(["hopper"]).algos and algo not in reproduce_spec("paper").algos
+
+
+class _UrlbICM(torch.nn.Module):
+    """URLB's ``agent/icm.py`` ICM, as it is written there."""
+
+    def __init__(self, obs_dim, action_dim, hidden_dim):
+        super().__init__()
+        self.forward_net = torch.nn.Sequential(
+            torch.nn.Linear(obs_dim + action_dim, hidden_dim), torch.nn.ReLU(),
+            torch.nn.Linear(hidden_dim, obs_dim),
+        )  # fmt: skip
+        self.backward_net = torch.nn.Sequential(
+            torch.nn.Linear(2 * obs_dim, hidden_dim), torch.nn.ReLU(),
+            torch.nn.Linear(hidden_dim, action_dim), torch.nn.Tanh(),
+        )  # fmt: skip
+
+    def forward(self, obs, action, next_obs):
+        next_obs_hat = self.forward_net(torch.cat([obs, action], dim=-1))
+        action_hat = self.backward_net(torch.cat([obs, next_obs], dim=-1))
+        forward_error = torch.norm(next_obs - next_obs_hat, dim=-1, p=2, keepdim=True)
+        backward_error = torch.norm(action - action_hat, dim=-1, p=2, keepdim=True)
+        return forward_error, backward_error
+
+
+def test_icm_step_is_urlbs_update_icm_and_compute_intr_reward():
+    """From the same weights, three learning steps on three batches: the same losses, rewards
+    and weights as URLB's ICMAgent's update_icm followed by compute_intr_reward (the reward of
+    the updated forward model); its networks start orthogonal; a score changes nothing."""
+    from safex_cli.agents.icm import ICM
+
+    torch.manual_seed(0)
+    mine = ICM(6, 3, hidden=32, lr=1e-3, scale=0.5)
+    w = mine.forward_net[0].weight  # (32, 9): orthonormal columns, URLB's weight_init
+    torch.testing.assert_close(w.T @ w, torch.eye(9), atol=1e-5, rtol=0)
+    theirs = _UrlbICM(6, 3, 32)
+    theirs.load_state_dict(dict(mine.named_parameters()))
+    opt = torch.optim.Adam(theirs.parameters(), lr=1e-3)
+    for k in range(3):
+        obs, next_obs = torch.randn(64, 6) + k, torch.randn(64, 6) * (k + 1)
+        action = torch.rand(64, 3) * 2 - 1
+        batch = Batch(obs, action, torch.zeros(64), next_obs, torch.zeros(64),
+                      torch.zeros(64), torch.zeros(64))  # fmt: skip
+        reward, metrics = learning_reward(mine, batch)
+        forward, backward = theirs(obs, action, next_obs)  # update_icm
+        loss = forward.mean() + backward.mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        with torch.no_grad():  # compute_intr_reward
+            expected = torch.log(theirs(obs, action, next_obs)[0] * 0.5 + 1.0)
+        torch.testing.assert_close(reward, expected.squeeze(-1))
+        torch.testing.assert_close(metrics["icm_loss"], loss.detach())
+    for a, b in zip(mine.parameters(), theirs.parameters(), strict=True):
+        torch.testing.assert_close(a, b)
+    before = copy.deepcopy(mine.state_dict())
+    mine.reward(batch)
+    for key, value in mine.state_dict()["module"].items():
+        torch.testing.assert_close(value, before["module"][key], rtol=0, atol=0)
 
 
 @pytest.mark.parametrize("algo", ["proto", "l2e"])

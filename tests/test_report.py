@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pandas as pd
@@ -255,12 +256,13 @@ def test_dry_run_prices_the_grid_and_runs_nothing(safex, tmp_path):
     text = " ".join(r.out.split())
     assert "136 kB of replay buffer per running run" in text, text
     assert f"{3 * (241 + 486):,}" in r.out
-    # a method the paper did not run (RND) is priced at half the step cap per episode
+    # the methods the paper did not run (RND, ICM) are priced at half the step cap per episode
     r = safex(
-        "grid", "--tasks", "hopper", "--algos", "rnd", "--dry-run", "--episodes-per-phase", "3"
+        "grid", "--tasks", "hopper", "--algos", "rnd,icm", "--dry-run", "--episodes-per-phase", "3"
     )
     assert r.code == 0, r.err
-    assert f"{3 * (250 + 250):,}" in r.out, r.out
+    for algo in ("rnd", "icm"):
+        assert re.search(rf"│ {algo} +│ 1 +│ {3 * (250 + 250):,} ", r.out), r.out
 
 
 class ConstantReward(torch.nn.Module):

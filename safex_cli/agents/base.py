@@ -14,6 +14,7 @@ from dataclasses import asdict
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import torch
+from torch import nn
 
 from safex_cli.buffer import Batch
 
@@ -43,6 +44,42 @@ class RewardModule(Protocol):
     def state_dict(self) -> dict: ...
 
     def load_state_dict(self, state: dict) -> None: ...
+
+
+def weight_init(m: nn.Module) -> None:
+    """URLB's ``utils.weight_init`` for linear layers: orthogonal weights, zero biases."""
+    if isinstance(m, nn.Linear):
+        nn.init.orthogonal_(m.weight)
+        if m.bias is not None:
+            nn.init.zeros_(m.bias)
+
+
+class PlainModule(nn.Module):
+    """What a reward module written the plain way (autograd, ``torch.optim.Adam``) repeats: its
+    Adam, made on first use (after ``.to(device)``, on the parameters where they live) over
+    :meth:`learned` at ``self.lr``, and a ``state_dict`` that holds it beside the weights."""
+
+    lr: float
+
+    def learned(self) -> list[nn.Parameter]:
+        """The parameters its optimiser steps (all of them, unless a module says otherwise)."""
+        return list(self.parameters())
+
+    def optimiser(self) -> torch.optim.Adam:
+        if getattr(self, "_opt", None) is None:
+            self._opt = torch.optim.Adam(self.learned(), lr=self.lr)
+        return self._opt
+
+    def state_dict(self, *args, **kwargs) -> dict:
+        state = {"module": super().state_dict()}
+        if getattr(self, "_opt", None) is not None:
+            state["opt"] = self._opt.state_dict()
+        return state
+
+    def load_state_dict(self, state: dict, strict: bool = True) -> None:
+        super().load_state_dict(state["module"], strict=strict)
+        if "opt" in state:
+            self.optimiser().load_state_dict(state["opt"])
 
 
 def learning_reward(

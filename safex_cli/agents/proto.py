@@ -26,16 +26,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from safex_cli.agents.base import weight_init
 from safex_cli.buffer import Batch
 from safex_cli.nets import FusedAdam
-
-
-def weight_init(m: nn.Module) -> None:
-    """URLB's ``utils.weight_init`` for linear layers: orthogonal weights, zero biases."""
-    if isinstance(m, nn.Linear):
-        nn.init.orthogonal_(m.weight)
-        if m.bias is not None:
-            nn.init.zeros_(m.bias)
 
 
 def sinkhorn_knopp(scores: torch.Tensor, iterations: int = 3) -> torch.Tensor:

@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 import torch
 from torch import nn
 
+from safex_cli.agents.base import PlainModule, weight_init
 from safex_cli.buffer import Batch
 
 if TYPE_CHECKING:
@@ -43,7 +44,7 @@ def _mlp(obs_dim: int, hidden: int, rep_dim: int) -> nn.Sequential:
     )
 
 
-class RND(nn.Module):
+class RND(PlainModule):
     """URLB's RND module and the agent's ``update_rnd`` and ``compute_intr_reward``; the keyword
     arguments are :class:`config.RNDConfig`'s fields."""
 
@@ -61,10 +62,7 @@ class RND(nn.Module):
         super().__init__()
         self.predictor, self.target = _mlp(obs_dim, hidden, rep_dim), _mlp(obs_dim, hidden, rep_dim)
         self.target.requires_grad_(False)
-        for m in self.modules():
-            if isinstance(m, nn.Linear):  # URLB's utils.weight_init
-                nn.init.orthogonal_(m.weight)
-                nn.init.zeros_(m.bias)
+        self.apply(weight_init)
         self.lr, self.scale, self.clip = lr, scale, clip
         # the last training batch's state statistics (scores outside a learning step use them)
         self.register_buffer("obs_mean", torch.zeros(obs_dim))
@@ -73,12 +71,9 @@ class RND(nn.Module):
         self.register_buffer("err_mean", torch.zeros(1))
         self.register_buffer("err_var", torch.ones(1))
         self.register_buffer("err_count", torch.full((), 1e-4, dtype=torch.float64))
-        self._opt: torch.optim.Adam | None = None
 
-    def optimiser(self) -> torch.optim.Adam:
-        if self._opt is None:  # made after .to(device), on the parameters where they live
-            self._opt = torch.optim.Adam(self.predictor.parameters(), lr=self.lr)
-        return self._opt
+    def learned(self) -> list[nn.Parameter]:
+        return list(self.predictor.parameters())
 
     def prediction_error(self, obs: torch.Tensor, learning: bool) -> torch.Tensor:
         """Per state, the mean squared error of the predictor against the target, (B,)."""
@@ -120,17 +115,6 @@ class RND(nn.Module):
 
     def _scaled(self, err: torch.Tensor) -> torch.Tensor:
         return self.scale * err / (self.err_var.sqrt() + 1e-8)
-
-    def state_dict(self, *args, **kwargs) -> dict:
-        state = {"module": super().state_dict()}
-        if self._opt is not None:
-            state["opt"] = self._opt.state_dict()
-        return state
-
-    def load_state_dict(self, state: dict, strict: bool = True) -> None:
-        super().load_state_dict(state["module"], strict=strict)
-        if "opt" in state:
-            self.optimiser().load_state_dict(state["opt"])
 
 
 def build(cfg: RunConfig, obs_dim: int, act_dim: int) -> RND:
