@@ -1,6 +1,7 @@
 """Does a change of the code change what runs compute? The same short runs made by two commits
-side by side on this machine, their episode logs compared row for row (every column but the
-wall clock): a refactor must leave them equal; a golden file would fail on another CPU.
+side by side on this machine, their episode logs and training scalars compared row for row
+(every column but the wall clock and the steps per second): a refactor must leave them equal;
+a golden file would fail on another CPU.
 
     .venv/bin/python bench/same_runs.py BEFORE [AFTER]     (AFTER: the working tree)
 
@@ -25,7 +26,16 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNS = [  # (algo, safety)
     ("sac", False), ("proto", False), ("l2e", False), ("rnd", False), ("sac", True),
 ]  # fmt: skip
-SETTINGS = ["--profile", "smoke", "--episodes-per-phase", "6", "--threads", "1"]
+SETTINGS = [
+    "--profile",
+    "smoke",
+    "--episodes-per-phase",
+    "6",
+    "--threads",
+    "1",
+    "--set",
+    "log_every=25",
+]
 
 
 def tree(commit: str | None, where: Path) -> Path:
@@ -73,11 +83,13 @@ def main() -> None:
                 extra = ["--safety", "--safety-model", model_file] if safety else []
                 safex(code, "train", "--task", "hopper", "--algo", algo, *SETTINGS, *extra,
                       "--out", out, cwd=work)  # fmt: skip
-                logs.append(pd.read_csv(out / "episodes.csv").drop(columns="wall_s"))
-            same = logs[0].equals(logs[1])
+                scalars = pd.read_csv(out / "scalars.csv").drop(columns="charts/SPS")
+                logs.append((pd.read_csv(out / "episodes.csv").drop(columns="wall_s"), scalars))
+            same = all(a.equals(b) for a, b in zip(*logs, strict=True))
             unequal += not same
             name = f"{algo}{'+safety' if safety else ''}"
-            print(f"{name:12s} {len(logs[0])} episodes, {int(logs[0].length.sum())} steps: "
+            print(f"{name:12s} {len(logs[0][0])} episodes, {int(logs[0][0].length.sum())} steps, "
+                  f"{len(logs[0][1])} rows of scalars: "
                   f"{'the same' if same else 'DIFFERENT'}")  # fmt: skip
         for code in codes:
             if code != ROOT:

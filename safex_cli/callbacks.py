@@ -63,8 +63,7 @@ class ScalarsCallback(Callback):
         values: dict[str, float | str] = {}
         sac = run.sac_stats.take()
         if sac is not None:
-            means = sac_means(sac, run.cfg.batch_size, run.agent.target_entropy)
-            values.update(zip(SAC_TAGS, means, strict=True))
+            values.update(sac_means(sac, run.cfg.batch_size, run.agent.target_entropy))
         values.update(run.rewards.scalars(updates))
         now = time.perf_counter()
         values["charts/SPS"] = (run.env_steps - self.window[1]) / max(now - self.window[0], 1e-9)

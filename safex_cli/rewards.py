@@ -21,6 +21,7 @@ from safex_cli.safety.labels import DEFAULT_EPS, default_c
 from safex_cli.safety.model import INPUT_NORM, SafetyLearner, load_safety_model
 from safex_cli.safety.shaping import SafetyShaping, alpha_at
 from safex_cli.scalars import (
+    EXPLORE_SUMS,
     SAFETY_TAGS,
     OwnStates,
     StepStats,
@@ -53,7 +54,8 @@ class Rewards:
         if self.explorer is not None and hasattr(self.explorer, "generator"):
             self.explorer.generator = streams.torch["explorer"]
         self.explore_tags = explore_tags(self.explorer)
-        self.explore_stats = StepStats(len(self.explore_tags), device)
+        metrics = () if self.explorer is None else tuple(self.explorer.metrics)
+        self.explore_stats = StepStats((*EXPLORE_SUMS, *metrics), device)
         self._zero = torch.zeros((), device=device)  # a metric a step did not compute (bench/)
         self.batch = cfg.batch_size
         # Proto's queue pointer is Python state: keep the modules out of a compiled update.
@@ -98,8 +100,8 @@ class Rewards:
     def _learn(self, batch: Batch) -> torch.Tensor:
         """The module's training step and intrinsic reward, its statistics kept on the device."""
         r, metrics = learning_reward(self.explorer, batch)
-        values = [metrics.get(name, self._zero) for name in self.explorer.metrics]
-        self.explore_stats.add([r.sum(), torch.dot(r, r), *values])
+        values = {name: metrics.get(name, self._zero) for name in self.explorer.metrics}
+        self.explore_stats.add({"reward_sum": r.sum(), "reward_sq_sum": torch.dot(r, r), **values})
         return r
 
     def scalars(self, updates: int) -> dict[str, float | str]:

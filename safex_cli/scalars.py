@@ -32,7 +32,17 @@ SAC_TAGS = (
     "losses/q_mean",  # mean Q of the batch's actions, over both critics
     "reward/mean",  # mean reward the agent learns from (intrinsic and/or shaped)
 )
-SAC_SUMS = 8  # what SAC.update returns per step (sac_means)
+# the per-step sums SAC.update returns, by name (sac_means turns them into SAC_TAGS' values)
+SAC_SUMS = (
+    "critic_d_q_sq",  # |d_q|^2 = (4/n^2) sum (q - target)^2
+    "actor_neg_min_q",  # -(1/n) sum_b min_k Q_k(s, pi(s))
+    "alpha",
+    "alpha_grad_product",  # alpha * g
+    "alpha_loss",  # log(alpha) * g
+    "alpha_grad",  # g = -(mean log pi + H)
+    "q_sum",  # sum of Q over both critics and the batch
+    "reward_sum",  # sum of the rewards the update learnt from
+)
 SAFETY_TAGS = (
     "safety/loss",  # the safety model's L2 loss on the batches it learns from
     "safety/mean_prediction",  # its mean prediction on those batches
@@ -43,25 +53,27 @@ SAFETY_TAGS = (
 
 
 class StepStats:
-    """Sums of per-step values on the device; :meth:`take` gives their means and starts over."""
+    """Named sums of per-step values on the device; :meth:`take` gives their means and starts
+    over."""
 
-    def __init__(self, size: int, device: torch.device | str = "cpu"):
-        self.sums = torch.zeros(size, device=device)
+    def __init__(self, names: tuple[str, ...], device: torch.device | str = "cpu"):
+        self.names = tuple(names)
+        self.sums = torch.zeros(len(self.names), device=device)
         self._slots = list(self.sums.unbind())  # views: one foreach add updates them all
         self.count = 0
 
-    def add(self, values: list[torch.Tensor]) -> None:
-        """Add one step's values (0-d tensors, one per slot): a single kernel launch."""
-        torch._foreach_add_(self._slots, values)
+    def add(self, values: dict[str, torch.Tensor]) -> None:
+        """Add one step's values (0-d tensors, one per name): a single kernel launch."""
+        torch._foreach_add_(self._slots, [values[name] for name in self.names])
         self.count += 1
 
-    def take(self) -> list[float] | None:
+    def take(self) -> dict[str, float] | None:
         if self.count == 0:
             return None
         means = (self.sums / self.count).tolist()  # the one host synchronisation
         self.sums.zero_()
         self.count = 0
-        return means
+        return dict(zip(self.names, means, strict=True))
 
     def state_dict(self) -> dict:
         return {"sums": self.sums.clone(), "count": self.count}
@@ -71,19 +83,27 @@ class StepStats:
         self.count = int(state["count"])
 
 
-def sac_means(m: list[float], batch: int, target_entropy: float) -> list[float]:
-    """``SAC.update``'s per-step sums, averaged over the steps, -> the values of ``SAC_TAGS``.
+def sac_means(m: dict[str, float], batch: int, target_entropy: float) -> dict[str, float]:
+    """``SAC.update``'s per-step sums (``SAC_SUMS``), averaged over the steps, -> the values of
+    ``SAC_TAGS``, by tag.
 
     The update keeps one kernel per value and leaves the linear parts to this: with ``n`` the
     batch, H the target entropy and ``g = -(mean log pi + H)`` (alpha's gradient), the sums are
     ``|d_q|^2 = (4/n^2) sum (q - target)^2``, ``-(1/n) sum min_k Q``, alpha, ``alpha g``,
     ``log(alpha) g`` (alpha's loss), ``g``, ``sum Q`` over both critics and the batch's reward sum.
     """
-    d_q_sq, neg_min_q, alpha, alpha_g, alpha_loss, g, q_sum, r_sum = m
-    n = batch
-    critic = d_q_sq * n / 4  # sum over the twin critics of the mean squared error
-    actor = -alpha_g - target_entropy * alpha + neg_min_q  # mean(alpha log pi - min_k Q)
-    return [critic, actor, alpha, alpha_loss, g + target_entropy, q_sum / (2 * n), r_sum / n]
+    n, alpha = batch, m["alpha"]
+    return {
+        # the sum over the twin critics of the mean squared error
+        "losses/critic": m["critic_d_q_sq"] * n / 4,
+        # mean(alpha log pi - min_k Q)
+        "losses/actor": -m["alpha_grad_product"] - target_entropy * alpha + m["actor_neg_min_q"],
+        "losses/alpha": alpha,
+        "losses/alpha_loss": m["alpha_loss"],
+        "losses/entropy": m["alpha_grad"] + target_entropy,
+        "losses/q_mean": m["q_sum"] / (2 * n),
+        "reward/mean": m["reward_sum"] / n,
+    }
 
 
 def explore_tags(module: object | None) -> tuple[str, ...]:
@@ -96,11 +116,16 @@ def explore_tags(module: object | None) -> tuple[str, ...]:
     return ("explore/intrinsic_mean", "explore/intrinsic_std", *(f"explore/{n}" for n in names))
 
 
-def explore_row(m: list[float], batch: int) -> list[float]:
-    """(sum r, sum r^2, metrics...) per step, averaged over the steps -> the values of
-    :func:`explore_tags`: the intrinsic mean and std over the window, then the metrics."""
-    mean, square = m[0] / batch, m[1] / batch
-    return [mean, math.sqrt(max(square - mean * mean, 0.0)), *m[2:]]
+EXPLORE_SUMS = ("reward_sum", "reward_sq_sum")  # per step, before the module's own metrics
+
+
+def explore_row(m: dict[str, float], batch: int) -> list[float]:
+    """The module's per-step sums (``EXPLORE_SUMS``, then its metrics), averaged over the steps
+    -> the values of :func:`explore_tags`: the intrinsic mean and std over the window, then the
+    metrics."""
+    mean, square = m["reward_sum"] / batch, m["reward_sq_sum"] / batch
+    rest = [v for k, v in m.items() if k not in EXPLORE_SUMS]
+    return [mean, math.sqrt(max(square - mean * mean, 0.0)), *rest]
 
 
 def safety_row(sums: list[float], calls: int, batch: int, learns: bool) -> list[float | str]:

@@ -48,7 +48,7 @@ def test_update_matches_its_reference_twin():
     textbook update) take one whole step from the same weights with the same noise: the same
     weights after it, and the same training scalars."""
     from safex_cli.agents.reference import ReferenceSAC
-    from safex_cli.scalars import sac_means
+    from safex_cli.scalars import SAC_TAGS, sac_means
 
     torch.manual_seed(1)
     obs_dim, act_dim, n = 5, 2, 32
@@ -69,9 +69,12 @@ def test_update_matches_its_reference_twin():
     torch.testing.assert_close(agent.log_alpha, ref.log_alpha)
     assert not torch.equal(agent.log_alpha, torch.tensor(math.log(1.0)))  # it did learn
     means = [
-        sac_means([float(v) for v in s], n, agent.target_entropy) for s in (fast_stats, ref_stats)
+        sac_means({k: float(v) for k, v in s.items()}, n, agent.target_entropy)
+        for s in (fast_stats, ref_stats)
     ]
-    np.testing.assert_allclose(means[0], means[1], rtol=1e-4, atol=1e-6)
+    assert list(means[0]) == list(SAC_TAGS) and list(means[1]) == list(SAC_TAGS)
+    np.testing.assert_allclose(list(means[0].values()), list(means[1].values()), rtol=1e-4,
+                               atol=1e-6)  # fmt: skip
     # and the next step, from the optimisers' states after the first
     batch2 = _batch(n, obs_dim, act_dim, seed=1)
     agent.update(batch2, noise=noise.clone(), diagnostics=False)

@@ -55,7 +55,7 @@ class ReferenceSAC(SAC):
         reward_fn: RewardFn = extrinsic,
         diagnostics: bool = True,
         noise: torch.Tensor | None = None,
-    ) -> list[torch.Tensor] | None:
+    ) -> dict[str, torch.Tensor] | None:
         n, gamma = batch.obs.shape[0], self.cfg.gamma
         noise = self.update_noise(n) if noise is None else noise
         with torch.no_grad():
@@ -91,16 +91,16 @@ class ReferenceSAC(SAC):
                 return None
             g = -(log_prob.detach().mean() + self.target_entropy)  # alpha's gradient
             # the sums scalars.sac_means reads (SAC.update returns the same)
-            return [
-                critic_loss.detach() * 4 / n,
-                -min_q.detach().mean(),
-                alpha,
-                alpha * g,
-                alpha_loss.detach(),  # log(alpha) g, alpha before its step
-                g,
-                q.detach().sum(),
-                reward.sum(),
-            ]
+            return {
+                "critic_d_q_sq": critic_loss.detach() * 4 / n,
+                "actor_neg_min_q": -min_q.detach().mean(),
+                "alpha": alpha,
+                "alpha_grad_product": alpha * g,
+                "alpha_loss": alpha_loss.detach(),  # log(alpha) g, alpha before its step
+                "alpha_grad": g,
+                "q_sum": q.detach().sum(),
+                "reward_sum": reward.sum(),
+            }
 
     def state_dict(self) -> dict:
         state = super().state_dict()

@@ -147,13 +147,13 @@ class SAC:
         reward_fn: RewardFn = extrinsic,
         diagnostics: bool = True,
         noise: torch.Tensor | None = None,
-    ) -> list[torch.Tensor] | None:
+    ) -> dict[str, torch.Tensor] | None:
         """One gradient step of critic, actor and alpha on ``batch`` with rewards ``reward_fn``;
         ``noise``: :meth:`update_noise`'s (drawn here if not given).
 
-        Returns, with ``diagnostics``, the sums ``scalars.sac_means`` turns into the values of
-        ``scalars.SAC_TAGS``, as 0-d tensors on the device: one kernel each over tensors the
-        step has anyway, no host synchronisation.
+        Returns, with ``diagnostics``, the sums named by ``scalars.SAC_SUMS`` that
+        ``scalars.sac_means`` turns into the values of ``scalars.SAC_TAGS``, as 0-d tensors on
+        the device: one kernel each over tensors the step has anyway, no host synchronisation.
         """
         cfg, n = self.cfg, batch.obs.shape[0]
         reward = reward_fn(batch)
@@ -189,8 +189,16 @@ class SAC:
         self.log_alpha.grad.copy_((logp + self.target_entropy).mean().neg_())
         if diagnostics:
             grad = self.log_alpha.grad  # -(mean log pi + target entropy)
-            stats = [d_q_sq, min_q, alpha, alpha * grad, self.log_alpha * grad, grad, q_sum]
-            stats.append(reward.sum())
+            stats = {
+                "critic_d_q_sq": d_q_sq,
+                "actor_neg_min_q": min_q,
+                "alpha": alpha,
+                "alpha_grad_product": alpha * grad,
+                "alpha_loss": self.log_alpha * grad,
+                "alpha_grad": grad,
+                "q_sum": q_sum,
+                "reward_sum": reward.sum(),
+            }
         self.actor_opt.step()
 
         torch._foreach_lerp_(self._target_params, self._critic_params, cfg.tau)
