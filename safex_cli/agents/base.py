@@ -46,14 +46,6 @@ class RewardModule(Protocol):
     def load_state_dict(self, state: dict) -> None: ...
 
 
-def weight_init(m: nn.Module) -> None:
-    """URLB's ``utils.weight_init`` for linear layers: orthogonal weights, zero biases."""
-    if isinstance(m, nn.Linear):
-        nn.init.orthogonal_(m.weight)
-        if m.bias is not None:
-            nn.init.zeros_(m.bias)
-
-
 class PlainModule(nn.Module):
     """What a reward module written the plain way (autograd, ``torch.optim.Adam``) repeats: its
     Adam, made on first use (after ``.to(device)``, on the parameters where they live) over

@@ -21,8 +21,9 @@ from typing import TYPE_CHECKING
 import torch
 from torch import nn
 
-from safex_cli.agents.base import PlainModule, weight_init
+from safex_cli.agents.base import PlainModule
 from safex_cli.buffer import Batch
+from safex_cli.nets import weight_init
 
 if TYPE_CHECKING:
     from safex_cli.config import RunConfig

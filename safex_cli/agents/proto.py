@@ -26,9 +26,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from safex_cli.agents.base import weight_init
 from safex_cli.buffer import Batch
-from safex_cli.nets import FusedAdam
+from safex_cli.nets import FusedAdam, weight_init
 
 
 def sinkhorn_knopp(scores: torch.Tensor, iterations: int = 3) -> torch.Tensor:

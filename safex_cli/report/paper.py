@@ -10,6 +10,8 @@ Two things in it do not read as they stand (``docs/paper-readings.md``):
   it. See :data:`IDP_NOTE`.
 """
 
+from safex_cli.algorithms import label
+
 PAPER_TABLE1: dict[str, dict[str, tuple[float, float, float]]] = {
     "hopper": {
         "SAC": (3659, 241, 486),
@@ -45,11 +47,8 @@ PAPER_TABLE1: dict[str, dict[str, tuple[float, float, float]]] = {
     },
 }
 # The labels of Table 1's rows, per algorithm: (without, with the enhancement).
-PAPER_ROWS = {
-    "sac": ("SAC", "SAC+Ours"),
-    "proto": ("Proto", "Proto+Ours"),
-    "l2e": ("L2E", "L2E+Ours"),
-}
+# the paper's rows of each of its three algorithms, under the registry's labels (one home)
+PAPER_ROWS = {algo: (label(algo, False), label(algo, True)) for algo in ("sac", "proto", "l2e")}
 # What the paper's text (section 3) says the enhancement does to exploration length, in %.
 PAPER_TEXT_GAIN = {"sac": 55.0, "proto": 55.0, "l2e": 6.0}
 IDP_NOTE = (

@@ -32,6 +32,7 @@ import numpy as np
 import pandas as pd
 from scipy import optimize, stats
 
+from safex_cli.algorithms import label
 from safex_cli.report.paper import PAPER_ROWS, PAPER_TABLE1, exp_length_gains
 from safex_cli.tasks import EPISODE_CAP
 
@@ -401,14 +402,13 @@ def adjust(gain: pd.DataFrame) -> pd.DataFrame:
     return gain
 
 
-NAMES = {"sac": "SAC", "proto": "Proto", "l2e": "L2E"}
 
 
 def conclusion(row: pd.Series) -> str:
     """One sentence on what the data say for an algorithm (a row with task 'all'), in the
     words its primary analysis allows: a change is claimed only where its interval excludes 0
     and it survives Holm's adjustment over the algorithms reported."""
-    name = NAMES.get(row.algo, row.algo)
+    name = label(row.algo, False)
     tasks = int(row.tasks)
     change, low, high = primary(row)
     how = (
@@ -473,7 +473,7 @@ def per_task_claims(per_task: pd.DataFrame) -> str:
         change, low, high = primary(row)
         verb = "lengthens" if low > 0 else "shortens"
         claims.append(
-            f"{NAMES.get(row.algo, row.algo)} on {row.task}: the safety model {verb} "
+            f"{label(row.algo, False)} on {row.task}: the safety model {verb} "
             f"exploration, {change:+.1f}% [{low:+.1f}%, {high:+.1f}%] "
             f"(adjusted p = {row.p_holm:.3f})"
         )
