@@ -104,3 +104,14 @@ def test_sequential_bench_runs_both_rules_on_every_scenario():
         assert all(0 <= s <= 1 for s in shares) and 3 <= float(cells[3]) <= 9, (name, cells)
         if "+60%" in name:
             assert float(cells[0]) == 1.0 and float(cells[4]) == 1.0, (name, cells)
+
+
+def test_backends_bench_times_each_learners_plain_module_and_backend():
+    out = bench("backends", "--rounds", "2", "--updates", "2", "--no-compile", "--no-runs",
+                "--only", "sac,l2e")  # fmt: skip
+    assert "CPU:" in out
+    for algo in ("sac", "l2e"):
+        row = next(line for line in out.splitlines() if line.startswith(algo))
+        times = [float(v) for v in re.findall(r"([\d.]+) ms \[", row)]
+        assert len(times) == 2 and all(t > 0 for t in times), row  # plain, backend
+        assert re.search(r"backend vs plain: [\d.]+x", row), row
