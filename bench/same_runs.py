@@ -22,6 +22,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from safex_cli.tags import read_scalars
+
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = [  # (algo, safety)
     ("sac", False), ("proto", False), ("l2e", False), ("rnd", False), ("sac", True),
@@ -83,7 +85,8 @@ def main() -> None:
                 extra = ["--safety", "--safety-model", model_file] if safety else []
                 safex(code, "train", "--task", "hopper", "--algo", algo, *SETTINGS, *extra,
                       "--out", out, cwd=work)  # fmt: skip
-                scalars = pd.read_csv(out / "scalars.csv").drop(columns="charts/SPS")
+                # a renamed tag is the same scalar (safex_cli/tags.py)
+                scalars = read_scalars(out / "scalars.csv").drop(columns="charts/SPS")
                 logs.append((pd.read_csv(out / "episodes.csv").drop(columns="wall_s"), scalars))
             same = all(a.equals(b) for a, b in zip(*logs, strict=True))
             unequal += not same

@@ -12,6 +12,7 @@ repeat.
 from __future__ import annotations
 
 import contextlib
+import csv
 import math
 import os
 import time
@@ -21,6 +22,7 @@ import numpy as np
 import torch
 
 from safex_cli.files import RowLog, replacing, write_rows
+from safex_cli.tags import RENAMED_TAGS
 
 # the SAC update's per-step values, in the order ``SAC.update`` returns them
 SAC_TAGS = (
@@ -219,6 +221,10 @@ def trim_scalars(path: Path, step: int, header: list[str]) -> None:
     if not path.exists():
         return
     lines = path.read_bytes().decode().splitlines(keepends=True)  # its own line ends: csv's \r\n
+    if lines:  # a column an older safex named otherwise keeps its values under the new name
+        names = [RENAMED_TAGS.get(n, n) for n in next(csv.reader(lines[:1]))]
+        ending = lines[0][len(lines[0].rstrip("\r\n")) :]
+        lines[0] = ",".join(names) + ending
     write_rows(
         path, header, lines[:1] + [ln for ln in lines[1:] if int(ln.split(",", 1)[0]) <= step]
     )

@@ -127,7 +127,7 @@ def test_proto_step_is_urlbs_update_proto_and_compute_intr_reward(twin):
     batch.next_obs = torch.randn(64, 6, dtype=torch.float64)
     ptr = proto.queue_ptr
     reward, metrics = learning_reward(proto, batch)
-    assert set(metrics) == {"proto_loss"} and metrics["proto_loss"] > 0
+    assert set(metrics) == {"repr_loss"} and metrics["repr_loss"] > 0
     # which state each prototype queued: the batch row its new queue entry equals
     z = F.normalize(proto.predictor(batch.next_obs), dim=1)
     candidates = torch.cdist(proto.queue[ptr : ptr + 32], z).argmin(1)

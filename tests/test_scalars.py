@@ -122,3 +122,18 @@ def test_scalars_in_tensorboard_and_csv_then_resume_without_gap(safex, args, tmp
     report_md = (results / "report" / "report.md").read_text()
     assert "scalar-safety-loss.png" in report_md
     assert report_md.startswith(f"# safex report: {results}\n")  # not a figure's name
+
+
+def test_a_renamed_tag_reads_and_resumes_under_its_new_name(tmp_path):
+    """A log begun under Proto's old tag (explore/proto_loss) is resumed under URLB's name
+    (explore/repr_loss) with its values, and read under it by the report."""
+    from safex_cli.scalars import trim_scalars
+    from safex_cli.tags import read_scalars
+
+    path = tmp_path / "scalars.csv"
+    path.write_bytes(b"step,explore/proto_loss\r\n10,0.5\r\n20,0.25\r\n30,0.125\r\n")
+    assert list(read_scalars(path).columns) == ["step", "explore/repr_loss"]
+    trim_scalars(path, 20, ["step", "explore/repr_loss", "charts/SPS"])
+    table = read_scalars(path)
+    assert list(table.columns) == ["step", "explore/repr_loss", "charts/SPS"]
+    assert table["explore/repr_loss"].tolist() == [0.5, 0.25] and table.step.tolist() == [10, 20]

@@ -61,7 +61,7 @@ def kth_largest(x: torch.Tensor, k: int, chunk: int = 64) -> torch.Tensor:
 class Proto(nn.Module):
     """URLB's Proto; the keyword arguments are :class:`ProtoConfig`'s fields."""
 
-    metrics = ("proto_loss",)  # the swapped-prediction loss of the step, as URLB logs it
+    metrics = ("repr_loss",)  # the swapped-prediction loss of the step, as URLB logs it
 
     def __init__(
         self,
@@ -156,7 +156,7 @@ class Proto(nn.Module):
         loss = self._learn(batch.obs, batch.next_obs)
         metrics = {"reward": self._enqueue_and_score(batch.next_obs)}
         if loss is not None:
-            metrics["proto_loss"] = loss
+            metrics["repr_loss"] = loss
         return metrics
 
     @torch.no_grad()

@@ -16,6 +16,7 @@ from safex_cli.files import atomic_write
 from safex_cli.report.metrics import Run
 from safex_cli.report.paper import PAPER_TABLE1
 from safex_cli.report.sequential import Look, StoppingRule
+from safex_cli.tags import read_scalars
 
 BLOCKS = 10  # the exploration phase in tenths: 250 episodes each at the paper's 2500
 SCALARS = ("safety/rank_corr", "safety/pred_max", "losses/critic")
@@ -44,7 +45,7 @@ def blocks(run: Run) -> pd.DataFrame:
     log = log.assign(block=log.episode // size)
     out = log.groupby("block").agg(length=("length", "mean"), last_step=("env_steps", "max"))
     path = run.path / "scalars.csv"
-    scalars = pd.read_csv(path) if path.is_file() else pd.DataFrame({"step": []})
+    scalars = read_scalars(path) if path.is_file() else pd.DataFrame({"step": []})
     scalars = scalars[scalars.step <= log.env_steps.iloc[-1]].sort_values("step")
     if scalars.empty:
         return out

@@ -40,6 +40,7 @@ from safex_cli.report.stats import (
     per_task_claims,
     primary,
 )
+from safex_cli.tags import RENAMED_TAGS, read_scalars
 from safex_cli.tasks import TASKS
 
 COLUMNS = [
@@ -244,7 +245,7 @@ def scalar_curves(runs: list[Run], tag: str) -> dict:
         path = r.path / "scalars.csv"
         if not path.exists():
             continue
-        table = pd.read_csv(path)
+        table = read_scalars(path)
         if tag in table:
             series = table.set_index("step")[tag].dropna()
             groups.setdefault((r.task, r.algo, r.safety), []).append(series)
@@ -272,7 +273,7 @@ def scalar_tags(runs: list[Run]) -> set[str]:
         path = r.path / "scalars.csv"
         if path.exists():
             with open(path) as f:
-                tags.update(next(csv.reader(f), [])[1:])
+                tags.update(RENAMED_TAGS.get(t, t) for t in next(csv.reader(f), [])[1:])
     return tags
 
 
@@ -767,7 +768,7 @@ def exploration_means(runs: list[Run], tag: str) -> list[float]:
         path = r.path / "scalars.csv"
         if not path.exists():
             continue
-        table = pd.read_csv(path)
+        table = read_scalars(path)
         explore = r.log[r.log.phase == "explore"]
         if tag not in table or explore.empty:
             continue

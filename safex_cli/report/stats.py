@@ -402,8 +402,6 @@ def adjust(gain: pd.DataFrame) -> pd.DataFrame:
     return gain
 
 
-
-
 def conclusion(row: pd.Series) -> str:
     """One sentence on what the data say for an algorithm (a row with task 'all'), in the
     words its primary analysis allows: a change is claimed only where its interval excludes 0
