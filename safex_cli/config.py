@@ -509,6 +509,34 @@ def make_config(
     return cfg
 
 
+def demonstrator_config(
+    task: str,
+    steps: int,
+    seed: int,
+    env_kwargs: dict[str, Any] | None = None,
+    threads: int = 2,
+    settings: dict[str, Any] | None = None,
+) -> RunConfig:
+    """The SAC demonstrator's run: the paper profile's settings and ``settings`` (``--set``),
+    ``steps`` environment steps with a fifth of them (at most 5000) uniform warm-up, eager."""
+    from safex_cli.envs import resolve_task
+
+    return make_config(
+        resolve_task(task).name,  # a Gymnasium id: its short name where it has one
+        "sac",
+        seed=seed,
+        profile="paper",
+        settings={
+            **(settings or {}),
+            **{f"env_kwargs.{k}": v for k, v in (env_kwargs or {}).items()},
+        },
+        max_env_steps=steps,
+        warmup_steps=min(5000, steps // 5),
+        compile=False,
+        threads=threads,
+    )
+
+
 def config_from_dict(data: dict[str, Any]) -> RunConfig:
     """A configuration read back from ``config.json`` (a file of an older safex, without the
     sections, gets their defaults)."""

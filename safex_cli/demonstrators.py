@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from safex_cli.checkpoints import read_config
-from safex_cli.config import RunConfig, make_config
+from safex_cli.config import RunConfig, demonstrator_config
 from safex_cli.demos.record import Policy, record_episodes
 from safex_cli.demos.store import refuse_existing
 from safex_cli.envs import Task, check_env_kwargs, make_env, resolve_task
@@ -40,32 +40,6 @@ class Demonstrator:
 
     act: Policy
     attrs: dict[str, Any] = field(default_factory=dict)
-
-
-def demonstrator_config(
-    task: str,
-    steps: int,
-    seed: int,
-    env_kwargs: dict[str, Any] | None = None,
-    threads: int = 2,
-    settings: dict[str, Any] | None = None,
-) -> RunConfig:
-    """The SAC demonstrator's run: the paper profile's settings and ``settings`` (``--set``),
-    ``steps`` environment steps with a fifth of them (at most 5000) uniform warm-up, eager."""
-    return make_config(
-        resolve_task(task).name,
-        "sac",
-        seed=seed,
-        profile="paper",
-        settings={
-            **(settings or {}),
-            **{f"env_kwargs.{k}": v for k, v in (env_kwargs or {}).items()},
-        },
-        max_env_steps=steps,
-        warmup_steps=min(5000, steps // 5),
-        compile=False,
-        threads=threads,
-    )
 
 
 def demonstrator_dir(cfg: RunConfig, root: Path = Path("data/demonstrators")) -> Path:

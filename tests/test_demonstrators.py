@@ -16,7 +16,8 @@ from pathlib import Path
 import h5py
 import pytest
 
-from safex_cli.demonstrators import demonstrator_config, demonstrator_dir
+from safex_cli.config import demonstrator_config
+from safex_cli.demonstrators import demonstrator_dir
 from safex_cli.demos.store import incomplete, read_attrs
 from tests.conftest import one_sentence_error
 from tests.test_interrupts import SAFEX, leftovers, terminal_ctrl_c, wait_for
@@ -90,6 +91,32 @@ def test_a_demonstrator_is_reused_only_with_the_same_settings():
         demonstrator_config("hopper", 1000, 0, env_kwargs={"healthy_reward": 0.0}),
     ]
     assert len({base, *map(demonstrator_dir, others)}) == 4
+
+
+def test_the_command_that_records_a_file_again_gives_its_demonstrator_every_setting():
+    """recording_command names the demonstrator's --set settings, threads and environment
+    arguments: parsed back, they make the very configuration it trained with."""
+    import json
+    import shlex
+    from dataclasses import asdict
+
+    from safex_cli.config import parse_assignments
+    from safex_cli.demos.store import recording_command
+
+    made = demonstrator_config("hopper", 1000, 3, {"healthy_reward": 0.5}, threads=1,
+                               settings={"sac.lr": "1e-3", "sac.gamma": "0.98"})  # fmt: skip
+    attrs = {
+        "task": "hopper", "env_id": "Hopper-v5", "episodes_asked": 10, "policy": "sac",
+        "seed": 3, "demonstrator_steps_asked": 1000, "env_kwargs": json.dumps(made.env_kwargs),
+        "demonstrator_settings": json.dumps(asdict(made), sort_keys=True),
+    }  # fmt: skip
+    words = shlex.split(recording_command(attrs, "d.h5"))
+    assert words[words.index("--threads") + 1] == "1"
+    sets = [words[i + 1] for i, w in enumerate(words) if w == "--set"]
+    assert sorted(k.split("=")[0] for k in sets) == ["sac.gamma", "sac.lr"], words
+    again = demonstrator_config("hopper", 1000, 3, {"healthy_reward": 0.5}, threads=1,
+                                settings=parse_assignments(sets))  # fmt: skip
+    assert again == made
 
 
 @pytest.fixture

@@ -464,11 +464,30 @@ def recording_command(attrs: dict[str, Any], path: Path | str) -> str:
     settings = json.loads(attrs.get("demonstrator_settings") or "{}")
     if settings.get("threads"):
         words += ["--threads", str(settings["threads"])]
-    for key, value in json.loads(attrs.get("env_kwargs") or "{}").items():
+    env_kwargs = json.loads(attrs.get("env_kwargs") or "{}")
+    for key, value in env_kwargs.items():
         words += ["--env-kwarg", f"{key}={json.dumps(value)}"]
+    if policy == "sac" and settings and _known(attrs, "demonstrator_steps_asked") is not None:
+        words += _demonstrator_sets(attrs, settings, env_kwargs)
     if terminal_reading(attrs, path) != "zero":
         words += ["--terminal-label", terminal_reading(attrs, path)]
     return " ".join([*words, "--out", str(path), "--force"])
+
+
+def _demonstrator_sets(attrs: dict[str, Any], settings: dict, env_kwargs: dict) -> list[str]:
+    """``--set KEY=VALUE`` for each setting the demonstrator was trained with that its recipe
+    (``config.demonstrator_config``) does not give by itself."""
+    from safex_cli.config import changed_settings, config_from_dict, demonstrator_config
+
+    saved = config_from_dict(settings)
+    recipe = demonstrator_config(
+        saved.task, int(attrs["demonstrator_steps_asked"]), saved.seed, env_kwargs, saved.threads
+    )
+    words = []
+    for key, _, value in changed_settings(recipe, saved):
+        if key != "env_kwargs":  # given as --env-kwarg
+            words += ["--set", f"{key}={value if isinstance(value, str) else json.dumps(value)}"]
+    return words
 
 
 def incomplete(attrs: dict[str, Any], path: Path | str) -> str | None:
