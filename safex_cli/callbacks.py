@@ -85,16 +85,20 @@ class ScalarsCallback(Callback):
 
 
 class ProgressCallback(Callback):
-    """The progress bar: episodes done, and the last 10 episodes' length, return and speed."""
+    """The progress bar: episodes done (steps, for a run with a step budget, such as a
+    demonstrator's, which ends on its steps), and the last 10 episodes' length, return and
+    speed."""
 
     def __init__(self, run: Run, bar):
         self.bar = bar
+        self.by_steps = run.cfg.max_env_steps is not None
         self.job = bar.add_task(
             f"{run.cfg.algo} {run.cfg.task} seed {run.cfg.seed}",
-            total=run.total_episodes,
-            completed=run.episode,
+            total=run.cfg.max_env_steps if self.by_steps else run.total_episodes,
+            completed=run.env_steps if self.by_steps else run.episode,
             stats="",
-            unit="ep",
+            unit="steps" if self.by_steps else "ep",
+            every=1000 if self.by_steps else None,  # plain lines: as often as every 10 episodes
         )
         self.recent: deque[tuple[int, float]] = deque(maxlen=10)
         self.since, self.steps = time.perf_counter(), 0
@@ -106,7 +110,7 @@ class ProgressCallback(Callback):
         now = time.perf_counter()
         self.bar.update(
             self.job,
-            completed=run.episode,
+            completed=run.env_steps if self.by_steps else run.episode,
             stats=(
                 f"{run.phase}  len {np.mean([r[0] for r in self.recent]):.0f}  "
                 f"return {np.mean([r[1] for r in self.recent]):.1f}  "
