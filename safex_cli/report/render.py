@@ -448,8 +448,11 @@ def make_report(
     per_run = per_run_table(runs)
     summary = summary_table(per_run)
     gain = exploration_stats(per_run)
+    declared = read_rule(results)  # an experiment in rounds misses only its declared cells
     for task in _tasks(summary):
         for algo, safety, label in rows(summary.algo):
+            if declared is not None and f"{algo}/{task}" not in declared.cells:
+                continue
             if summary[
                 (summary.task == task) & (summary.algo == algo) & (summary.safety == safety)
             ].empty:

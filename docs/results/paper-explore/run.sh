@@ -24,19 +24,20 @@ PIN=/tmp/safex-paper-explore-$COMMIT
 export PYTHONPATH=$PIN  # the pinned safex, whatever the virtual environment's own points at
 cd $PIN
 # restore: demonstrations, models and finished runs as committed
-mkdir -p docs/results/paper-explore/demos results/paper-explore
+mkdir -p docs/results/paper-explore/demos results/paper-explore data/models
 cp -n $HERE/demos/*.h5 docs/results/paper-explore/demos/ 2>/dev/null
-for model in $HERE/models/*/; do
-    [ -d $model ] && mkdir -p data/models/demos && cp -rn $model data/models/demos/
+for model in $HERE/models/*/; do  # pretrain's own folder for them: data/models/<task>/
+    [ -d $model ] && cp -rn $model data/models/
 done
 [ -d $HERE/runs ] && cp -rn $HERE/runs/. results/paper-explore/
 echo "round from $(date -u +%FT%TZ) on $(lscpu | sed -n 's/^Model name: *//p' | head -1), commit $COMMIT"
 .venv/bin/safex grid --config $HERE/grid.toml --workers 2
 echo "grid ended with status $? at $(date -u +%FT%TZ)"
 # publish: the demonstrations and models made here (once), every finished run, the report
+mkdir -p $HERE/demos $HERE/models
 cp -n docs/results/paper-explore/demos/*.h5 $HERE/demos/ 2>/dev/null
-for model in data/models/demos/*/; do
-    [ -d $model ] && mkdir -p $HERE/models && cp -rn $model $HERE/models/
+for model in data/models/*/; do
+    [ -f $model/safety.pt ] && cp -rn $model $HERE/models/
 done
 rm -f $HERE/models/*/*.pdf
 if find results/paper-explore -name done | grep -q .; then
