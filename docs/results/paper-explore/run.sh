@@ -43,4 +43,9 @@ rm -f $HERE/models/*/*.pdf
 if find results/paper-explore -name done | grep -q .; then
     .venv/bin/safex report results/paper-explore --out $HERE --keep-runs > /dev/null
     rm -f $HERE/*.pdf $HERE/table1.tex
+    {
+        echo "# The paper-scale exploration tables from their committed runs, from the repository"
+        echo "# root (written by run.sh; the tests run every line into a fresh folder and compare)."
+        echo "safex report docs/results/paper-explore/runs --out docs/results/paper-explore"
+    } > $HERE/regenerate.sh
 fi
