@@ -374,7 +374,9 @@ def test_every_published_experiment_regenerates_from_its_committed_runs(tmp_path
                 cli.main()
             except SystemExit as stop:
                 assert stop.code in (0, None), line
-            for name in ("table1.md", "exploration_stats.csv", "comparison.md", "comparison.csv"):
+            pages = sorted(p.relative_to(fresh).as_posix() for p in fresh.glob("cells/*.md"))
+            for name in ("table1.md", "exploration_stats.csv", "comparison.md", "comparison.csv",
+                         *pages):  # fmt: skip
                 if (fresh / name).exists():
                     assert _text(fresh / name) == _text(published / name), (line, name)
                     compared += 1
