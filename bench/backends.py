@@ -37,8 +37,8 @@ def updaters(algo: str, compiled: bool, updates: int) -> dict:
     """For each variant, a function that times ``updates`` updates (ms per update)."""
     import torch
 
-    from safex_cli.agents.reference import ReferenceSAC
     from safex_cli.agents.sac import SAC
+    from safex_cli.agents.sac_fast import FastSAC
     from safex_cli.buffer import random_buffer
     from safex_cli.config import make_config
     from safex_cli.envs import make_env
@@ -57,7 +57,7 @@ def updaters(algo: str, compiled: bool, updates: int) -> dict:
             continue
         torch.manual_seed(0)
         cfg = make_config("hopper", algo, False, 0, "medium", {"impl": impl})
-        agent = (ReferenceSAC if impl == "reference" else SAC)(
+        agent = (SAC if impl == "reference" else FastSAC)(
             obs_dim, act_dim, low, high, cfg.sac, batch_size=256
         )
         reward_fn = Rewards(cfg, obs_dim, act_dim, "cpu").reward_fn("explore")

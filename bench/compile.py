@@ -36,7 +36,8 @@ def measure(updates: int) -> dict:
     """One process's figures (run in a child)."""
     import torch
 
-    from safex_cli.agents.sac import SAC, extrinsic
+    from safex_cli.agents.sac import extrinsic
+    from safex_cli.agents.sac_fast import FastSAC as SAC
     from safex_cli.buffer import random_buffer
     from safex_cli.envs import make_env
 

@@ -27,7 +27,8 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from safex_cli.agents.base import learning_reward
-from safex_cli.agents.sac import SAC, extrinsic
+from safex_cli.agents.sac import extrinsic
+from safex_cli.agents.sac_fast import FastSAC as SAC
 from safex_cli.buffer import random_buffer
 from safex_cli.config import RunConfig
 from safex_cli.envs import make_env

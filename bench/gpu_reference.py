@@ -14,8 +14,8 @@ import time
 import numpy as np
 import torch
 
-from safex_cli.agents.reference import ReferenceSAC
-from safex_cli.agents.sac import SAC
+from safex_cli.agents.sac import SAC as ReferenceSAC  # the plain module
+from safex_cli.agents.sac_fast import FastSAC as SAC
 from safex_cli.buffer import Batch
 
 

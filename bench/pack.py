@@ -25,7 +25,8 @@ from collections.abc import Callable
 
 import torch
 
-from safex_cli.agents.sac import LOG_STD_MAX, LOG_STD_MIN, SAC, extrinsic
+from safex_cli.agents.sac import LOG_STD_MAX, LOG_STD_MIN, extrinsic
+from safex_cli.agents.sac_fast import FastSAC as SAC
 from safex_cli.buffer import Batch, random_buffer
 from safex_cli.envs import make_env
 from safex_cli.machine import cpu_model

@@ -108,7 +108,8 @@ def humanoid_peak_memory_gb() -> float:
     """Peak resident memory of a Humanoid run's process with a full 1e6-transition buffer."""
     code = """
 import resource, numpy as np, torch
-from safex_cli.agents.sac import SAC, SACConfig
+from safex_cli.agents.sac_fast import FastSAC as SAC
+from safex_cli.config import SACConfig
 from safex_cli.buffer import ReplayBuffer
 from safex_cli.envs import make_env
 torch.set_num_threads(2)

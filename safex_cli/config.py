@@ -152,7 +152,8 @@ class RunConfig:
     impl: str = setting(
         "auto",
         "Which implementation of the learners runs: auto (the hand-written one where there is "
-        "one), or reference (autograd and torch.optim, agents/reference.py: slower, for reading "
+        "one), or reference (the plain modules, autograd and torch.optim: agents/sac.py and "
+        "agents/reference.py; slower, for reading "
         "and changing a method).",
         choices=("auto", "reference"),
     )

@@ -22,7 +22,8 @@ from pathlib import Path
 import torch
 
 from safex_cli.agents.base import learning_reward, make_module
-from safex_cli.agents.sac import SAC, extrinsic
+from safex_cli.agents.sac import extrinsic
+from safex_cli.agents.sac_fast import FastSAC as SAC
 from safex_cli.algorithms import label
 from safex_cli.buffer import random_buffer
 from safex_cli.config import PROFILES, RunConfig, make_config

@@ -26,8 +26,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from safex_cli.agents.reference import ReferenceSAC
 from safex_cli.agents.sac import SAC
+from safex_cli.agents.sac_fast import FastSAC
 from safex_cli.buffer import ReplayBuffer
 from safex_cli.callbacks import Callback, ProgressCallback, ScalarsCallback, SyncCallback
 from safex_cli.checkpoints import (
@@ -272,7 +272,7 @@ class Run:
         self.env = env = make_env(cfg.env_id, env_kwargs=cfg.env_kwargs)
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
         with streams.building("agent_init"):
-            sac = ReferenceSAC if cfg.impl == "reference" else SAC
+            sac = SAC if cfg.impl == "reference" else FastSAC  # the plain module or its backend
             self.agent = sac(
                 obs_dim, act_dim, env.action_space.low, env.action_space.high, cfg.sac,
                 cfg.device, cfg.batch_size,

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from safex_cli.agents.base import make_module
-from safex_cli.agents.sac import SAC
+from safex_cli.agents.sac_fast import FastSAC as SAC
 from safex_cli.config import PROFILES, SETTINGS, config_from_dict, make_config, settable
 from safex_cli.errors import SafexError
 from tests.conftest import one_sentence_error
@@ -25,7 +25,7 @@ def test_set_reaches_the_optimisers_and_modules():
         settings={"sac.lr": "1e-3", "sac.hidden": "64", "proto.topk": "5", "proto.lr": "2e-4"},
     )
     agent = SAC(11, 3, -torch.ones(3).numpy(), torch.ones(3).numpy(), cfg.sac)
-    assert agent.critic_opt.lr == 1e-3 and agent.actor_opt.lr == 1e-3
+    assert agent.critic_opt.lr == 1e-3 and agent.actor_opt.lr == 1e-3  # the backend's
     assert agent.actor.mlp.weights[0].shape[-1] == 64
     proto = make_module(cfg, 11, 3, torch.device("cpu"))
     assert proto.topk == 5 and proto._optimiser().lr == 2e-4

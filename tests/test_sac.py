@@ -1,14 +1,18 @@
-"""SAC: the hand-written gradients against autograd, a whole update against a textbook one."""
+"""SAC: the hand-written gradients against autograd, the backend's whole update against the plain
+module's (CleanRL's textbook update) from the same weights."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pytest
 import torch
 
-from safex_cli.agents.sac import SAC, SACConfig
+from safex_cli.agents.sac import SAC as PlainSAC
+from safex_cli.agents.sac_fast import FastSAC as SAC
 from safex_cli.buffer import Batch
+from safex_cli.config import SACConfig
 from safex_cli.nets import BatchedMLP, FusedAdam
 
 
@@ -43,44 +47,87 @@ def _batch(n: int, obs_dim: int, act_dim: int, seed: int = 0) -> Batch:
     )
 
 
-def test_update_matches_its_reference_twin():
-    """The hand-written update and the reference twin (autograd, torch.optim.Adam: CleanRL's
-    textbook update) take one whole step from the same weights with the same noise: the same
-    weights after it, and the same training scalars."""
-    from safex_cli.agents.reference import ReferenceSAC
+def load_fast_weights(plain: PlainSAC, fast: SAC) -> None:
+    """The backend's weights into the plain module: its batched twin critics (weights
+    (2, in, out)) into qf1 and qf2 (and their targets), its actor's last layer (mean, then log
+    std) into fc_mean and fc_logstd."""
+    with torch.no_grad():
+        for k, (q, target) in enumerate(((plain.qf1, plain.qf1_target),
+                                         (plain.qf2, plain.qf2_target))):  # fmt: skip
+            for layers, batched in ((q, fast.critic), (target, fast.critic_target)):
+                for layer, w, b in zip((layers.fc1, layers.fc2, layers.fc3), batched.weights,
+                                       batched.biases, strict=True):  # fmt: skip
+                    layer.weight.copy_(w[k].T)
+                    layer.bias.copy_(b[k, 0])
+        mlp, a = fast.actor.mlp, plain.act_dim
+        hidden = (plain.actor.fc1, plain.actor.fc2)
+        for layer, w, b in zip(hidden, mlp.weights[:2], mlp.biases[:2], strict=True):
+            layer.weight.copy_(w[0].T)
+            layer.bias.copy_(b[0, 0])
+        w, b = mlp.weights[2][0], mlp.biases[2][0, 0]
+        plain.actor.fc_mean.weight.copy_(w[:, :a].T)
+        plain.actor.fc_mean.bias.copy_(b[:a])
+        plain.actor.fc_logstd.weight.copy_(w[:, a:].T)
+        plain.actor.fc_logstd.bias.copy_(b[a:])
+        plain.log_alpha.copy_(fast.log_alpha)
+
+
+def test_the_backend_update_matches_the_plain_module():
+    """The hand-written update (the backend) and the plain module (autograd, torch.optim.Adam:
+    CleanRL's textbook update, its names) take two whole steps from the same weights with the
+    same noise: the same weights after each, the same actions, and the same training scalars."""
     from safex_cli.scalars import SAC_TAGS, sac_means
 
     torch.manual_seed(1)
     obs_dim, act_dim, n = 5, 2, 32
     low, high = np.array([-1.0, -2.0]), np.array([1.0, 0.5])
     agent = SAC(obs_dim, act_dim, low, high, SACConfig(hidden=32), batch_size=n)
-    ref = ReferenceSAC(obs_dim, act_dim, low, high, SACConfig(hidden=32), batch_size=n)
-    for mod in ("actor", "critic", "critic_target"):
-        getattr(ref, mod).load_state_dict(getattr(agent, mod).state_dict())
+    plain = PlainSAC(obs_dim, act_dim, low, high, SACConfig(hidden=32), batch_size=n)
+    load_fast_weights(plain, agent)
+    obs = np.linspace(-1, 1, obs_dim, dtype=np.float32)
+    np.testing.assert_allclose(agent.act(obs, True), plain.act(obs, True), rtol=1e-5, atol=1e-6)
     batch = _batch(n, obs_dim, act_dim)
     noise = torch.empty(2 * n, act_dim).normal_(generator=torch.Generator().manual_seed(7))
     fast_stats = agent.update(batch, noise=noise.clone())
-    ref_stats = ref.update(batch, noise=noise.clone())
-    for mod in ("actor", "critic", "critic_target"):
-        for a, b in zip(
-            getattr(agent, mod).parameters(), getattr(ref, mod).parameters(), strict=True
-        ):
-            torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
-    torch.testing.assert_close(agent.log_alpha, ref.log_alpha)
-    assert not torch.equal(agent.log_alpha, torch.tensor(math.log(1.0)))  # it did learn
+    plain_stats = plain.update(batch, noise=noise.clone())
     means = [
         sac_means({k: float(v) for k, v in s.items()}, n, agent.target_entropy)
-        for s in (fast_stats, ref_stats)
+        for s in (fast_stats, plain_stats)
     ]
     assert list(means[0]) == list(SAC_TAGS) and list(means[1]) == list(SAC_TAGS)
     np.testing.assert_allclose(list(means[0].values()), list(means[1].values()), rtol=1e-4,
                                atol=1e-6)  # fmt: skip
-    # and the next step, from the optimisers' states after the first
-    batch2 = _batch(n, obs_dim, act_dim, seed=1)
-    agent.update(batch2, noise=noise.clone(), diagnostics=False)
-    ref.update(batch2, noise=noise.clone(), diagnostics=False)
-    for a, b in zip(agent.actor.parameters(), ref.actor.parameters(), strict=True):
-        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    assert not torch.equal(agent.log_alpha, torch.tensor(math.log(1.0)))  # it did learn
+    agent.update(_batch(n, obs_dim, act_dim, seed=1), noise=noise.clone(), diagnostics=False)
+    plain.update(_batch(n, obs_dim, act_dim, seed=1), noise=noise.clone(), diagnostics=False)
+    again = PlainSAC(obs_dim, act_dim, low, high, SACConfig(hidden=32), batch_size=n)
+    load_fast_weights(again, agent)  # the backend's weights after two steps, in plain layout
+    for name in ("actor", "qf1", "qf2", "qf1_target", "qf2_target"):
+        mine, theirs = getattr(plain, name).state_dict(), getattr(again, name).state_dict()
+        for key in mine:
+            torch.testing.assert_close(mine[key], theirs[key], rtol=1e-4, atol=1e-6)
+    torch.testing.assert_close(plain.log_alpha, agent.log_alpha)
+
+
+@pytest.mark.parametrize("sac", [SAC, PlainSAC], ids=["backend", "plain"])
+def test_state_dict_round_trip_gives_same_actions_and_steps(tmp_path, sac):
+    agent = sac(4, 2, -np.ones(2), np.ones(2), SACConfig(hidden=16), batch_size=8)
+    for k in range(3):
+        agent.update(_batch(8, 4, 2, seed=k))
+    torch.save(agent.state_dict(), tmp_path / "a.pt")
+    other = sac(4, 2, -np.ones(2), np.ones(2), SACConfig(hidden=16), batch_size=8)
+    other.load_state_dict(torch.load(tmp_path / "a.pt", weights_only=True))
+    obs = np.arange(4, dtype=np.float32)
+    np.testing.assert_array_equal(
+        agent.act(obs, deterministic=True), other.act(obs, deterministic=True)
+    )
+    noise = torch.randn(16, 2)
+    agent.update(_batch(8, 4, 2, seed=9), noise=noise.clone())
+    other.update(_batch(8, 4, 2, seed=9), noise=noise.clone())
+    mine, theirs = agent.state_dict(), other.state_dict()  # optimiser state came back too
+    for name in ("actor",):
+        for key, value in mine[name].items():
+            assert torch.equal(value, theirs[name][key]), key
 
 
 def test_fused_adam_matches_torch_adam():
@@ -98,27 +145,9 @@ def test_fused_adam_matches_torch_adam():
     torch.testing.assert_close(p1, p2)
 
 
-def test_state_dict_round_trip_gives_same_actions(tmp_path):
-    agent = SAC(4, 2, -np.ones(2), np.ones(2), SACConfig(hidden=16), batch_size=8)
-    for _ in range(3):
-        agent.update(_batch(8, 4, 2, seed=_))
-    torch.save(agent.state_dict(), tmp_path / "a.pt")
-    other = SAC(4, 2, -np.ones(2), np.ones(2), SACConfig(hidden=16), batch_size=8)
-    other.load_state_dict(torch.load(tmp_path / "a.pt", weights_only=True))
-    obs = np.arange(4, dtype=np.float32)
-    np.testing.assert_array_equal(
-        agent.act(obs, deterministic=True), other.act(obs, deterministic=True)
-    )
-    torch.manual_seed(3)
-    agent.update(_batch(8, 4, 2, seed=9))
-    torch.manual_seed(3)
-    other.update(_batch(8, 4, 2, seed=9))
-    for a, b in zip(agent.critic.parameters(), other.critic.parameters(), strict=True):
-        assert torch.equal(a, b)  # optimiser state came back too
-
-
-def test_actions_respect_bounds():
+@pytest.mark.parametrize("sac", [SAC, PlainSAC], ids=["backend", "plain"])
+def test_actions_respect_bounds(sac):
     low, high = np.array([-0.4, 0.0]), np.array([0.4, 3.0])
-    agent = SAC(3, 2, low, high, SACConfig(hidden=8), batch_size=4)
+    agent = sac(3, 2, low, high, SACConfig(hidden=8), batch_size=4)
     acts = np.stack([agent.act(np.random.default_rng(i).normal(size=3)) for i in range(200)])
     assert np.all(acts >= low - 1e-6) and np.all(acts <= high + 1e-6)

@@ -259,6 +259,15 @@ def test_sac_learns_inverted_pendulum(tmp_path):
     assert max(r for _, r in evaluations) >= 900, evaluations
 
 
+def test_a_run_of_the_plain_module_resumes_to_the_same_log(safex, tmp_path):
+    """impl=reference (SAC's plain module, CleanRL's layout and torch.optim): killed and resumed
+    from its checkpoint, the same episodes as a run never stopped."""
+    args = ["--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "6",
+            "--checkpoint-every", "2", "--set", "impl=reference"]  # fmt: skip
+    assert safex("train", *args, "--out", tmp_path / "reference").code == 0
+    assert kill_and_resume(safex, args, tmp_path / "killed") == rows(tmp_path / "reference")
+
+
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
 def test_gpu_run_resumes_to_the_same_log(safex, tmp_path):
     # the policy's noise and Proto's candidates are drawn from the CUDA generator

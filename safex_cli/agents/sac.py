@@ -1,13 +1,20 @@
-"""Soft Actor-Critic (Haarnoja et al., 2018), built for the CPU hot path.
+"""Soft Actor-Critic (Haarnoja et al., 2018), the plain module (``impl=reference``): autograd and
+torch.optim, written to be read beside CleanRL's ``sac_continuous_action.py`` (its names:
+``SoftQNetwork``, ``fc_mean``, ``fc_logstd``, ``qf1``, ``q_optimizer``, ``a_optimizer``).
 
-The update takes a batch and a *reward function*, so intrinsic rewards (Proto, L2E) and the
-safety transform plug in without touching it. It is the textbook update, in the textbook order
-(critic step, then actor and entropy-coefficient step with the updated critic, then Polyak
-averaging); it is fast because each step is done with few kernels: the twin critics are one
-batched network, the backward passes are written by hand (``nets.py``) into preallocated
-gradients, the actor's pass through the critic skips the critic's weight gradients (which the
-textbook computes and throws away), one fused Adam serves the actor and alpha, and the target
-update is one foreach lerp. Nothing in :meth:`SAC.update` synchronises with the host.
+The update takes a batch and a *reward function*, so intrinsic rewards (Proto, L2E, RND, ICM)
+and the safety transform plug in without touching it. The textbook order: the critics regress
+on the soft Bellman target, then the actor and the entropy coefficient step with the updated
+critics, then Polyak averaging. ``agents/sac_fast.py`` is the same update written by hand for
+the CPU (``impl=auto``, the default); ``tests/test_sac.py`` checks one against the other.
+
+Departures from CleanRL, each the SAC paper's or safex's interface: an update every step with
+the actor and alpha stepped every time (CleanRL's ``policy_frequency`` delays them) and no
+delayed target (``target_network_frequency`` 1); alpha's loss is ``-log(alpha) (log pi + H)`` on
+the log-probabilities of the actor's own step (the SAC paper's J(alpha) and Stable-Baselines3's,
+not CleanRL's ``-alpha (...)`` on a fresh sample); the action noise comes in from outside (the
+run's random streams, drawn where ``torch.compile`` does not take them), and the update returns
+its sums for the training scalars (``scalars.SAC_SUMS``).
 """
 
 from __future__ import annotations
@@ -17,10 +24,11 @@ from collections.abc import Callable
 
 import numpy as np
 import torch
+import torch.nn.functional as F
+from torch import nn
 
 from safex_cli.buffer import Batch
 from safex_cli.config import SACConfig
-from safex_cli.nets import BatchedMLP, FusedAdam
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 RewardFn = Callable[[Batch], torch.Tensor]
@@ -31,60 +39,55 @@ def extrinsic(batch: Batch) -> torch.Tensor:
     return batch.reward
 
 
-class Actor(torch.nn.Module):
-    """Tanh-squashed Gaussian policy rescaled to the action bounds, with its own backward."""
+class SoftQNetwork(nn.Module):
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int):
+        super().__init__()
+        self.fc1 = nn.Linear(obs_dim + act_dim, hidden)
+        self.fc2 = nn.Linear(hidden, hidden)
+        self.fc3 = nn.Linear(hidden, 1)
 
+    def forward(self, x: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([x, a], 1)
+        x = F.relu(self.fc1(x))
+        x = F.relu(self.fc2(x))
+        return self.fc3(x).squeeze(-1)
+
+
+class Actor(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, hidden: int, low: np.ndarray, high: np.ndarray):
         super().__init__()
-        self.act_dim = act_dim
-        self.mlp = BatchedMLP(1, [obs_dim, hidden, hidden, 2 * act_dim])
-        self.register_buffer("scale", torch.as_tensor((high - low) / 2, dtype=torch.float32))
-        self.register_buffer("center", torch.as_tensor((high + low) / 2, dtype=torch.float32))
+        self.fc1 = nn.Linear(obs_dim, hidden)
+        self.fc2 = nn.Linear(hidden, hidden)
+        self.fc_mean = nn.Linear(hidden, act_dim)
+        self.fc_logstd = nn.Linear(hidden, act_dim)
+        scale, bias = (high - low) / 2.0, (high + low) / 2.0
+        self.register_buffer("action_scale", torch.as_tensor(scale, dtype=torch.float32))
+        self.register_buffer("action_bias", torch.as_tensor(bias, dtype=torch.float32))
 
-    def forward(
-        self, obs: torch.Tensor, noise: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor, dict]:
-        """Reparameterised actions, their log-probabilities, and what :meth:`backward` needs."""
-        out, inputs = self.mlp(obs)
-        mean, raw = out[0].split(self.act_dim, dim=-1)
-        t = torch.tanh(raw)
-        log_std = (t + 1).mul_(0.5 * (LOG_STD_MAX - LOG_STD_MIN)).add_(LOG_STD_MIN)
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = F.relu(self.fc1(x))
+        x = F.relu(self.fc2(x))
+        mean = self.fc_mean(x)
+        log_std = torch.tanh(self.fc_logstd(x))
+        log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (log_std + 1)
+        return mean, log_std
+
+    def get_action(self, x: torch.Tensor, noise: torch.Tensor):
+        """A reparameterised action (``noise``: standard normal), its log-probability under the
+        squashed Gaussian, and the deterministic action."""
+        mean, log_std = self(x)
         std = log_std.exp()
-        s = torch.addcmul(mean, std, noise).tanh_()
-        one_minus_s2 = 1 - s * s
-        jac = self.scale * one_minus_s2 + 1e-6  # |d action / du| (+ eps, as in the log below)
-        log_prob = (noise * noise).mul_(-0.5).sub_(log_std).sub_(jac.log()).sum(
-            -1
-        ) - 0.5 * math.log(2 * math.pi) * self.act_dim
-        action = torch.addcmul(self.center, s, self.scale)
-        cache = {
-            "inputs": inputs,
-            "t": t,
-            "std": std,
-            "s": s,
-            "one_minus_s2": one_minus_s2,
-            "jac": jac,
-            "noise": noise,
-        }
-        return action, log_prob, cache
-
-    def backward(self, d_action: torch.Tensor, d_logp: torch.Tensor, cache: dict) -> None:
-        """Write the parameter gradients of ``sum(d_action * action) + sum(d_logp * log_prob)``."""
-        s, std, t, noise = cache["s"], cache["std"], cache["t"], cache["noise"]
-        d_logp = d_logp.unsqueeze(-1)
-        # du = (1 - s^2) * (scale * d_action + d_logp * 2 s scale / jac)
-        du = (d_action + d_logp * 2 * s / cache["jac"]).mul_(self.scale).mul_(cache["one_minus_s2"])
-        d_log_std = (du * std * noise).sub_(d_logp)
-        d_raw = d_log_std.mul_(1 - t * t).mul_(0.5 * (LOG_STD_MAX - LOG_STD_MIN))
-        self.mlp.backward(torch.cat([du, d_raw], -1).unsqueeze(0), cache["inputs"])
-
-    def mode(self, obs: torch.Tensor) -> torch.Tensor:
-        out, _ = self.mlp(obs)
-        return torch.tanh(out[0, :, : self.act_dim]) * self.scale + self.center
+        x_t = mean + std * noise  # rsample, with the noise given
+        y_t = torch.tanh(x_t)
+        action = y_t * self.action_scale + self.action_bias
+        log_prob = torch.distributions.Normal(mean, std).log_prob(x_t)
+        log_prob = log_prob - torch.log(self.action_scale * (1 - y_t.pow(2)) + 1e-6)
+        mean = torch.tanh(mean) * self.action_scale + self.action_bias
+        return action, log_prob.sum(1), mean
 
 
 class SAC:
-    """The agent: actor, twin critic and its target, learned entropy coefficient."""
+    """The agent: actor, twin Q-networks and their targets, learned entropy coefficient."""
 
     def __init__(
         self,
@@ -101,20 +104,21 @@ class SAC:
         self.device = torch.device(device)
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.actor = Actor(obs_dim, act_dim, cfg.hidden, low, high).to(self.device)
-        sizes = [obs_dim + act_dim, cfg.hidden, cfg.hidden, 1]
-        self.critic = BatchedMLP(2, sizes).to(self.device)
-        self.critic_target = BatchedMLP(2, sizes).to(self.device)
-        self.critic_target.load_state_dict(self.critic.state_dict())
-        self.critic_target.requires_grad_(False)
+        self.qf1 = SoftQNetwork(obs_dim, act_dim, cfg.hidden).to(self.device)
+        self.qf2 = SoftQNetwork(obs_dim, act_dim, cfg.hidden).to(self.device)
+        self.qf1_target = SoftQNetwork(obs_dim, act_dim, cfg.hidden).to(self.device)
+        self.qf2_target = SoftQNetwork(obs_dim, act_dim, cfg.hidden).to(self.device)
+        self.qf1_target.load_state_dict(self.qf1.state_dict())
+        self.qf2_target.load_state_dict(self.qf2.state_dict())
+        self.q_optimizer = torch.optim.Adam(
+            [*self.qf1.parameters(), *self.qf2.parameters()], lr=cfg.lr
+        )
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
+        self.target_entropy = -float(act_dim)
         self.log_alpha = torch.full(
             (), math.log(cfg.init_alpha), device=self.device, requires_grad=True
         )
-        self.target_entropy = -float(act_dim)
-        self.critic_opt = FusedAdam(list(self.critic.parameters()), lr=cfg.lr)
-        # Adam is elementwise, so one optimiser for the actor and alpha equals two with one lr.
-        self.actor_opt = FusedAdam([*self.actor.parameters(), self.log_alpha], lr=cfg.lr)
-        self._critic_params = list(self.critic.parameters())
-        self._target_params = list(self.critic_target.parameters())
+        self.a_optimizer = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
         self._noise = torch.empty(2 * batch_size, act_dim, device=self.device)
         # where the policy's and the update's noise come from (streams.py); None: the global
         self.policy_generator: torch.Generator | None = None
@@ -124,23 +128,22 @@ class SAC:
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """An action for one observation (stochastic unless ``deterministic``)."""
         o = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
-        if deterministic:
-            a = self.actor.mode(o)
+        if deterministic:  # no draw: the policy's stream moves only when it samples
+            mean, _ = self.actor(o)
+            a = torch.tanh(mean) * self.actor.action_scale + self.actor.action_bias
         else:
             noise = torch.randn(
                 1, self.act_dim, device=self.device, generator=self.policy_generator
             )
-            a, _, _ = self.actor(o, noise)
+            a, _, _ = self.actor.get_action(o, noise)
         return a.squeeze(0).cpu().numpy()
 
     @torch.no_grad()
     def update_noise(self, n: int) -> torch.Tensor:
         """The standard normal noise of one update on ``n`` states (next actions, then the
-        actor's), from the update's generator: drawn outside :meth:`update`, which
-        ``torch.compile`` may take."""
+        actor's), from the update's generator."""
         return self._noise[: 2 * n].normal_(generator=self.update_generator)
 
-    @torch.no_grad()
     def update(
         self,
         batch: Batch,
@@ -148,79 +151,72 @@ class SAC:
         diagnostics: bool = True,
         noise: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor] | None:
-        """One gradient step of critic, actor and alpha on ``batch`` with rewards ``reward_fn``;
-        ``noise``: :meth:`update_noise`'s (drawn here if not given).
-
-        Returns, with ``diagnostics``, the sums named by ``scalars.SAC_SUMS`` that
-        ``scalars.sac_means`` turns into the values of ``scalars.SAC_TAGS``, as 0-d tensors on
-        the device: one kernel each over tensors the step has anyway, no host synchronisation.
-        """
-        cfg, n = self.cfg, batch.obs.shape[0]
-        reward = reward_fn(batch)
+        """One gradient step of the critics, the actor and alpha on ``batch`` with rewards
+        ``reward_fn``; with ``diagnostics``, the sums named by ``scalars.SAC_SUMS``."""
+        n, gamma = batch.obs.shape[0], self.cfg.gamma
         noise = self.update_noise(n) if noise is None else noise
-        alpha = self.log_alpha.exp()
+        with torch.no_grad():
+            reward = reward_fn(batch)  # a module or the safety model learns inside, by itself
+            alpha = self.log_alpha.exp()
+            next_actions, next_log_pi, _ = self.actor.get_action(batch.next_obs, noise[:n])
+            qf1_next = self.qf1_target(batch.next_obs, next_actions)
+            qf2_next = self.qf2_target(batch.next_obs, next_actions)
+            min_qf_next = torch.min(qf1_next, qf2_next) - alpha * next_log_pi
+            next_q_value = reward + (1 - batch.terminated) * gamma * min_qf_next
 
-        # Critic: regress both Q-networks on the soft Bellman target.
-        next_a, next_logp, _ = self.actor(batch.next_obs, noise[:n])
-        q_next, _ = self.critic_target(torch.cat([batch.next_obs, next_a], -1))
-        soft_v = q_next.squeeze(-1).amin(0).sub_(alpha * next_logp)
-        target = torch.addcmul(reward, 1.0 - batch.terminated, soft_v, value=cfg.gamma)
-        q, inputs = self.critic(torch.cat([batch.obs, batch.action], -1))
-        # d/dq of sum_k mean_b (q_kb - target_b)^2
-        d_q = (q.squeeze(-1) - target).mul_(2.0 / n).unsqueeze(-1)
-        if diagnostics:  # sums only: scalars.sac_means scales them (few kernels per step)
-            d_q_sq = torch.dot(d_q.view(-1), d_q.view(-1))  # (4/n) sum_k mean_b (q - target)^2
-            q_sum = q.sum()
-        self.critic.backward(d_q, inputs)
-        self.critic_opt.step()
+        with torch.enable_grad():
+            qf1_a_values = self.qf1(batch.obs, batch.action)
+            qf2_a_values = self.qf2(batch.obs, batch.action)
+            qf1_loss = F.mse_loss(qf1_a_values, next_q_value)
+            qf2_loss = F.mse_loss(qf2_a_values, next_q_value)
+            qf_loss = qf1_loss + qf2_loss
+            self.q_optimizer.zero_grad()
+            qf_loss.backward()
+            self.q_optimizer.step()
 
-        # Actor and alpha: minimise mean(alpha * logp - min_k Q_k(s, pi(s))) with the new critic.
-        pi, logp, cache = self.actor(batch.obs, noise[n:])
-        x = torch.cat([batch.obs, pi], -1)
-        q_pi, inputs = self.critic(x)
-        q_pi = q_pi.squeeze(-1)
-        d_qpi = torch.stack([q_pi[0] <= q_pi[1], q_pi[0] > q_pi[1]]).to(x.dtype).mul_(-1.0 / n)
-        if diagnostics:  # -(1/n) sum_b min_k Q_k(s, pi(s)): d_qpi is the mask of the min
-            min_q = torch.dot(d_qpi.view(-1), q_pi.reshape(-1))
-        d_x = self.critic.backward(
-            d_qpi.unsqueeze(-1), inputs, weight_grads=False, input_grad=True
-        ).sum(0)
-        self.actor.backward(d_x[:, self.obs_dim :], (alpha / n).expand(n), cache)
-        self.log_alpha.grad.copy_((logp + self.target_entropy).mean().neg_())
-        if diagnostics:
-            grad = self.log_alpha.grad  # -(mean log pi + target entropy)
-            stats = {
-                "critic_d_q_sq": d_q_sq,
-                "actor_neg_min_q": min_q,
+            pi, log_pi, _ = self.actor.get_action(batch.obs, noise[n:])
+            min_qf_pi = torch.min(self.qf1(batch.obs, pi), self.qf2(batch.obs, pi))
+            actor_loss = (alpha * log_pi - min_qf_pi).mean()
+            self.actor_optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor_optimizer.step()
+
+            alpha_loss = -(self.log_alpha * (log_pi.detach() + self.target_entropy)).mean()
+            self.a_optimizer.zero_grad()
+            alpha_loss.backward()
+            self.a_optimizer.step()
+
+        with torch.no_grad():
+            tau = self.cfg.tau
+            for net, target in ((self.qf1, self.qf1_target), (self.qf2, self.qf2_target)):
+                for param, target_param in zip(net.parameters(), target.parameters(), strict=True):
+                    target_param.lerp_(param, tau)
+            if not diagnostics:
+                return None
+            grad = -(log_pi.detach().mean() + self.target_entropy)  # alpha's gradient
+            return {
+                "critic_d_q_sq": qf_loss.detach() * 4 / n,
+                "actor_neg_min_q": -min_qf_pi.detach().mean(),
                 "alpha": alpha,
                 "alpha_grad_product": alpha * grad,
-                "alpha_loss": self.log_alpha * grad,
+                "alpha_loss": alpha_loss.detach(),  # log(alpha) g, alpha before its step
                 "alpha_grad": grad,
-                "q_sum": q_sum,
+                "q_sum": qf1_a_values.detach().sum() + qf2_a_values.detach().sum(),
                 "reward_sum": reward.sum(),
             }
-        self.actor_opt.step()
-
-        torch._foreach_lerp_(self._target_params, self._critic_params, cfg.tau)
-        return stats if diagnostics else None
 
     # --- checkpoints --------------------------------------------------------------------------
 
+    NETS = ("actor", "qf1", "qf2", "qf1_target", "qf2_target")
+    OPTIMIZERS = ("q_optimizer", "actor_optimizer", "a_optimizer")
+
     def state_dict(self) -> dict:
-        return {
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
-            "log_alpha": self.log_alpha.detach().clone(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(),
-        }
+        state = {name: getattr(self, name).state_dict() for name in (*self.NETS, *self.OPTIMIZERS)}
+        state["log_alpha"] = self.log_alpha.detach().clone()
+        return state
 
     def load_state_dict(self, state: dict) -> None:
-        self.actor.load_state_dict(state["actor"])
-        self.critic.load_state_dict(state["critic"])
-        self.critic_target.load_state_dict(state["critic_target"])
+        for name in (*self.NETS, *self.OPTIMIZERS):
+            getattr(self, name).load_state_dict(state[name])
         with torch.no_grad():
             self.log_alpha.copy_(state["log_alpha"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
-        self.actor_opt.load_state_dict(state["actor_opt"])
