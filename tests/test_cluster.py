@@ -46,6 +46,24 @@ def _workers() -> list[int]:
     return pids
 
 
+def _worker_of(run: Path) -> int | None:
+    """The Ray worker running the run whose working folder is ``run``: the one holding a file
+    of it open (its episode log is open for the whole run)."""
+    for pid in _workers():
+        try:
+            fds = list(Path(f"/proc/{pid}/fd").iterdir())
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                target = os.readlink(fd)
+            except OSError:
+                continue
+            if target.startswith(str(run) + os.sep):
+                return pid
+    return None
+
+
 def test_cluster_grid_with_storage_survives_a_killed_worker(tmp_path, monkeypatch):
     from ray.cluster_utils import Cluster
 
@@ -68,20 +86,22 @@ def test_cluster_grid_with_storage_survives_a_killed_worker(tmp_path, monkeypatc
     )
     try:
         grid.start()
-        # kill a worker once its run has a checkpoint in storage and is not finished
+        # kill the worker of a run that has a checkpoint in storage and is not finished (that
+        # run's worker, not another's: a run killed before its first copy starts afresh)
         deadline, killed = time.time() + 240, None
         while killed is None and time.time() < deadline and grid.is_alive():
             for seed in (0, 1):
                 run = storage / "c/hopper/sac" / f"seed-{seed}"
                 log = run / "episodes.csv"
+                worker = _worker_of(tmp_path / "scratch" / "c/hopper/sac" / f"seed-{seed}")
                 if (
                     (run / "checkpoint.pt").exists()
                     and not (run / "done").exists()
                     and log.exists()
                     and len(log.read_text().splitlines()) > 5
-                    and _workers()
+                    and worker is not None
                 ):
-                    killed = _workers()[0]
+                    killed = worker
                     os.kill(killed, signal.SIGKILL)
                     break
             time.sleep(0.05)
