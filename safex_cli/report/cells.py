@@ -68,8 +68,7 @@ def blocks(run: Run) -> pd.DataFrame:
     return out.join(per_block)
 
 
-def _mean_over(runs: list[Run], column: str) -> pd.Series:
-    tables = [blocks(r) for r in runs]
+def _mean_over(tables: list[pd.DataFrame], column: str) -> pd.Series:
     present = [t[column] for t in tables if column in t]
     return pd.concat(present, axis=1).mean(axis=1) if present else pd.Series(dtype=float)
 
@@ -145,15 +144,17 @@ def cell_page(
         )
     lines += ["", f"## As the agents learn (mean over seeds {seeds[0]}-{seeds[-1]}, per tenth of "
               "the exploration phase)", ""]  # fmt: skip
+    # each run's logs read once, every column taken from its one table
+    plain_blocks, safe_blocks = [blocks(r) for r in plain], [blocks(r) for r in safe]
     table = pd.DataFrame(
         {
-            "plain": _mean_over(plain, "length"),
-            "safe": _mean_over(safe, "length"),
-            "rank_corr": _mean_over(safe, "rank_corr"),
-            "pred_max": _mean_over(safe, "pred_max"),
-            "factor": _mean_over(safe, "factor"),
-            "critic_plain": _mean_over(plain, "critic"),
-            "critic_safe": _mean_over(safe, "critic"),
+            "plain": _mean_over(plain_blocks, "length"),
+            "safe": _mean_over(safe_blocks, "length"),
+            "rank_corr": _mean_over(safe_blocks, "rank_corr"),
+            "pred_max": _mean_over(safe_blocks, "pred_max"),
+            "factor": _mean_over(safe_blocks, "factor"),
+            "critic_plain": _mean_over(plain_blocks, "critic"),
+            "critic_safe": _mean_over(safe_blocks, "critic"),
         }
     )
     size = max(1, math.ceil(plain[0].episodes_per_phase / BLOCKS))

@@ -448,10 +448,10 @@ def make_report(
     per_run = per_run_table(runs)
     summary = summary_table(per_run)
     gain = exploration_stats(per_run)
-    declared = read_rule(results)  # an experiment in rounds misses only its declared cells
+    rule = read_rule(results)  # an experiment in rounds misses only its declared cells
     for task in _tasks(summary):
         for algo, safety, label in rows(summary.algo):
-            if declared is not None and f"{algo}/{task}" not in declared.cells:
+            if rule is not None and f"{algo}/{task}" not in rule.cells:
                 continue
             if summary[
                 (summary.task == task) & (summary.algo == algo) & (summary.safety == safety)
@@ -471,7 +471,6 @@ def make_report(
     atomic_write(files["table_csv"], summary.to_csv(index=False, float_format=FLOAT))
     atomic_write(files["runs_csv"], per_run.to_csv(index=False, float_format=FLOAT))
     atomic_write(files["stats_csv"], gain.to_csv(index=False, float_format=FLOAT))
-    rule = read_rule(results)
     looks = cell_looks(rule, per_run, paper_change) if rule is not None else {}
     if figures:
         every = {**looks, **(over_tasks(rule, looks) if rule is not None else {})}
