@@ -14,7 +14,7 @@ import argparse
 
 import torch
 
-from safex_cli.agents.proto import Proto
+from safex_cli.agents.proto_fast import FastProto
 from safex_cli.buffer import ReplayBuffer
 from safex_cli.envs import make_env, random_transitions
 from safex_cli.machine import cpu_model
@@ -25,7 +25,7 @@ def zero_fraction(
 ) -> float:
     """Fraction of exact zeros over ``batches`` learning batches once the queue is full."""
     torch.manual_seed(0)
-    proto = Proto(obs_dim, exclude_own_copies=exclude)
+    proto = FastProto(obs_dim, exclude_own_copies=exclude)
     fill = len(proto.queue) // proto.protos.out_features
     zeros = total = 0
     for i in range(fill + batches):

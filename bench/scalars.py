@@ -31,7 +31,8 @@ from safex_cli.config import RunConfig
 from safex_cli.envs import make_env
 from safex_cli.machine import cpu_model
 from safex_cli.rewards import Rewards
-from safex_cli.safety.model import SafetyLearner, SafetyModel
+from safex_cli.safety.learner_fast import FastSafetyLearner
+from safex_cli.safety.model import SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 from safex_cli.scalars import SAC_SUMS, OwnStates, StepStats
 
@@ -88,7 +89,7 @@ def main() -> None:
 
         if name == "safety":
             sums = torch.zeros(2)
-            learner = SafetyLearner(SafetyModel(obs_dim))
+            learner = FastSafetyLearner(SafetyModel(obs_dim))
             reward_fn = SafetyShaping(
                 learner, extrinsic, torch.tensor(0.5), True, sums if on else None
             )

@@ -27,8 +27,8 @@ REGISTRY: dict[str, Algorithm] = {
     a.name: a
     for a in (
         Algorithm("sac", "SAC", "C0"),
-        Algorithm("proto", "Proto", "C1", "safex_cli.agents.base:build_proto"),
-        Algorithm("l2e", "L2E", "C2", "safex_cli.agents.base:build_disagreement"),
+        Algorithm("proto", "Proto", "C1", "safex_cli.agents.proto_fast:build"),
+        Algorithm("l2e", "L2E", "C2", "safex_cli.agents.l2e_fast:build"),
         # not in the paper: reproduce and grids leave it out
         Algorithm("rnd", "RND", "C4", "safex_cli.agents.rnd:build"),
         Algorithm("icm", "ICM", "C5", "safex_cli.agents.icm:build"),

@@ -151,10 +151,10 @@ class RunConfig:
     compile: bool = setting(False, "torch.compile the update (~40 s once, ~1.5x faster after).")
     impl: str = setting(
         "auto",
-        "Which implementation of the learners runs: auto (the hand-written one where there is "
-        "one), or reference (the plain modules, autograd and torch.optim: agents/sac.py and "
-        "agents/reference.py; slower, for reading "
-        "and changing a method).",
+        "Which implementation of the learners runs: auto (the hand-written backend where there "
+        "is one: agents/*_fast.py, safety/learner_fast.py), or reference (the plain modules, "
+        "autograd and torch.optim: agents/sac.py, proto.py, l2e.py, safety/learner.py; slower, "
+        "for reading and changing a method).",
         choices=("auto", "reference"),
     )
     safety_model: str | None = setting(None, "The pretrained safety model (with safety).")

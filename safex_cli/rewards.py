@@ -11,14 +11,15 @@ import numpy as np
 import torch
 
 from safex_cli.agents.base import learning_reward, make_module
-from safex_cli.agents.reference import ReferenceSafetyLearner
 from safex_cli.agents.sac import extrinsic
 from safex_cli.buffer import Batch, ReplayBuffer
 from safex_cli.config import RunConfig
 from safex_cli.envs import env_kwargs_text
 from safex_cli.errors import SafexError
 from safex_cli.safety.labels import DEFAULT_EPS, default_c
-from safex_cli.safety.model import INPUT_NORM, SafetyLearner, load_safety_model
+from safex_cli.safety.learner import SafetyLearner
+from safex_cli.safety.learner_fast import FastSafetyLearner
+from safex_cli.safety.model import INPUT_NORM, load_safety_model
 from safex_cli.safety.shaping import SafetyShaping, alpha_at
 from safex_cli.scalars import (
     EXPLORE_SUMS,
@@ -62,7 +63,7 @@ class Rewards:
         self._explore = None if self.explorer is None else torch.compiler.disable(self._learn)
         self.safety_stats = torch.zeros(2, device=device)  # summed by SafetyShaping
         self.own_states = OwnStates()  # the model on the agent's finished episodes
-        self.safety: SafetyLearner | ReferenceSafetyLearner | None = None
+        self.safety: SafetyLearner | None = None
         # the agent's own episodes are labelled on the scale of the safety model's labels
         self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
         self.terminal = "zero"  # the reading of a terminated episode's final observation
@@ -70,7 +71,7 @@ class Rewards:
         if cfg.safety:
             with streams.building("safety_init"):  # its weights are then loaded
                 model, saved = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
-            learner = ReferenceSafetyLearner if cfg.impl == "reference" else SafetyLearner
+            learner = SafetyLearner if cfg.impl == "reference" else FastSafetyLearner
             self.safety = learner(model.to(device), lr=cfg.shaping.lr)
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))

@@ -11,7 +11,8 @@ import pandas as pd
 import torch
 
 from bench.floor import RecordProducts, product_shape, replayer
-from safex_cli.safety.model import SafetyLearner, SafetyModel
+from safex_cli.safety.learner_fast import FastSafetyLearner
+from safex_cli.safety.model import SafetyModel
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -23,7 +24,7 @@ def bench(script: str, *args: str) -> str:
 
 
 def test_recorder_sees_the_safety_steps_forward_and_backward_products():
-    learner = SafetyLearner(SafetyModel(obs_dim=11))
+    learner = FastSafetyLearner(SafetyModel(obs_dim=11))
     obs = torch.randn(256, 11)
     with RecordProducts() as rec:
         learner.step(obs, torch.rand(256), torch.ones(256))

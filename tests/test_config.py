@@ -28,7 +28,7 @@ def test_set_reaches_the_optimisers_and_modules():
     assert agent.critic_opt.lr == 1e-3 and agent.actor_opt.lr == 1e-3  # the backend's
     assert agent.actor.mlp.weights[0].shape[-1] == 64
     proto = make_module(cfg, 11, 3, torch.device("cpu"))
-    assert proto.topk == 5 and proto._optimiser().lr == 2e-4
+    assert proto.topk == 5 and proto.optimiser().lr == 2e-4
     l2e = make_module(make_config("hopper", "l2e", settings={"l2e.hidden": 32}), 11, 3, "cpu")
     assert l2e.models.hidden == 32
 

@@ -9,8 +9,10 @@ import torch
 import torch.nn.functional as F
 
 from safex_cli.agents.base import learning_reward
-from safex_cli.agents.l2e import Disagreement, ForwardModels
-from safex_cli.agents.proto import Proto, kth_largest, sinkhorn_knopp
+from safex_cli.agents.l2e import Disagreement
+from safex_cli.agents.l2e_fast import FastDisagreement, ForwardModels
+from safex_cli.agents.proto import Proto, sinkhorn_knopp
+from safex_cli.agents.proto_fast import FastProto, kth_largest
 from safex_cli.buffer import Batch, ReplayBuffer, random_buffer
 from safex_cli.envs import make_env
 from tests.test_train import kill_and_resume, rows
@@ -57,11 +59,11 @@ def test_proto_rewards_novel_states_more():
 
 def test_proto_learning_step_gradients_match_autograd():
     torch.manual_seed(0)
-    proto = Proto(obs_dim=6, num_protos=32, queue_size=128).double()
+    proto = FastProto(obs_dim=6, num_protos=32, queue_size=128).double()
     obs, next_obs = torch.randn(40, 6, dtype=torch.float64), torch.randn(40, 6, dtype=torch.float64)
     reference = copy.deepcopy(proto)
     with torch.no_grad():
-        proto._learn(obs, next_obs)  # leaves its gradients in .grad
+        proto.update_proto(obs, next_obs)  # leaves its gradients in .grad
     # the loss as URLB's update_proto writes it, differentiated by autograd
     with torch.no_grad():
         reference.protos.weight.copy_(F.normalize(reference.protos.weight, dim=1))
@@ -107,14 +109,11 @@ def _urlb_proto_step(ref: Proto, obs, next_obs, candidates) -> torch.Tensor:
     return reward
 
 
-@pytest.mark.parametrize("twin", ["hand-written", "reference"])
-def test_proto_step_is_urlbs_update_proto_and_compute_intr_reward(twin):
-    """Both implementations of Proto's step (the hand-written one and its autograd twin)
-    against URLB's, from the same weights and queue."""
-    from safex_cli.agents.reference import ReferenceProto
-
+@pytest.mark.parametrize("kind", [Proto, FastProto], ids=["plain", "backend"])
+def test_proto_step_is_urlbs_update_proto_and_compute_intr_reward(kind):
+    """The plain module's step and its hand-written backend's against URLB's, from the same
+    weights and queue."""
     torch.manual_seed(0)
-    kind = Proto if twin == "hand-written" else ReferenceProto
     proto = kind(obs_dim=6, num_protos=32, queue_size=128).double()
     with torch.no_grad():  # a queue with entries from earlier batches (and a fresh Adam)
         proto.queue.copy_(
@@ -134,9 +133,8 @@ def test_proto_step_is_urlbs_update_proto_and_compute_intr_reward(twin):
     torch.testing.assert_close(proto.queue[ptr : ptr + 32], z[candidates])
     expected = _urlb_proto_step(ref, batch.obs, batch.next_obs, candidates)
     torch.testing.assert_close(reward, expected)
-    for (name, mine), theirs in zip(
-        proto.state_dict()["nets"].items(), ref.state_dict()["nets"].values(), strict=True
-    ):
+    nets = torch.nn.Module.state_dict  # the weights, without the optimiser
+    for (name, mine), theirs in zip(nets(proto).items(), nets(ref).values(), strict=True):
         torch.testing.assert_close(mine, theirs, msg=name)
 
 
@@ -157,7 +155,7 @@ def hopper_buffer() -> ReplayBuffer:
 @pytest.mark.parametrize("exclude", [True, False])
 def test_proto_rewards_are_not_zeroed_by_a_batchs_own_copies(hopper_buffer, exclude):
     torch.manual_seed(0)
-    proto = Proto(obs_dim=11, exclude_own_copies=exclude)  # 512 prototypes, a queue of 2048
+    proto = FastProto(obs_dim=11, exclude_own_copies=exclude)  # 512 prototypes, a queue of 2048
     for _ in range(4):  # fills the queue
         proto.update(hopper_buffer.sample(256))
     zeros = torch.cat([(proto.update(hopper_buffer.sample(256))["reward"] == 0) for _ in range(8)])
@@ -180,7 +178,7 @@ def test_kth_largest_matches_topk_with_repeats():
 
 def test_proto_reward_is_the_distance_to_the_kth_nearest_queue_entry():
     torch.manual_seed(0)
-    proto = Proto(obs_dim=6)  # the paper profile's sizes: 512 prototypes, a queue of 2048
+    proto = FastProto(obs_dim=6)  # the paper profile's sizes: 512 prototypes, a queue of 2048
     obs = torch.randn(64, 6)
     for steps in (1, 8):  # a queue with entries still zero, then a full one
         for _ in range(steps):
@@ -216,49 +214,51 @@ def test_forward_models_backward_matches_autograd():
         torch.testing.assert_close(mine.grad, ref.grad)
 
 
-@pytest.mark.parametrize("twin", ["hand-written", "reference"])
-def test_disagreement_step_is_urlbs_update_disagreement_and_reward(twin):
-    """Both implementations of L2E's step (the hand-written one and its autograd twin) against
-    URLB's, from the same weights."""
-    from safex_cli.agents.reference import ReferenceDisagreement
-
+@pytest.mark.parametrize("kind", [Disagreement, FastDisagreement], ids=["plain", "backend"])
+def test_disagreement_step_is_urlbs_update_disagreement_and_reward(kind):
+    """The plain module's step and its hand-written backend's against URLB's, from the same
+    weights."""
     torch.manual_seed(0)
-    kind = Disagreement if twin == "hand-written" else ReferenceDisagreement
-    model = kind(obs_dim=4, act_dim=2, hidden=32, lr=1e-3).double()
+    plain = Disagreement(obs_dim=4, act_dim=2, hidden=32, lr=1e-3).double()
+    theirs = copy.deepcopy(plain.ensemble)
+    model = plain
+    if kind is FastDisagreement:
+        model = FastDisagreement(obs_dim=4, act_dim=2, hidden=32, lr=1e-3).double()
+        model.copy_from(plain)
     batch = _batch(torch.randn(50, 4, dtype=torch.float64))
     batch.action = torch.randn(50, 2, dtype=torch.float64)
     batch.next_obs = torch.randn(50, 4, dtype=torch.float64)
-    w1, w2, b2 = (p.detach().clone().requires_grad_() for p in model.models.parameters())
     reward, metrics = learning_reward(model, batch)
 
     # URLB: five nn.Sequential models, loss = mean L2 norm of the errors, torch.optim.Adam,
     # then torch.var (unbiased) of the predictions of the updated models, mean over dimensions
-    def predictions():
-        x = torch.cat([batch.obs, batch.action], -1)
-        return torch.stack(
-            [
-                torch.relu(x @ w1[:-1, 32 * k : 32 * (k + 1)] + w1[-1, 32 * k : 32 * (k + 1)])
-                @ w2[k].T
-                + b2[k]
-                for k in range(5)
-            ]
-        )
-
-    opt = torch.optim.Adam([w1, w2, b2], lr=1e-3)
-    errors = torch.norm(batch.next_obs - predictions(), dim=-1, p=2)  # (models, batch)
+    x = torch.cat([batch.obs, batch.action], -1)
+    opt = torch.optim.Adam(theirs.parameters(), lr=1e-3)
+    errors = torch.cat(
+        [torch.norm(batch.next_obs - m(x), dim=-1, p=2, keepdim=True) for m in theirs], dim=1
+    )
+    opt.zero_grad()
     errors.mean().backward()
     opt.step()
     with torch.no_grad():
-        expected = torch.var(predictions(), dim=0).mean(dim=-1)
+        expected = torch.var(torch.stack([m(x) for m in theirs]), dim=0).mean(dim=-1)
     torch.testing.assert_close(reward, expected)
     torch.testing.assert_close(metrics["disagreement_loss"], errors.mean().detach())
-    for mine, theirs in zip(model.models.parameters(), (w1, w2, b2), strict=True):
-        torch.testing.assert_close(mine, theirs)
+    if kind is FastDisagreement:  # the updated weights, in the backend's layout
+        plain.ensemble.load_state_dict(theirs.state_dict())
+        updated = FastDisagreement(obs_dim=4, act_dim=2, hidden=32).double()
+        updated.copy_from(plain)
+        theirs = updated.models
+        mine = model.models
+    else:
+        mine = model.ensemble
+    for a, b in zip(mine.parameters(), theirs.parameters(), strict=True):
+        torch.testing.assert_close(a, b)
 
 
 def test_disagreement_is_larger_outside_the_trained_region():
     torch.manual_seed(0)
-    model = Disagreement(obs_dim=4, act_dim=2, hidden=64, lr=1e-3)
+    model = FastDisagreement(obs_dim=4, act_dim=2, hidden=64, lr=1e-3)
     inside = torch.rand(256, 4)
     for _ in range(300):
         model.update(_batch(inside))
@@ -269,7 +269,7 @@ def test_disagreement_is_larger_outside_the_trained_region():
 
 def test_disagreement_models_learn_the_dynamics():
     torch.manual_seed(1)
-    model = Disagreement(obs_dim=3, act_dim=2, hidden=64, lr=1e-3)
+    model = FastDisagreement(obs_dim=3, act_dim=2, hidden=64, lr=1e-3)
     obs = torch.randn(256, 3)
     batch = _batch(obs)
     batch.next_obs = obs * 0.5 + 1.0

@@ -14,8 +14,9 @@ import torch
 
 from safex_cli.demos.store import read_attrs, read_demos
 from safex_cli.safety.labels import safety_of_steps
+from safex_cli.safety.learner import SafetyLearner
+from safex_cli.safety.learner_fast import FastSafetyLearner
 from safex_cli.safety.model import (
-    SafetyLearner,
     SafetyModel,
     load_safety_model,
     pretrain,
@@ -127,17 +128,15 @@ def test_transform_and_alpha_schedule():
     torch.testing.assert_close(shape(r, torch.tensor(0.0), s), r)
 
 
-def test_learner_step_matches_its_reference_twin_and_ignores_unlabelled():
-    """The hand-written step and the reference twin (autograd, torch.optim.Adam), two steps
+def test_learner_backend_step_matches_the_plain_step_and_ignores_unlabelled():
+    """The hand-written step and the plain one (autograd, torch.optim.Adam), three steps
     from the same weights: the same weights, predictions and losses; a batch of no labelled
     state moves neither."""
-    from safex_cli.agents.reference import ReferenceSafetyLearner
-
     torch.manual_seed(0)
     model = SafetyModel(4, hidden=16)
     ref = SafetyModel(4, hidden=16)
     ref.load_state_dict(model.state_dict())
-    learner, twin = SafetyLearner(model, lr=1e-2), ReferenceSafetyLearner(ref, lr=1e-2)
+    learner, twin = FastSafetyLearner(model, lr=1e-2), SafetyLearner(ref, lr=1e-2)
     obs, target = torch.randn(8, 4), torch.rand(8)
     weight = torch.tensor([1.0, 1, 0, 1, 0, 1, 1, 1])
     for w in (weight, torch.zeros(8), weight):
@@ -154,7 +153,7 @@ def test_learner_step_matches_its_reference_twin_and_ignores_unlabelled():
 @pytest.mark.parametrize("compiled", [False, True])
 def test_learner_takes_no_step_on_a_batch_with_no_labelled_state(compiled):
     torch.manual_seed(0)
-    learner = SafetyLearner(SafetyModel(4, hidden=16), lr=1e-2)
+    learner = FastSafetyLearner(SafetyModel(4, hidden=16), lr=1e-2)
     obs, target = torch.randn(8, 4), torch.rand(8)
     step = torch.compile(learner.step) if compiled else learner.step
     step(obs, target, torch.ones(8))  # momentum to coast on
@@ -338,7 +337,7 @@ def test_clip_bounds_the_prediction_that_shapes_the_reward(safex, pretrained, de
     stats = torch.zeros(2)
     alpha = torch.tensor(0.5)
     frozen = SafetyShaping(
-        SafetyLearner(model), lambda b: b.reward, alpha, False, stats, (low, high)
+        FastSafetyLearner(model), lambda b: b.reward, alpha, False, stats, (low, high)
     )
     torch.testing.assert_close(frozen(batch), 1 + 0.5 * pred.clamp(low, high))
     assert float(stats[1]) == pytest.approx(float(pred.sum()), rel=1e-5)  # unclipped
@@ -365,9 +364,9 @@ def test_under_the_formula_reading_the_model_also_learns_the_states_that_ended_a
     safety, final = torch.rand(n) * 0.2, -terminated * 0.9
     batch = Batch(obs, torch.zeros(n, 3), torch.ones(n), nxt, terminated, safety, labelled, final)
 
-    def learner() -> SafetyLearner:  # the same weights each time (no deepcopy: the optimiser
+    def learner() -> FastSafetyLearner:  # the same weights each time (no deepcopy: the optimiser
         torch.manual_seed(1)  # steps flat buffers that a copy would not share)
-        return SafetyLearner(SafetyModel(11))
+        return FastSafetyLearner(SafetyModel(11))
 
     shaped, manual = learner(), learner()
     reward = SafetyShaping(shaped, lambda b: b.reward, torch.tensor(1.0), final_states=True)(batch)

@@ -10,8 +10,7 @@ reward.
 from __future__ import annotations
 
 import importlib
-from dataclasses import asdict
-from typing import TYPE_CHECKING, Any, ClassVar, Protocol
+from typing import TYPE_CHECKING, ClassVar, Protocol
 
 import torch
 from torch import nn
@@ -102,23 +101,3 @@ def make_module(
     module, _, name = where.partition(":")
     factory = getattr(importlib.import_module(module), name)
     return factory(cfg, obs_dim, act_dim).to(device)
-
-
-# The factories of the methods with two implementations (``impl``): the hand-written fast one
-# and its reference twin (agents/reference.py), chosen here, where both are imported.
-
-
-def build_proto(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
-    from safex_cli.agents.proto import Proto
-    from safex_cli.agents.reference import ReferenceProto
-
-    twin = ReferenceProto if cfg.impl == "reference" else Proto
-    return twin(obs_dim, **asdict(cfg.proto))
-
-
-def build_disagreement(cfg: RunConfig, obs_dim: int, act_dim: int) -> Any:
-    from safex_cli.agents.l2e import Disagreement
-    from safex_cli.agents.reference import ReferenceDisagreement
-
-    twin = ReferenceDisagreement if cfg.impl == "reference" else Disagreement
-    return twin(obs_dim, act_dim, **asdict(cfg.l2e))

@@ -1,67 +1,32 @@
 """L2E, read as ensemble-disagreement exploration (Pathak, Gandhi and Gupta, 2019, "Self-
-Supervised Exploration via Disagreement"), as URLB runs it on states.
+Supervised Exploration via Disagreement"), on states, the plain module (``impl=reference``):
+autograd and torch.optim, written to be read beside URLB's ``agent/disagreement.py`` (its names:
+``ensemble``, ``get_disagreement``, ``update_disagreement``, ``compute_intr_reward``).
 
 Five forward models (state, action) -> next state, one hidden layer of 1024 each, learn on the
 agent's batch by the mean L2 norm of their errors; the intrinsic reward, taken after that step, is
 the (unbiased) variance of their predictions, averaged over the state dimensions: large where the
-models have not yet seen enough to agree. The five models are one batched network with a
-hand-written backward pass, not a Python loop; URLB's ``nn.Linear`` initialisation is kept.
+models have not yet seen enough to agree. URLB's ``nn.Linear`` initialisation is kept (its
+``Disagreement`` applies no ``weight_init``). ``agents/l2e_fast.py`` is the same step with the
+five models as one batched network and a hand-written backward (``impl=auto``, the default);
+``tests/test_explore.py`` checks both against URLB's step.
+
+Departure from URLB, for safex's interface: the reward is scored on the batch of the SAC update
+(URLB's DDPG updates every second step at batch 1024).
 """
 
 from __future__ import annotations
 
-import math
-
 import torch
 from torch import nn
 
+from safex_cli.agents.base import PlainModule
 from safex_cli.buffer import Batch
-from safex_cli.nets import FusedAdam
 
 
-class ForwardModels(nn.Module):
-    """``n`` one-hidden-layer MLPs on a shared input, as one network with a hand-written backward.
-
-    The models share their input, so their first layers are a single matrix product ``n * hidden``
-    wide, whose biases are the last row of its weights (the input gets a column of ones): at
-    5 x 1024 the hidden activations are megabytes, and this spares passes over them (a bias copy,
-    a bias-gradient sum). The second layers are one batched product over a view of the same
-    activations, their weights stored (n, out, hidden) as ``nn.Linear`` stores them: MKL computes
-    the weight gradient faster that way round (202 against 316 us, measured once here).
-    Initialised as ``nn.Linear``.
-    """
-
-    def __init__(self, n: int, in_dim: int, hidden: int, out_dim: int):
-        super().__init__()
-        self.n, self.hidden = n, hidden
-        b1, b2 = 1 / math.sqrt(in_dim), 1 / math.sqrt(hidden)
-        self.w1 = nn.Parameter(torch.empty(in_dim + 1, n * hidden).uniform_(-b1, b1))
-        self.w2 = nn.Parameter(torch.empty(n, out_dim, hidden).uniform_(-b2, b2))
-        self.b2 = nn.Parameter(torch.empty(n, 1, out_dim).uniform_(-b2, b2))
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        """Predictions (n, B, out) for inputs (B, in), and what :meth:`backward` needs."""
-        x1 = torch.cat([x, torch.ones(len(x), 1, dtype=x.dtype, device=x.device)], -1)
-        h = torch.mm(x1, self.w1).relu_()  # (B, n * hidden): model k's units in block k
-        out = torch.baddbmm(self.b2, self._per_model(h), self.w2.transpose(1, 2))
-        return out, (x1, h)
-
-    def _per_model(self, t: torch.Tensor) -> torch.Tensor:
-        return t.view(len(t), self.n, self.hidden).transpose(0, 1)  # (n, B, hidden), a view
-
-    def backward(self, grad_out: torch.Tensor, cache: tuple[torch.Tensor, torch.Tensor]) -> None:
-        """Write the parameter gradients of ``sum(grad_out * out)`` into their ``.grad``."""
-        x1, h = cache
-        torch.bmm(grad_out.transpose(1, 2), self._per_model(h), out=self.w2.grad)
-        torch.sum(grad_out, dim=1, keepdim=True, out=self.b2.grad)
-        g = torch.empty_like(h)
-        torch.bmm(grad_out, self.w2, out=self._per_model(g))
-        torch.ops.aten.threshold_backward.grad_input(g, h, 0.0, grad_input=g)  # ReLU, in place
-        torch.mm(x1.T, g, out=self.w1.grad)
-
-
-class Disagreement(nn.Module):
-    """URLB's ensemble disagreement; the keyword arguments are :class:`L2EConfig`'s fields."""
+class Disagreement(PlainModule):
+    """URLB's ``Disagreement`` module and the agent's ``update_disagreement`` and
+    ``compute_intr_reward``; the keyword arguments are :class:`config.L2EConfig`'s fields."""
 
     metrics = ("disagreement_loss",)  # the mean L2 error of the step, as URLB logs it
 
@@ -69,48 +34,40 @@ class Disagreement(nn.Module):
         self, obs_dim: int, act_dim: int, n_models: int = 5, hidden: int = 1024, lr: float = 1e-4
     ):
         super().__init__()
-        self.models = ForwardModels(n_models, obs_dim + act_dim, hidden, obs_dim)
-        self._lr = lr
-        self.track_loss = True  # off only to measure what computing it costs (bench/)
-        self._opt: FusedAdam | None = None
+        self.ensemble = nn.ModuleList(
+            [
+                nn.Sequential(
+                    nn.Linear(obs_dim + act_dim, hidden), nn.ReLU(), nn.Linear(hidden, obs_dim)
+                )
+                for _ in range(n_models)
+            ]
+        )
+        self.lr = lr
 
-    def _optimiser(self) -> FusedAdam:
-        if self._opt is None:  # made after .to(device), on the parameters where they live
-            self._opt = FusedAdam(list(self.models.parameters()), lr=self._lr)
-        return self._opt
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor):
+        """Each model's L2 error on each transition, (B, models)."""
+        x = torch.cat([obs, action], dim=-1)
+        errors = [
+            torch.norm(next_obs - model(x), dim=-1, p=2, keepdim=True) for model in self.ensemble
+        ]
+        return torch.cat(errors, dim=1)
 
-    @torch.no_grad()
+    def get_disagreement(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([obs, action], dim=-1)
+        preds = torch.stack([model(x) for model in self.ensemble], dim=0)
+        return torch.var(preds, dim=0).mean(dim=-1)
+
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         """URLB's ``update_disagreement``: one step of every model on the mean L2 norm of its
-        error. The reward is then :meth:`reward`'s, from the models after the step, as URLB
-        takes it."""
-        pred, cache = self.models(torch.cat([batch.obs, batch.action], -1))
-        opt = self._optimiser()  # first: it allocates the gradients backward writes into
-        n, b, _ = pred.shape
-        # loss = mean over models and rows of |pred - next_obs|; its gradient per prediction
-        err = pred.sub_(batch.next_obs)
-        norms = err.norm(dim=-1, keepdim=True)
-        metrics = {"disagreement_loss": norms.mean()} if self.track_loss else {}
-        grad = err.div_(norms.clamp_min_(1e-12)).mul_(1.0 / (n * b))
-        self.models.backward(grad, cache)
+        error. The reward is then :meth:`reward`'s, from the models after the step."""
+        loss = self(batch.obs, batch.action, batch.next_obs).mean()
+        opt = self.optimiser()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
         opt.step()
-        return metrics
+        return {"disagreement_loss": loss.detach()}
 
     @torch.no_grad()
     def reward(self, batch: Batch) -> torch.Tensor:
-        """URLB's ``compute_intr_reward``: the unbiased variance of the 5 predictions, averaged
-        over the state dimensions."""
-        pred, _ = self.models(torch.cat([batch.obs, batch.action], -1))
-        # torch.var(pred, 0) by hand: torch.var over a leading axis of 5 is slow on the CPU
-        return (pred - pred.mean(0)).square_().sum(0).mean(-1).div_(len(pred) - 1)
-
-    def state_dict(self, *args, **kwargs) -> dict:
-        state = {"models": self.models.state_dict()}
-        if self._opt is not None:
-            state["opt"] = self._opt.state_dict()
-        return state
-
-    def load_state_dict(self, state: dict, strict: bool = True) -> None:
-        self.models.load_state_dict(state["models"])
-        if "opt" in state:
-            self._optimiser().load_state_dict(state["opt"])
+        """URLB's ``compute_intr_reward``: the disagreement of the models."""
+        return self.get_disagreement(batch.obs, batch.action)

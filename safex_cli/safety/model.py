@@ -25,8 +25,9 @@ import torch
 from safex_cli.demos.store import DemoSet, incomplete, read_attrs, read_demos, terminal_reading
 from safex_cli.errors import SafexError
 from safex_cli.files import exclusive, replacing
-from safex_cli.nets import BatchedMLP, FusedAdam
+from safex_cli.nets import BatchedMLP
 from safex_cli.progress import progress_bar
+from safex_cli.safety.learner_fast import FastSafetyLearner
 
 # The input normalisation's version, kept in every model file: a model of an older safex (which
 # divided a dimension constant in the demonstrations by 1e-6) is neither reused nor resumed.
@@ -89,50 +90,6 @@ def mean_rank_corr(model: SafetyModel, episodes: list[np.ndarray]) -> float:
         ]
     values = [v for v in values if not np.isnan(v)]
     return float(np.mean(values)) if values else float("nan")
-
-
-class SafetyLearner:
-    """The model and its optimiser: one L2 step per call, gradients written by hand (no
-    autograd), so that learning alongside the agent stays cheap and free of host syncs."""
-
-    def __init__(self, model: SafetyModel, lr: float = 3e-4):
-        self.model = model
-        self.opt = FusedAdam(list(model.mlp.parameters()), lr=lr)
-
-    @torch.no_grad()
-    def step(
-        self,
-        obs: torch.Tensor,
-        target: torch.Tensor,
-        weight: torch.Tensor | None = None,
-        with_loss: bool = False,
-    ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """One step on the (weighted) mean squared error; returns the predictions made before
-        it and, if asked, the loss (learning alongside the agent does not need it). With
-        ``weight`` all zero (no labelled state in the batch) no step is taken."""
-        out, inputs = self.model.mlp(self.model.normalise(obs))
-        pred = out[0, :, 0]
-        err = pred - target
-        skip = None
-        if weight is None:
-            grad = err * (2.0 / len(obs))
-            loss = err.square().mean() if with_loss else None
-        else:
-            total = weight.sum()
-            skip = (total == 0).float()  # no labelled state: no step (Adam would coast on)
-            denom = total.clamp_min(1.0)
-            grad = (err * weight).mul_(2.0).div_(denom)
-            loss = torch.dot(err, grad) * 0.5 if with_loss else None  # sum(w err^2) / denom
-        self.model.mlp.backward(grad.view(1, -1, 1), inputs)
-        self.opt.step(skip)
-        return pred, loss
-
-    def state_dict(self) -> dict:
-        return {"model": self.model.state_dict(), "opt": self.opt.state_dict()}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.model.load_state_dict(state["model"])
-        self.opt.load_state_dict(state["opt"])
 
 
 def file_sha256(path: Path) -> str:
@@ -260,7 +217,7 @@ def _pretrain(
     model.obs_mean.copy_(torch.from_numpy(x_train.mean(0)))
     spread, constant = input_spread(x_train)
     model.obs_std.copy_(torch.from_numpy(spread))
-    learner = SafetyLearner(model, lr=lr)
+    learner = FastSafetyLearner(model, lr=lr)
     xt, yt = torch.from_numpy(x_train), torch.from_numpy(y_train)
     xv, yv = torch.from_numpy(x_val), torch.from_numpy(y_val)
     gen = torch.Generator().manual_seed(seed)

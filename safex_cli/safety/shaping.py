@@ -14,7 +14,7 @@ from collections.abc import Callable
 import torch
 
 from safex_cli.buffer import Batch
-from safex_cli.safety.model import SafetyLearner
+from safex_cli.safety.learner import SafetyLearner
 
 
 def alpha_at(episode: int, episodes_per_phase: int, start: float = 1.0) -> float:
