@@ -9,8 +9,9 @@
 #
 # This machine keeps nothing but the repository between sittings: a run must finish within
 # one (its checkpoints are lost with the sitting), so what makes a cell's inference whole is
-# committed as it is made: the demonstrations and pretrained models once (one demonstrator and
-# one model per task, every round), each finished run's small files (runs/), and the rule.
+# committed as it is made: the pretrained models once, and the demonstrations' digests (the
+# files, 2 to 24 MB, stay outside git; one demonstrator and one model per task, every
+# round), each finished run's small files (runs/), and the rule.
 # Every call first restores them into the worktree, then runs, then publishes what finished.
 set -uo pipefail
 cd "$(dirname "$0")/../../.."
@@ -26,6 +27,11 @@ cd $PIN
 # restore: demonstrations, models and finished runs as committed
 mkdir -p docs/results/paper-explore/demos results/paper-explore data/models
 cp -n $HERE/demos/*.h5 docs/results/paper-explore/demos/ 2>/dev/null
+if [ -f $HERE/demos/SHA256SUMS ]; then  # the demonstrations are not in git: the same files?
+    (cd docs/results/paper-explore/demos && sha256sum --quiet -c $HERE/demos/SHA256SUMS) ||
+        echo "note: the demonstrations here are not the ones SHA256SUMS names (or are missing):" \
+            "the grid records and pretrains again, and this round's models differ from models/."
+fi
 for model in $HERE/models/*/; do  # pretrain's own folder for them: data/models/<task>/
     [ -d $model ] && cp -rn $model data/models/
 done
@@ -36,6 +42,7 @@ echo "grid ended with status $? at $(date -u +%FT%TZ)"
 # publish: the demonstrations and models made here (once), every finished run, the report
 mkdir -p $HERE/demos $HERE/models
 cp -n docs/results/paper-explore/demos/*.h5 $HERE/demos/ 2>/dev/null
+[ -f $HERE/demos/SHA256SUMS ] || (cd $HERE/demos && sha256sum *.h5 > SHA256SUMS)
 for model in data/models/*/; do
     [ -f $model/safety.pt ] && cp -rn $model $HERE/models/
 done
