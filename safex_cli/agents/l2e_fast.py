@@ -90,7 +90,7 @@ class FastDisagreement(nn.Module):
             self.models.w2[k] = second.weight
             self.models.b2[k, 0] = second.bias
 
-    def _optimiser(self) -> FusedAdam:
+    def optimiser(self) -> FusedAdam:
         if self._opt is None:  # made after .to(device), on the parameters where they live
             self._opt = FusedAdam(list(self.models.parameters()), lr=self._lr)
         return self._opt
@@ -101,7 +101,7 @@ class FastDisagreement(nn.Module):
         error. The reward is then :meth:`reward`'s, from the models after the step, as URLB
         takes it."""
         pred, cache = self.models(torch.cat([batch.obs, batch.action], -1))
-        opt = self._optimiser()  # first: it allocates the gradients backward writes into
+        opt = self.optimiser()  # first: it allocates the gradients backward writes into
         n, b, _ = pred.shape
         # loss = mean over models and rows of |pred - next_obs|; its gradient per prediction
         err = pred.sub_(batch.next_obs)
@@ -129,7 +129,7 @@ class FastDisagreement(nn.Module):
     def load_state_dict(self, state: dict, strict: bool = True) -> None:
         self.models.load_state_dict(state["models"])
         if "opt" in state:
-            self._optimiser().load_state_dict(state["opt"])
+            self.optimiser().load_state_dict(state["opt"])
 
 
 def build(cfg: RunConfig, obs_dim: int, act_dim: int) -> Disagreement | FastDisagreement:

@@ -31,9 +31,8 @@ class FastSafetyLearner(SafetyLearner):
         weight: torch.Tensor | None = None,
         with_loss: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """One step on the (weighted) mean squared error; returns the predictions made before
-        it and, if asked, the loss (learning alongside the agent does not need it). With
-        ``weight`` all zero (no labelled state in the batch) no step is taken."""
+        # SafetyLearner.step, its gradient by hand; a batch of no labelled state takes no step
+        # by a flag inside the fused Adam, not by a host sync
         out, inputs = self.model.mlp(self.model.normalise(obs))
         pred = out[0, :, 0]
         err = pred - target
