@@ -34,8 +34,7 @@ from safex_cli.config import RunConfig
 from safex_cli.envs import make_env
 from safex_cli.machine import cpu_model
 from safex_cli.rewards import Rewards
-from safex_cli.safety.learner_fast import FastSafetyLearner
-from safex_cli.safety.model import SafetyModel
+from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 
 aten = torch.ops.aten
@@ -156,7 +155,7 @@ def main() -> None:
             reward_fns[name] = rewards.reward_fn("explore")
             alone[name] = lambda b, m=rewards.explorer: learning_reward(m, b)[0]
     if "safety" in modules:
-        safety = FastSafetyLearner(SafetyModel(obs_dim))
+        safety = FastSafetyLearner(FastSafetyModel(obs_dim))
         reward_fns["safety"] = SafetyShaping(safety, extrinsic, torch.tensor(0.5))
         alone["safety"] = lambda b: safety.step(b.obs, b.safety, b.labelled)[0]
     agents = {name: SAC(obs_dim, act_dim, low, high) for name in reward_fns}

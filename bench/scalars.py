@@ -31,8 +31,7 @@ from safex_cli.config import RunConfig
 from safex_cli.envs import make_env
 from safex_cli.machine import cpu_model
 from safex_cli.rewards import Rewards
-from safex_cli.safety.learner_fast import FastSafetyLearner
-from safex_cli.safety.model import SafetyModel
+from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 from safex_cli.scalars import SAC_SUMS, OwnStates, StepStats
 
@@ -89,7 +88,7 @@ def main() -> None:
 
         if name == "safety":
             sums = torch.zeros(2)
-            learner = FastSafetyLearner(SafetyModel(obs_dim))
+            learner = FastSafetyLearner(FastSafetyModel(obs_dim))
             reward_fn = SafetyShaping(
                 learner, extrinsic, torch.tensor(0.5), True, sums if on else None
             )
@@ -153,7 +152,7 @@ def own_states_cost(buffer: ReplayBuffer, obs_dim: int, step_ms: float) -> None:
     """What ``safety/rank_corr``, ``pred_min`` and ``pred_max`` add: once per episode, at its
     end, on the predictions the episode's ``mean_safety`` already made (their copy to the host,
     a Spearman correlation, a min and a max), per step of an episode of ``n`` states."""
-    model = SafetyModel(obs_dim)
+    model = FastSafetyModel(obs_dim)
     for n in (20, 100, 500):
         with torch.no_grad():
             pred = model(buffer.sample(n).obs)

@@ -30,8 +30,7 @@ from safex_cli.config import PROFILES, RunConfig, make_config
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.grid import GridSpec
 from safex_cli.report.paper import PAPER_TABLE1
-from safex_cli.safety.learner_fast import FastSafetyLearner
-from safex_cli.safety.model import SafetyModel
+from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 from safex_cli.tasks import episode_cap
 
@@ -107,7 +106,7 @@ def calibrate(cfg: RunConfig, steps: int = 150) -> tuple:
         reward_fn = (lambda b: learning_reward(module, b)[0]) if module is not None else extrinsic
         learner = None
         if cfg.safety:
-            learner = FastSafetyLearner(SafetyModel(obs_dim), lr=cfg.shaping.lr)
+            learner = FastSafetyLearner(FastSafetyModel(obs_dim), lr=cfg.shaping.lr)
             reward_fn = SafetyShaping(learner, reward_fn, torch.tensor(1.0))
         buffer = random_buffer(env, 2 * batch_size, capacity=steps + 2 * batch_size)
         obs, _ = env.reset(seed=1)

@@ -70,7 +70,9 @@ class Rewards:
         self.clip: tuple[float, float] | None = None  # shaping.clip: the labels' range
         if cfg.safety:
             with streams.building("safety_init"):  # its weights are then loaded
-                model, saved = load_safety_model(Path(cfg.safety_model), cfg.env_id, obs_dim)
+                model, saved = load_safety_model(
+                    Path(cfg.safety_model), cfg.env_id, obs_dim, backend=cfg.impl != "reference"
+                )
             learner = SafetyLearner if cfg.impl == "reference" else FastSafetyLearner
             self.safety = learner(model.to(device), lr=cfg.shaping.lr)
             self.label_c = float(saved.get("safety_c", self.label_c))

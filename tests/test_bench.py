@@ -11,8 +11,7 @@ import pandas as pd
 import torch
 
 from bench.floor import RecordProducts, product_shape, replayer
-from safex_cli.safety.learner_fast import FastSafetyLearner
-from safex_cli.safety.model import SafetyModel
+from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -24,7 +23,7 @@ def bench(script: str, *args: str) -> str:
 
 
 def test_recorder_sees_the_safety_steps_forward_and_backward_products():
-    learner = FastSafetyLearner(SafetyModel(obs_dim=11))
+    learner = FastSafetyLearner(FastSafetyModel(obs_dim=11))
     obs = torch.randn(256, 11)
     with RecordProducts() as rec:
         learner.step(obs, torch.rand(256), torch.ones(256))

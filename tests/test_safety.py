@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import os
@@ -14,10 +15,9 @@ import torch
 
 from safex_cli.demos.store import read_attrs, read_demos
 from safex_cli.safety.labels import safety_of_steps
-from safex_cli.safety.learner import SafetyLearner
-from safex_cli.safety.learner_fast import FastSafetyLearner
+from safex_cli.safety.learner import SafetyLearner, SafetyModel, in_layout
+from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.model import (
-    SafetyModel,
     load_safety_model,
     pretrain,
     rank_corr,
@@ -129,13 +129,13 @@ def test_transform_and_alpha_schedule():
 
 
 def test_learner_backend_step_matches_the_plain_step_and_ignores_unlabelled():
-    """The hand-written step and the plain one (autograd, torch.optim.Adam), three steps
-    from the same weights: the same weights, predictions and losses; a batch of no labelled
-    state moves neither."""
+    """The hand-written step and the plain one (nn.Linear, autograd, torch.optim.Adam), three
+    steps from the same weights: the same weights, predictions and losses; a batch of no
+    labelled state moves neither."""
     torch.manual_seed(0)
-    model = SafetyModel(4, hidden=16)
+    model = FastSafetyModel(4, hidden=16)
     ref = SafetyModel(4, hidden=16)
-    ref.load_state_dict(model.state_dict())
+    ref.load_state_dict(model.state_dict())  # the backend's layout, loaded by the plain module
     learner, twin = FastSafetyLearner(model, lr=1e-2), SafetyLearner(ref, lr=1e-2)
     obs, target = torch.randn(8, 4), torch.rand(8)
     weight = torch.tensor([1.0, 1, 0, 1, 0, 1, 1, 1])
@@ -145,15 +145,43 @@ def test_learner_backend_step_matches_the_plain_step_and_ignores_unlabelled():
         )
         torch.testing.assert_close(pred, ref_pred)
         torch.testing.assert_close(loss, ref_loss)
-        for a, b in zip(model.parameters(), ref.parameters(), strict=True):
-            torch.testing.assert_close(a, b)
-    assert learner.opt.steps[0] == 2 and twin.opt.state[ref.mlp.weights[0]]["step"] == 2
+        mine = in_layout(model.state_dict(), batched=False)
+        for key, value in ref.state_dict().items():
+            torch.testing.assert_close(mine[key], value)
+    assert learner.opt.steps[0] == 2 and twin.opt.state[ref.net[0].weight]["step"] == 2
+    back = FastSafetyModel(4, hidden=16)
+    back.load_state_dict(ref.state_dict())  # and the plain layout, loaded by the backend
+    torch.testing.assert_close(back(obs), model(obs))
+
+
+def test_the_plain_learner_resumes_a_checkpoint_made_on_the_backends_layout():
+    """A run checkpoint of the plain learner from before its network was nn.Linear layers
+    (Adam over the backend's parameters, (1, in, out)) resumes: the next step is the one the
+    older learner would have taken."""
+    torch.manual_seed(0)
+    older = FastSafetyModel(4, hidden=16)
+    opt = torch.optim.Adam(older.mlp.parameters(), lr=1e-2)  # the older plain learner's
+    obs, target = torch.randn(8, 4), torch.rand(8)
+    for _ in range(2):
+        opt.zero_grad()
+        ((older(obs) - target) ** 2).mean().backward()
+        opt.step()
+    saved = copy.deepcopy({"model": older.state_dict(), "opt": opt.state_dict()})  # as on disk
+    resumed = SafetyLearner(SafetyModel(4, hidden=16), lr=1e-2)
+    resumed.load_state_dict(saved)
+    opt.zero_grad()
+    ((older(obs) - target) ** 2).mean().backward()
+    opt.step()
+    resumed.step(obs, target)
+    assert resumed.opt.state[resumed.model.net[0].weight]["step"] == 3
+    for key, value in in_layout(older.state_dict(), batched=False).items():
+        torch.testing.assert_close(resumed.model.state_dict()[key], value)
 
 
 @pytest.mark.parametrize("compiled", [False, True])
 def test_learner_takes_no_step_on_a_batch_with_no_labelled_state(compiled):
     torch.manual_seed(0)
-    learner = FastSafetyLearner(SafetyModel(4, hidden=16), lr=1e-2)
+    learner = FastSafetyLearner(FastSafetyModel(4, hidden=16), lr=1e-2)
     obs, target = torch.randn(8, 4), torch.rand(8)
     step = torch.compile(learner.step) if compiled else learner.step
     step(obs, target, torch.ones(8))  # momentum to coast on
@@ -366,7 +394,7 @@ def test_under_the_formula_reading_the_model_also_learns_the_states_that_ended_a
 
     def learner() -> FastSafetyLearner:  # the same weights each time (no deepcopy: the optimiser
         torch.manual_seed(1)  # steps flat buffers that a copy would not share)
-        return FastSafetyLearner(SafetyModel(11))
+        return FastSafetyLearner(FastSafetyModel(11))
 
     shaped, manual = learner(), learner()
     reward = SafetyShaping(shaped, lambda b: b.reward, torch.tensor(1.0), final_states=True)(batch)

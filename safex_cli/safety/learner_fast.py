@@ -1,25 +1,38 @@
-"""The safety model's hand-written step (``impl=auto``, and every pretraining): the step of
-``safety/model.py``'s :class:`SafetyLearner` with its gradients written by hand into a fused
-Adam (no autograd, no host synchronisation, not even to skip a batch with no labelled state), so
-that learning alongside the agent stays cheap."""
+"""The safety model's hand-written backend (``impl=auto``, and every pretraining): the network
+and step of ``safety/learner.py``, the MLP as one ``nets.BatchedMLP`` and the step's gradients
+written by hand into a fused Adam (no autograd, no host synchronisation, not even to skip a
+batch with no labelled state), so that learning alongside the agent stays cheap. Model files
+are saved in this layout; the plain module loads them as they are (``learner.in_layout``)."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import torch
+from torch import nn
 
-from safex_cli.nets import FusedAdam
-from safex_cli.safety.learner import SafetyLearner
+from safex_cli.nets import BatchedMLP, FusedAdam
+from safex_cli.safety.learner import SafetyLearner, SafetyModel
 
-if TYPE_CHECKING:
-    from safex_cli.safety.model import SafetyModel
+
+class FastSafetyModel(SafetyModel):
+    """:class:`SafetyModel` on a :class:`BatchedMLP` of one network (weights (1, in, out)),
+    whose backward pass :class:`FastSafetyLearner` calls."""
+
+    batched = True
+
+    def __init__(self, obs_dim: int, hidden: int = 256):
+        nn.Module.__init__(self)  # not SafetyModel's: no nn.Linear layers to draw weights for
+        self.mlp = BatchedMLP(1, [obs_dim, hidden, hidden, 1])
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.normalise(obs))[0][0, :, 0]
 
 
 class FastSafetyLearner(SafetyLearner):
     """:class:`learner.SafetyLearner` with a fused optimiser and a hand-written step."""
 
-    def __init__(self, model: SafetyModel, lr: float = 3e-4):
+    def __init__(self, model: FastSafetyModel, lr: float = 3e-4):
         self.model = model
         self.opt = FusedAdam(list(model.mlp.parameters()), lr=lr)
 
@@ -49,3 +62,7 @@ class FastSafetyLearner(SafetyLearner):
         self.model.mlp.backward(grad.view(1, -1, 1), inputs)
         self.opt.step(skip)
         return pred, loss
+
+    def load_state_dict(self, state: dict) -> None:
+        self.model.load_state_dict(state["model"])
+        self.opt.load_state_dict(state["opt"])

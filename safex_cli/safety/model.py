@@ -1,6 +1,7 @@
-"""The safety network: predicts a state's safety label; pretrained on demonstrations.
+"""Pretraining the safety model on demonstrations, and loading a pretrained one.
 
-An MLP with two hidden layers of 256 and one output, L2 loss (the paper, docs/design.md). Inputs are
+The network (``safety/learner.py``, its backend ``safety/learner_fast.py``, which pretrains) is
+the paper's MLP with two hidden layers of 256 and one output, L2 loss (docs/design.md). Inputs are
 normalised with the statistics of the training split, saved with the model: a dimension that
 never moves in the demonstrations is left unscaled (its spread is taken as 1, not divided by a
 vanishing one) and every normalised input is clipped to [-10, 10], as Stable-Baselines3's
@@ -25,14 +26,13 @@ import torch
 from safex_cli.demos.store import DemoSet, incomplete, read_attrs, read_demos, terminal_reading
 from safex_cli.errors import SafexError
 from safex_cli.files import exclusive, replacing
-from safex_cli.nets import BatchedMLP
 from safex_cli.progress import progress_bar
-from safex_cli.safety.learner_fast import FastSafetyLearner
+from safex_cli.safety.learner import CLIP, SafetyModel
+from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 
 # The input normalisation's version, kept in every model file: a model of an older safex (which
 # divided a dimension constant in the demonstrations by 1e-6) is neither reused nor resumed.
-INPUT_NORM = "spread-or-1,clip-10"
-CLIP = 10.0  # the bound of a normalised input, in spreads (Stable-Baselines3's clip_obs)
+INPUT_NORM = f"spread-or-1,clip-{CLIP:g}"
 
 
 def input_spread(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -50,23 +50,6 @@ def input_spread(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     constant = std64 <= 1e-6 * np.maximum(1.0, np.abs(mean64))
     spread = np.asarray(x, dtype=np.float32).std(0) + np.float32(1e-6)
     return np.where(constant, np.float32(1.0), spread).astype(np.float32), constant
-
-
-class SafetyModel(torch.nn.Module):
-    """obs -> predicted safety, with the input normalisation inside (``input_spread``, then
-    clipped to [-CLIP, CLIP])."""
-
-    def __init__(self, obs_dim: int, hidden: int = 256):
-        super().__init__()
-        self.mlp = BatchedMLP(1, [obs_dim, hidden, hidden, 1])
-        self.register_buffer("obs_mean", torch.zeros(obs_dim))
-        self.register_buffer("obs_std", torch.ones(obs_dim))
-
-    def normalise(self, obs: torch.Tensor) -> torch.Tensor:
-        return ((obs - self.obs_mean) / self.obs_std).clamp_(-CLIP, CLIP)
-
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.mlp(self.normalise(obs))[0][0, :, 0]
 
 
 def rank_corr(pred: np.ndarray) -> float:
@@ -213,7 +196,7 @@ def _pretrain(
     x_val, y_val = _states(demos, val_ids)
 
     torch.manual_seed(seed)
-    model = SafetyModel(x_train.shape[1])
+    model = FastSafetyModel(x_train.shape[1])
     model.obs_mean.copy_(torch.from_numpy(x_train.mean(0)))
     spread, constant = input_spread(x_train)
     model.obs_std.copy_(torch.from_numpy(spread))
@@ -334,15 +317,17 @@ def _plot(path: Path, history, model: SafetyModel, demos: DemoSet, val_ids: list
 
 
 def load_safety_model(
-    path: Path, env_id: str | None = None, obs_dim: int | None = None
+    path: Path, env_id: str | None = None, obs_dim: int | None = None, backend: bool = True
 ) -> tuple[SafetyModel, dict[str, Any]]:
-    """A pretrained model and its metadata; refuses a damaged file or one for another task."""
+    """A pretrained model and its metadata; refuses a damaged file or one for another task.
+    The model is the hand-written backend's (:class:`FastSafetyModel`) or, without
+    ``backend``, the plain module."""
     path = Path(path)
     if not path.is_file():
         raise SafexError(f"{path} does not exist.")
     try:
         saved = torch.load(path, weights_only=True, map_location="cpu")
-        model = SafetyModel(int(saved["obs_dim"]))
+        model = (FastSafetyModel if backend else SafetyModel)(int(saved["obs_dim"]))
         model.load_state_dict(saved["state_dict"])
     except Exception as e:
         raise SafexError(f"{path} is not a safety model, or it is damaged.") from e
