@@ -8,7 +8,8 @@ a golden file would fail on another CPU.
 Each commit is checked out into a temporary git worktree and run with this virtual environment;
 the runs are smoke-sized (a few hundred steps past warm-up), of every registered algorithm plain
 and of SAC with the safety model (one demonstration file and model, made once by BEFORE, shared),
-on Hopper, one thread each, one after another.
+on Hopper, one thread each, one after another; and the pretraining itself (both commits pretrain
+on the same file: the same weights and the same loss history).
 """
 
 from __future__ import annotations
@@ -57,6 +58,18 @@ def safex(code: Path, *args, cwd: Path) -> None:
         raise SystemExit(f"{' '.join(cmd)} failed in {code}:\n{done.stderr[-2000:]}")
 
 
+def same_model(a: Path, b: Path) -> bool:
+    """Two pretrainings made the same model: weights, statistics and loss history."""
+    import torch
+
+    saved = [torch.load(f, weights_only=True) for f in (a, b)]
+    weights = [s["state_dict"] for s in saved]
+    same = weights[0].keys() == weights[1].keys()
+    same = same and all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    history = [pd.read_csv(f.parent / "pretrain.csv") for f in (a, b)]
+    return same and history[0].equals(history[1])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("before")
@@ -75,9 +88,11 @@ def main() -> None:
         safex(codes[0], "record-demos", "hopper", "--policy", "random", "--episodes", "12",
               "--out", demos, "--threads", "1", cwd=work)  # fmt: skip
         model_file = work / "safety.pt"
-        safex(codes[0], "pretrain", demos, "--epochs", "20", "--val-every", "10",
-              "--out", model_file, "--threads", "1", cwd=work)  # fmt: skip
-        unequal = 0
+        for code, out in zip(codes, (model_file, work / "after-model" / "safety.pt"), strict=True):
+            safex(code, "pretrain", demos, "--epochs", "20", "--val-every", "10",
+                  "--out", out, "--threads", "1", cwd=work)  # fmt: skip
+        unequal = int(not same_model(model_file, work / "after-model" / "safety.pt"))
+        print(f"{'pretrain':12s} 20 epochs: {'DIFFERENT' if unequal else 'the same'}")
         for algo, safety in RUNS:
             logs = []
             for side, code in zip(("before", "after"), codes, strict=True):
