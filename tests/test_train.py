@@ -403,6 +403,14 @@ def test_a_run_of_the_exploration_phase_only_is_continued_into_its_task_phase_as
     table = (tmp_path / "rep" / "table1.md").read_text()
     assert "| SAC | not played | " in table and "not played | 1 |" in table, table
     assert "exploration phase only" in (tmp_path / "rep" / "report.md").read_text()
+    # published with its marker: the copies alone give the same table
+    kept = safex("report", tmp_path / "results", "--no-figures", "--out", tmp_path / "pub",
+                 "--keep-runs")  # fmt: skip
+    assert kept.code == 0, kept.err
+    assert (tmp_path / "pub" / "runs" / "hopper" / "sac" / "seed-0" / "explored").exists()
+    again = safex("report", tmp_path / "pub" / "runs", "--no-figures", "--out", tmp_path / "re")
+    assert again.code == 0, again.err
+    assert (tmp_path / "re" / "table1.md").read_text() == table
     done = safex("train", *short, "--set", "phases=both", "--out", run, "--resume")
     assert done.code == 0, done.err
     assert (run / "done").exists() and not (run / "explored").exists()

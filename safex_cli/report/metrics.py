@@ -70,8 +70,9 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
         if explored:  # phases = explore: its Exp. Length only
             explored_runs.append(run)
         elif not (run / "done").exists():
+            phases = 1 if cfg.get("phases") == "explore" else 2  # the episodes it will play
             notes.append(
-                f"{run}: unfinished ({len(log)} of {2 * cfg['episodes_per_phase']} "
+                f"{run}: unfinished ({len(log)} of {phases * cfg['episodes_per_phase']} "
                 "episodes), left out"
             )
             continue

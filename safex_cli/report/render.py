@@ -575,7 +575,7 @@ def provenance_lines(runs: list[Run]) -> list[str]:
 
 # what the tables and the scalar figures are drawn from, and which code and CPU made them (not
 # checkpoints, buffers or events)
-RUN_LOGS = ("config.json", "provenance.json", "episodes.csv", "scalars.csv", "done")
+RUN_LOGS = ("config.json", "provenance.json", "episodes.csv", "scalars.csv", "done", "explored")
 
 
 def _run_copies(results: Path, runs: list[Run], dest: Path, source_name: str) -> dict:

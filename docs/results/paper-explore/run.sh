@@ -47,7 +47,7 @@ for model in data/models/*/; do
     [ -f $model/safety.pt ] && cp -rn $model $HERE/models/
 done
 rm -f $HERE/models/*/*.pdf
-if find results/paper-explore -name done | grep -q .; then
+if find results/paper-explore \( -name done -o -name explored \) | grep -q .; then  # finished runs
     .venv/bin/safex report results/paper-explore --out $HERE --keep-runs > /dev/null
     rm -f $HERE/*.pdf $HERE/table1.tex
     {
