@@ -69,11 +69,12 @@ class Rewards:
         self.terminal = "zero"  # the reading of a terminated episode's final observation
         self.clip: tuple[float, float] | None = None  # shaping.clip: the labels' range
         if cfg.safety:
+            backend = cfg.impl != "reference"  # the hand-written model and step
             with streams.building("safety_init"):  # its weights are then loaded
                 model, saved = load_safety_model(
-                    Path(cfg.safety_model), cfg.env_id, obs_dim, backend=cfg.impl != "reference"
+                    Path(cfg.safety_model), cfg.env_id, obs_dim, backend
                 )
-            learner = SafetyLearner if cfg.impl == "reference" else FastSafetyLearner
+            learner = FastSafetyLearner if backend else SafetyLearner
             self.safety = learner(model.to(device), lr=cfg.shaping.lr)
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))

@@ -21,6 +21,11 @@ from safex_cli.errors import SafexError
 from safex_cli.files import fsync
 
 LOGS = ("episodes.csv", "scalars.csv")
+# a run's markers: finished, or finished its exploration phase only (``phases = explore``)
+DONE, EXPLORED = "done", "explored"
+# what a report reads from a run (and ``report --keep-runs`` publishes): not its checkpoints,
+# buffers or events
+REPORTED = ("config.json", "provenance.json", *LOGS, DONE, EXPLORED)
 
 
 def is_uri(text: str) -> bool:
@@ -102,7 +107,7 @@ class Storage:
         stored = set(self.files(rel))
         buffers = [n for n in names if n.startswith("buffer-")]
         logs = [n for n in names if n in LOGS or n.startswith("tb/") or n == "config.json"]
-        last = [n for n in ("checkpoint.pt", "done") if n in names]
+        last = [n for n in ("checkpoint.pt", DONE, EXPLORED) if n in names]
         rest = [n for n in names if n not in {*buffers, *logs, *last}]
         for name in [*(b for b in buffers if b not in stored), *rest, *logs, *last]:
             self.put(local / name, f"{rel}/{name}")
@@ -123,12 +128,12 @@ class Storage:
         return True
 
     def pull_logs(self, local: Path) -> int:
-        """Copy every run's ``config.json``, logs and ``done`` (what the report reads) under
-        ``local``; returns the number of runs found."""
+        """Copy every run's files that the report reads (``REPORTED``) under ``local``;
+        returns the number of runs found."""
         runs = 0
         for name in self.files(""):
             parts = name.rsplit("/", 1)
-            if len(parts) == 2 and parts[1] in ("config.json", "done", *LOGS):
+            if len(parts) == 2 and parts[1] in REPORTED:
                 self.get(name, local / name)
                 runs += parts[1] == "config.json"
         return runs

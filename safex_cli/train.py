@@ -58,12 +58,12 @@ from safex_cli.scalars import (
     SAC_SUMS,
     StepStats,
 )
+from safex_cli.storage import DONE, EXPLORED
 from safex_cli.streams import Streams, stream_seed
 
 if TYPE_CHECKING:
     from safex_cli.tracking import Wandb
 
-EXPLORED = "explored"  # the marker of a run that played its exploration phase only (phases)
 COLUMNS = [
     "episode",
     "phase",
@@ -163,7 +163,7 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wan
         saved = read_config(out)
         refuse_older_scheme(saved, out)
         refuse_changes(saved, cfg, out)
-        if (out / "done").exists():
+        if (out / DONE).exists():
             raise RunExists(f"{out} holds a finished run: there is nothing to resume.", True)
         if (out / EXPLORED).exists() and cfg.phases == "explore":
             raise RunExists(
@@ -177,7 +177,7 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wan
         if saved.phases != cfg.phases:  # the run is now what it will finish as
             atomic_write(out / "config.json", json.dumps(asdict(cfg), indent=2) + "\n")
     else:
-        if (out / "done").exists() and not force:
+        if (out / DONE).exists() and not force:
             raise RunExists(f"{out} holds a finished run: pass --force to replace it.", True)
         if (out / EXPLORED).exists() and not force:
             raise RunExists(
@@ -210,7 +210,7 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wan
     result = _learn(cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mirror)
     if result.finished:
         explored_only = cfg.phases == "explore" and result.episodes == cfg.episodes_per_phase
-        (out / (EXPLORED if explored_only else "done")).touch()
+        (out / (EXPLORED if explored_only else DONE)).touch()
         if not explored_only:
             (out / EXPLORED).unlink(missing_ok=True)
         if sync is not None:

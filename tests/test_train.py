@@ -411,6 +411,16 @@ def test_a_run_of_the_exploration_phase_only_is_continued_into_its_task_phase_as
     again = safex("report", tmp_path / "pub" / "runs", "--no-figures", "--out", tmp_path / "re")
     assert again.code == 0, again.err
     assert (tmp_path / "re" / "table1.md").read_text() == table
+    # and from storage, as a cluster keeps its runs: the marker and the provenance travel too
+    uri = (tmp_path / "results").as_uri()
+    stored = safex("report", uri, "--no-figures", "--out", tmp_path / "st")
+    assert stored.code == 0, stored.err
+    assert (tmp_path / "st" / "table1.md").read_text() == table
+
+    def made_by(report: Path) -> list[str]:  # the report's lines on which commit and CPU ran it
+        return [ln for ln in (report / "report.md").read_text().splitlines() if "commit" in ln]
+
+    assert made_by(tmp_path / "st") == made_by(tmp_path / "rep") != []
     done = safex("train", *short, "--set", "phases=both", "--out", run, "--resume")
     assert done.code == 0, done.err
     assert (run / "done").exists() and not (run / "explored").exists()

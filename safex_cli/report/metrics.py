@@ -20,6 +20,7 @@ import pandas as pd
 from safex_cli.algorithms import label
 from safex_cli.config import RNG_SCHEME  # one stream per purpose: the arms of a seed share them
 from safex_cli.envs import env_kwargs_text
+from safex_cli.storage import DONE, EXPLORED
 from safex_cli.tasks import EPISODE_CAP, episode_cap
 
 METRICS = ("acc_reward", "exp_length", "task_length")
@@ -66,10 +67,10 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
         if missing:
             notes.append(f"{run}: its episodes.csv has no column {', '.join(missing)}, left out")
             continue
-        explored = (run / "explored").exists() and not (run / "done").exists()
+        explored = (run / EXPLORED).exists() and not (run / DONE).exists()
         if explored:  # phases = explore: its Exp. Length only
             explored_runs.append(run)
-        elif not (run / "done").exists():
+        elif not (run / DONE).exists():
             phases = 1 if cfg.get("phases") == "explore" else 2  # the episodes it will play
             notes.append(
                 f"{run}: unfinished ({len(log)} of {phases * cfg['episodes_per_phase']} "

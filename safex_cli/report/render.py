@@ -40,6 +40,7 @@ from safex_cli.report.stats import (
     per_task_claims,
     primary,
 )
+from safex_cli.storage import REPORTED
 from safex_cli.tags import RENAMED_TAGS, read_scalars
 from safex_cli.tasks import TASKS
 
@@ -414,9 +415,9 @@ def make_report(
     """Render everything for the runs under ``results``; plus a figure of each training scalar
     in ``scalars`` (tags of ``scalars.csv``); without ``figures``, the tables alone.
     ``results`` may be a storage URI: its runs' logs are fetched first, and the report goes to
-    ``out`` (default ``./report``). With ``keep_runs``, each finished run's ``config.json``,
-    ``episodes.csv``, ``scalars.csv`` and ``done`` are copied under ``out/runs/`` in their
-    layout, so that ``out`` holds what regenerates its tables and figures."""
+    ``out`` (default ``./report``). With ``keep_runs``, each finished run's files that a report
+    reads (``storage.REPORTED``) are copied under ``out/runs/`` in their layout, so that ``out``
+    holds what regenerates its tables and figures."""
     from safex_cli.storage import is_uri
 
     if is_uri(str(results)):
@@ -428,7 +429,10 @@ def make_report(
         raise SafexError(f"{results} is not a folder of runs.")
     runs, notes = find_runs(results)
     if not runs:
-        raise SafexError(f"{results} holds no finished run (config.json, episodes.csv, done).")
+        raise SafexError(
+            f"{name or results} holds no finished run (config.json, episodes.csv, and done or "
+            "explored)."
+        )
     scalar_data = {tag: scalar_curves(runs, tag) for tag in scalars or []}
     for tag, data in scalar_data.items():
         if not data:
@@ -442,7 +446,7 @@ def make_report(
     out.mkdir(parents=True, exist_ok=True)
     for source, dest in copies.items():
         dest.mkdir(parents=True, exist_ok=True)
-        for file in RUN_LOGS:
+        for file in REPORTED:
             if (source / file).exists():  # scalars.csv: only where the run logged scalars
                 atomic_write(dest / file, (source / file).read_bytes())
     per_run = per_run_table(runs)
@@ -573,11 +577,6 @@ def provenance_lines(runs: list[Run]) -> list[str]:
     return [*lines, ""]
 
 
-# what the tables and the scalar figures are drawn from, and which code and CPU made them (not
-# checkpoints, buffers or events)
-RUN_LOGS = ("config.json", "provenance.json", "episodes.csv", "scalars.csv", "done", "explored")
-
-
 def _run_copies(results: Path, runs: list[Run], dest: Path, source_name: str) -> dict:
     """Where ``keep_runs`` copies each run: the same layout under ``dest``. Refused, before
     anything is written, where ``dest`` lies inside ``results`` (the copies would be read as
@@ -639,7 +638,9 @@ def make_comparison(
         runs, _ = find_runs(Path(folder))
         arm_runs[name or folder] = runs
         if not runs:
-            raise SafexError(f"{folder} holds no finished run (config.json, episodes.csv, done).")
+            raise SafexError(
+                f"{folder} holds no finished run (config.json, episodes.csv, and done or explored)."
+            )
         table = per_run_table(runs)
         tasks = sorted(table.task.unique())
         if len(tasks) > 1:

@@ -47,6 +47,11 @@ class SafetyModel(nn.Module):
 
     def __init__(self, obs_dim: int, hidden: int = 256):
         super().__init__()
+        self.build(obs_dim, hidden)  # first: its initial weights are the first draws
+        self.register_buffer("obs_mean", torch.zeros(obs_dim))
+        self.register_buffer("obs_std", torch.ones(obs_dim))
+
+    def build(self, obs_dim: int, hidden: int) -> None:
         self.net = nn.Sequential(
             nn.Linear(obs_dim, hidden),
             nn.ReLU(),
@@ -54,8 +59,6 @@ class SafetyModel(nn.Module):
             nn.ReLU(),
             nn.Linear(hidden, 1),
         )
-        self.register_buffer("obs_mean", torch.zeros(obs_dim))
-        self.register_buffer("obs_std", torch.ones(obs_dim))
 
     def normalise(self, obs: torch.Tensor) -> torch.Tensor:
         return ((obs - self.obs_mean) / self.obs_std).clamp_(-CLIP, CLIP)
@@ -104,8 +107,9 @@ class SafetyLearner:
     def load_state_dict(self, state: dict) -> None:
         self.model.load_state_dict(state["model"])
         opt = state["opt"]
-        if any(key.startswith("mlp.") for key in state["model"]):
-            opt = _adam_from_batched(opt, layers=len(self.model.net) // 2 + 1)
+        layers = sum(key.startswith("mlp.weights.") for key in state["model"])
+        if layers and not self.model.batched:  # saved when this model had the batched layout
+            opt = _adam_from_batched(opt, layers)
         self.opt.load_state_dict(opt)
 
 

@@ -7,7 +7,6 @@ are saved in this layout; the plain module loads them as they are (``learner.in_
 from __future__ import annotations
 
 import torch
-from torch import nn
 
 from safex_cli.nets import BatchedMLP, FusedAdam
 from safex_cli.safety.learner import SafetyLearner, SafetyModel
@@ -19,11 +18,8 @@ class FastSafetyModel(SafetyModel):
 
     batched = True
 
-    def __init__(self, obs_dim: int, hidden: int = 256):
-        nn.Module.__init__(self)  # not SafetyModel's: no nn.Linear layers to draw weights for
+    def build(self, obs_dim: int, hidden: int) -> None:
         self.mlp = BatchedMLP(1, [obs_dim, hidden, hidden, 1])
-        self.register_buffer("obs_mean", torch.zeros(obs_dim))
-        self.register_buffer("obs_std", torch.ones(obs_dim))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.mlp(self.normalise(obs))[0][0, :, 0]
@@ -62,7 +58,3 @@ class FastSafetyLearner(SafetyLearner):
         self.model.mlp.backward(grad.view(1, -1, 1), inputs)
         self.opt.step(skip)
         return pred, loss
-
-    def load_state_dict(self, state: dict) -> None:
-        self.model.load_state_dict(state["model"])
-        self.opt.load_state_dict(state["opt"])

@@ -47,8 +47,9 @@ for model in data/models/*/; do
     [ -f $model/safety.pt ] && cp -rn $model $HERE/models/
 done
 rm -f $HERE/models/*/*.pdf
-if find results/paper-explore \( -name done -o -name explored \) | grep -q .; then  # finished runs
-    .venv/bin/safex report results/paper-explore --out $HERE --keep-runs > /dev/null
+# the report by the repository's own safex, not the pin's: the runs are the pinned code's, what
+# publishes them is today's (it refuses, in one sentence, a folder with no finished run yet)
+if PYTHONPATH=$ROOT .venv/bin/safex report results/paper-explore --out $HERE --keep-runs > /dev/null; then
     rm -f $HERE/*.pdf $HERE/table1.tex
     {
         echo "# The paper-scale exploration tables from their committed runs, from the repository"
