@@ -1,11 +1,13 @@
 #!/bin/bash
 # The paper's exploration phase at its own scale, one round at a time, from the repository root:
-#   bash docs/results/paper-explore/run.sh [COMMIT]
+#   [CELLS=algo/task,...] bash docs/results/paper-explore/run.sh [COMMIT]
 # Runs the grid of grid.toml (its cells in their declared order, this round's seeds of each
 # undecided cell) from a git worktree pinned at COMMIT (default: the commit in `commit`, written
 # at the first round), so that no later change of the code can change a run in flight; a round
 # moves to a newer commit only between rounds, by naming it. Start it in the background
 # (setsid nohup ... &) at a sitting's start; stop it with Ctrl-C (or SIGINT to its group).
+# With CELLS, only those cells' runs of this round start (sitting.py: the runs a sitting's hours
+# let finish), on the committed models.
 #
 # This machine keeps nothing but the repository between sittings: a run must finish within
 # one (its checkpoints are lost with the sitting), so what makes a cell's inference whole is
@@ -37,7 +39,11 @@ for model in $HERE/models/*/; do  # pretrain's own folder for them: data/models/
 done
 [ -d $HERE/runs ] && cp -rn $HERE/runs/. results/paper-explore/
 echo "round from $(date -u +%FT%TZ) on $(lscpu | sed -n 's/^Model name: *//p' | head -1), commit $COMMIT"
-.venv/bin/safex grid --config $HERE/grid.toml --workers 2
+if [ -n "${CELLS:-}" ]; then  # a sitting that starts only the cells its hours allow (sitting.py)
+    .venv/bin/python $HERE/sitting.py --config $HERE/grid.toml --cells "$CELLS" --workers 2
+else
+    .venv/bin/safex grid --config $HERE/grid.toml --workers 2
+fi
 echo "grid ended with status $? at $(date -u +%FT%TZ)"
 # publish: the demonstrations and models made here (once), every finished run, the report
 mkdir -p $HERE/demos $HERE/models
