@@ -139,16 +139,17 @@ def runs_to_go(
     grid; for a grid in rounds, this round's seeds (``cells``, by default ``round_seeds``')
     whose runs are not finished."""
     from safex_cli.grid import round_seeds
+    from safex_cli.storage import finished
     from safex_cli.train import run_dir
 
     cells = cells if cells is not None else round_seeds(spec)[0]
     root = Path(spec.results)
 
     def to_go(task: str, algo: str, safety: bool, seed: int) -> bool:
-        return (
-            spec.rule is None
-            or not (run_dir(spec.experiment, task, algo, safety, seed, root) / "done").exists()
-        )
+        if spec.rule is None:
+            return True
+        phases = make_config(task, algo, safety, seed, spec.profile, spec.set).phases
+        return not finished(run_dir(spec.experiment, task, algo, safety, seed, root), phases)
 
     return {
         (task, algo, safety): sum(to_go(task, algo, safety, s) for s in seeds)

@@ -38,6 +38,7 @@ from safex_cli.report.sequential import (
     keep_rule,
     next_seeds,
 )
+from safex_cli.storage import DONE
 from safex_cli.train import run_dir
 
 
@@ -377,7 +378,7 @@ def execute(
             from safex_cli.storage import Storage
 
             store, key = Storage(job["storage"]), job["key"]
-        if store.exists(f"{key}/done") if store else (out / "done").exists():
+        if store.exists(f"{key}/{DONE}") if store else (out / DONE).exists():
             return {**summary, "status": "skipped"}
         if should_stop is not None and should_stop():
             return {**summary, "status": "not started"}

@@ -28,6 +28,12 @@ DONE, EXPLORED = "done", "explored"
 REPORTED = ("config.json", "provenance.json", *LOGS, DONE, EXPLORED)
 
 
+def finished(run: Path, phases: str) -> bool:
+    """Whether the run in ``run`` has played what a run of ``phases`` plays: both phases (DONE),
+    or, for a run that stops after it (``phases = explore``), its exploration phase (EXPLORED)."""
+    return (run / DONE).exists() or (phases == "explore" and (run / EXPLORED).exists())
+
+
 def is_uri(text: str) -> bool:
     return "://" in str(text)
 
@@ -118,7 +124,7 @@ class Storage:
     def pull_run(self, rel: str, local: Path) -> bool:
         """Replace the local run directory with storage's copy; False if storage has none."""
         names = self.files(rel)
-        if "checkpoint.pt" not in names and "done" not in names:
+        if "checkpoint.pt" not in names and DONE not in names:
             return False
         if local.exists():
             shutil.rmtree(local)

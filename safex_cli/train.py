@@ -516,7 +516,7 @@ def _storage_sync(uri: str, rel: Path, out: Path, resume: bool, force: bool) -> 
     where = f"{uri.rstrip('/')}/{key}"
     if force:
         store.delete_run(key)
-    elif store.exists(f"{key}/done"):
+    elif store.exists(f"{key}/{DONE}"):
         raise RunExists(f"{where} holds a finished run: pass --force to replace it.", True)
     elif store.exists(f"{key}/checkpoint.pt"):
         if not resume:

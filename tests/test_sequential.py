@@ -294,7 +294,7 @@ def test_a_grid_file_declares_its_cells_and_their_order(safex, tmp_path):
 def test_an_exploration_only_grid_is_priced_on_its_plain_arms_measured_length(safex, tmp_path):
     """phases = explore prices E x Exp. Length, from the paper's lengths until the plain arm
     has run, then from the plain arm's measured length for both arms (never the +safety
-    arm's)."""
+    arm's); a run that finished its exploration phase is not priced again."""
     from safex_cli.cost import grid_cost
     from safex_cli.grid import load_spec
     from safex_cli.report.paper import PAPER_TABLE1
@@ -302,19 +302,22 @@ def test_an_exploration_only_grid_is_priced_on_its_plain_arms_measured_length(sa
     grid = tmp_path / "grid.toml"
     grid.write_text(
         'tasks = ["hopper"]\nalgos = ["sac"]\nprofile = "smoke"\nexperiment = "x"\n'
-        'seeds = [0, 1]\n[set]\nphases = "explore"\n'
+        'looks = [2, 3]\n[set]\nphases = "explore"\n'
     )
     spec = load_spec(grid)
-    before = {c.safety: c.steps_per_run for c in grid_cost(spec, calibration_steps=5)}
+    before = {c.safety: (c.runs, c.steps_per_run) for c in grid_cost(spec, calibration_steps=5)}
     paper = PAPER_TABLE1["hopper"]
-    assert before == {False: round(3 * paper["SAC"][1]), True: round(3 * paper["SAC+Ours"][1])}
+    assert before == {
+        False: (2, round(3 * paper["SAC"][1])),
+        True: (2, round(3 * paper["SAC+Ours"][1])),
+    }  # the first look's seeds 0 and 1
     run = tmp_path / "results" / "x" / "hopper" / "sac" / "seed-0"
     assert safex("train", "--task", "hopper", "--profile", "smoke", "--set", "phases=explore",
                  "--out", run).code == 0  # fmt: skip
     log = pd.read_csv(run / "episodes.csv")
     measured = log[log.phase == "explore"].length.mean()
-    after = {c.safety: c.steps_per_run for c in grid_cost(spec, calibration_steps=5)}
-    assert after == {False: round(3 * measured), True: round(3 * measured)}
+    after = {c.safety: (c.runs, c.steps_per_run) for c in grid_cost(spec, calibration_steps=5)}
+    assert after == {False: (1, round(3 * measured)), True: (2, round(3 * measured))}
 
 
 def test_an_algorithm_over_its_tasks_takes_the_mean_of_its_cells_intervals():

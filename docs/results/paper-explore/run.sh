@@ -32,7 +32,8 @@ cp -n $HERE/demos/*.h5 docs/results/paper-explore/demos/ 2>/dev/null
 if [ -f $HERE/demos/SHA256SUMS ]; then  # the demonstrations are not in git: the same files?
     (cd docs/results/paper-explore/demos && sha256sum --quiet -c $HERE/demos/SHA256SUMS) ||
         echo "note: the demonstrations here are not the ones SHA256SUMS names (or are missing):" \
-            "the grid records and pretrains again, and this round's models differ from models/."
+            "the grid records and pretrains again, and this round's models differ from models/" \
+            "(with CELLS, sitting.py takes the committed models and records nothing)."
 fi
 for model in $HERE/models/*/; do  # pretrain's own folder for them: data/models/<task>/
     [ -d $model ] && cp -rn $model data/models/
