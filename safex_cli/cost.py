@@ -91,9 +91,11 @@ def _state_bytes(obj) -> int:
     return 0
 
 
-def calibrate(cfg: RunConfig, steps: int = 150) -> tuple:
+def calibrate(cfg: RunConfig, steps: int = 150, seconds: float = 2.0) -> tuple:
     """(training steps per second on one thread, bytes of the networks and optimisers) of a run
-    with the settings of ``cfg`` (its batch, networks and modules as the grid would run them)."""
+    with the settings of ``cfg`` (its batch, networks and modules as the grid would run them),
+    timed over ``steps`` steps or, for a slow kind of run, as many as ``seconds`` holds (at
+    least 20): a first price, for which two seconds of a kind's steps are enough."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
@@ -110,7 +112,7 @@ def calibrate(cfg: RunConfig, steps: int = 150) -> tuple:
             reward_fn = SafetyShaping(learner, reward_fn, torch.tensor(1.0))
         buffer = random_buffer(env, 2 * batch_size, capacity=steps + 2 * batch_size)
         obs, _ = env.reset(seed=1)
-        elapsed = 0.0
+        elapsed, timed = 0.0, 0
         for k in range(steps + 10):  # the first 10 warm the kernels up, untimed
             t0 = time.perf_counter()
             action = agent.act(obs)
@@ -123,11 +125,14 @@ def calibrate(cfg: RunConfig, steps: int = 150) -> tuple:
             agent.update(buffer.sample(batch_size), reward_fn)
             if k >= 10:
                 elapsed += time.perf_counter() - t0
+                timed += 1
+                if elapsed >= seconds and timed >= min(20, steps):
+                    break
         env.close()
         nets = _state_bytes(agent.state_dict())
         nets += _state_bytes(module.state_dict()) if module is not None else 0
         nets += _state_bytes(learner.state_dict()) if learner is not None else 0
-        return steps / elapsed, nets
+        return timed / elapsed, nets
     finally:
         torch.set_num_threads(threads)
 

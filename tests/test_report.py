@@ -241,28 +241,21 @@ def test_grid_bad_input(safex, tmp_path):
 
 
 def test_dry_run_prices_the_grid_and_runs_nothing(safex, tmp_path):
-    r = safex("grid", "--tasks", "hopper", "--algos", "sac", "--seeds", "0,1,2", "--dry-run")
+    # one call, each kind of run calibrated once: the paper's SAC and the methods it did not run
+    r = safex("grid", "--tasks", "hopper", "--algos", "sac,rnd,icm", "--seeds", "0,1,2",
+              "--set", "buffer_size=1000", "--episodes-per-phase", "3", "--dry-run")  # fmt: skip
     assert r.code == 0, r.err
     text = " ".join(r.out.split())
-    assert "6 runs" in text and "core-hours" in text and "of checkpoints and buffers" in text
-    # quick profile: 20 episodes per phase at the paper's Hopper lengths (SAC 241 + 486)
-    assert f"{20 * (241 + 486):,}" in r.out
+    assert "18 runs" in text and "core-hours" in text and "of checkpoints and buffers" in text
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no results, no demonstrations
-    # the grid's own settings are priced, --set and episodes included: a buffer of 1000
-    # transitions of 4 * (2 * 11 + 3 + 5) + 16 = 136 bytes is 136 kB per running run
-    r = safex("grid", "--tasks", "hopper", "--algos", "sac", "--dry-run",
-              "--set", "buffer_size=1000", "--episodes-per-phase", "3")  # fmt: skip
-    assert r.code == 0, r.err
-    text = " ".join(r.out.split())
-    assert "136 kB of replay buffer per running run" in text, text
-    assert f"{3 * (241 + 486):,}" in r.out
-    # the methods the paper did not run (RND, ICM) are priced at half the step cap per episode
-    r = safex(
-        "grid", "--tasks", "hopper", "--algos", "rnd,icm", "--dry-run", "--episodes-per-phase", "3"
-    )
-    assert r.code == 0, r.err
+    # SAC at the paper's Hopper lengths (241 + 486 steps an episode), 3 episodes per phase, as
+    # --episodes-per-phase says; RND and ICM, which the paper did not run, at half the step cap
+    assert re.search(rf"│ sac +│ 3 +│ {3 * (241 + 486):,} ", r.out), r.out
     for algo in ("rnd", "icm"):
-        assert re.search(rf"│ {algo} +│ 1 +│ {3 * (250 + 250):,} ", r.out), r.out
+        assert re.search(rf"│ {algo} +│ 3 +│ {3 * (250 + 250):,} ", r.out), r.out
+    # the grid's own settings are priced, --set included: a buffer of 1000 transitions of
+    # 4 * (2 * 11 + 3 + 5) + 16 = 136 bytes is 136 kB per running run
+    assert "136 kB of replay buffer per running run" in text, text
 
 
 class ConstantReward(torch.nn.Module):
