@@ -107,6 +107,14 @@ def spread(values: list[float], unit: str) -> str:
     return f"{statistics.median(values):7.2f} {unit} [{min(values):.2f}, {max(values):.2f}]"
 
 
+def paired(faster: list[float], slower: list[float]) -> str:
+    """The ratio within each round (its variants ran one after another, so a drift of the
+    machine between rounds cancels): its median and range over the rounds."""
+    ratios = [f / s for f, s in zip(faster, slower, strict=True)]
+    return (f"; paired by round {statistics.median(ratios):.2f}x "
+            f"[{min(ratios):.2f}, {max(ratios):.2f}]")  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--only", default="sac,proto,l2e", help="the learners, comma-separated")
@@ -135,7 +143,8 @@ def main() -> None:
         cells = "  ".join(f"{name} {spread(v, 'ms')}" for name, v in times.items())
         base = "plain compiled" if "plain compiled" in times else "plain"
         gain = statistics.median(times[base]) / statistics.median(times["backend"])
-        print(f"{algo:6s} per update: {cells}  backend vs {base}: {gain:.2f}x")
+        print(f"{algo:6s} per update: {cells}  backend vs {base}: {gain:.2f}x"
+              f"{paired(times[base], times['backend'])}")  # fmt: skip
         if args.no_runs:
             continue
         rates: dict[str, list[float]] = {name: [] for name, _, _ in variants}
@@ -148,7 +157,8 @@ def main() -> None:
         gain = statistics.median(rates["backend"]) / statistics.median(rates[base])
         beyond = min(rates["backend"]) > max(rates[base])
         print(f"{algo:6s} per run:    {cells}  backend vs {base}: {gain:.2f}x"
-              f"{' (beyond the spread)' if beyond else ' (within the spread)'}")  # fmt: skip
+              f"{' (beyond the spread)' if beyond else ' (within the spread)'}"
+              f"{paired(rates['backend'], rates[base])}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -524,14 +524,18 @@ def grid_cmd(
 ) -> None:
     """Run tasks x algorithms x {plain, +safety} x seeds; finished runs are skipped."""
     from safex_cli.config import parse_assignments
-    from safex_cli.grid import load_spec, run_grid
 
-    spec = load_spec(
-        config,
+    flags = dict(  # before the grid's import (torch and every learner): a typo answers at once
         tasks=_csv(tasks),
         algos=_csv(algos),
         seeds=_csv(seeds, int, "--seeds"),
         looks=_csv(rounds, int, "--rounds"),
+    )
+    from safex_cli.grid import load_spec, run_grid
+
+    spec = load_spec(
+        config,
+        **flags,
         profile=profile,
         experiment=experiment,
         episodes_per_phase=episodes_per_phase,

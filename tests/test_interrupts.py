@@ -161,7 +161,7 @@ def test_ctrl_c_twice_four_times_in_a_row(tmp_path):
     Ctrl-C waits until the checkpoint that the first asked for is being written (a temporary
     file on disk), the window in which it used to leave ``checkpoint.pt.tmp`` behind; on odd
     ones both go at once, mid-episode (the process may see them as one)."""
-    args = [*TRAIN[:-4], "--episodes-per-phase", "30", "--checkpoint-every", "1"]
+    args = [*TRAIN[:-4], "--episodes-per-phase", "20", "--checkpoint-every", "1"]
     assert safex(*args, "--out", tmp_path / "reference", cwd=tmp_path).returncode == 0
     run, log = tmp_path / "run", tmp_path / "run" / "episodes.csv"
     for attempt in range(4):

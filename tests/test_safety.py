@@ -183,7 +183,9 @@ def test_learner_takes_no_step_on_a_batch_with_no_labelled_state(compiled):
     torch.manual_seed(0)
     learner = FastSafetyLearner(FastSafetyModel(4, hidden=16), lr=1e-2)
     obs, target = torch.randn(8, 4), torch.rand(8)
-    step = torch.compile(learner.step) if compiled else learner.step
+    # aot_eager: Dynamo's trace and AOT autograd's functionalisation, where a data-dependent
+    # skip would go wrong, without Inductor's code generation (20 s of the suite, same graph)
+    step = torch.compile(learner.step, backend="aot_eager") if compiled else learner.step
     step(obs, target, torch.ones(8))  # momentum to coast on
 
     def state() -> list[torch.Tensor]:

@@ -365,3 +365,41 @@ def test_compare_decides_each_arm_by_the_rule_with_the_arms_as_its_family(safex,
         est, low, high = look.change_pct
         assert f"| {name} | 5 | {look.decision} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%]" in text
     one_sentence_error(safex("compare", base, arms["frozen"], "--looks", "3,x"), "--looks")
+
+
+def test_a_sitting_starts_only_its_named_cells_on_the_committed_models(tmp_path, monkeypatch):
+    """paper-explore's sitting.py: of a round's runs, only the named cells' are planned, their
+    +safety runs on data/models/<task>/safety.pt (no recording); the rule is the grid's own; a
+    cell not of the grid, or a missing model, is refused in one sentence."""
+    import importlib.util
+
+    import safex_cli.grid as grid
+
+    path = Path(__file__).parents[1] / "docs" / "results" / "paper-explore" / "sitting.py"
+    loader = importlib.util.spec_from_file_location("sitting", path)
+    sitting = importlib.util.module_from_spec(loader)
+    loader.loader.exec_module(sitting)
+    monkeypatch.chdir(tmp_path)
+    for name in ("round_seeds", "prepare_tasks"):  # restored after the test
+        monkeypatch.setattr(grid, name, getattr(grid, name))
+    (tmp_path / "grid.toml").write_text(
+        'cells = ["sac/idp", "l2e/hopper"]\nprofile = "smoke"\nexperiment = "s"\nlooks = [2, 3]\n'
+    )
+    spec = grid.load_spec(tmp_path / "grid.toml")
+    with pytest.raises(SafexError, match="sac/walker2d: not a cell of this grid"):
+        sitting.restrict(spec, ["sac/walker2d"])
+    sitting.restrict(spec, ["l2e/hopper"])
+    seeds, lines = grid.round_seeds(spec)
+    assert seeds == {("idp", "sac"): [], ("hopper", "l2e"): [0, 1]}
+    assert "this sitting starts l2e/hopper only; sac/idp wait" in lines
+    with pytest.raises(SafexError, match=r"data/models/hopper/safety\.pt is missing"):
+        grid.prepare_tasks(spec)
+    model = tmp_path / "data" / "models" / "hopper" / "safety.pt"
+    model.parent.mkdir(parents=True)
+    model.touch()  # planning reads no model: only its path goes into the +safety runs' jobs
+    jobs = grid.plan(spec, grid.prepare_tasks(spec), seeds)
+    assert [(j["algo"], j["task"], j["seed"], j["safety"]) for j in jobs] == [
+        ("l2e", "hopper", s, v) for s in (0, 1) for v in (False, True)
+    ]
+    assert {j["safety_model"] for j in jobs} == {None, "data/models/hopper/safety.pt"}
+    assert spec.rule.cells == ("sac/idp", "l2e/hopper")  # the family is the declared one

@@ -16,6 +16,9 @@
 # round), each finished run's small files (runs/), and the rule.
 # Every call first restores them into the worktree, then runs, then publishes what finished.
 set -uo pipefail
+# One function, read whole before any of it runs: bash reads a script as it goes, so a commit
+# that edits this file during a round would otherwise change what the round does next.
+main() {
 cd "$(dirname "$0")/../../.."
 ROOT=$PWD
 HERE=$ROOT/docs/results/paper-explore
@@ -64,3 +67,6 @@ if PYTHONPATH=$ROOT .venv/bin/safex report results/paper-explore --out $HERE --k
         echo "safex report docs/results/paper-explore/runs --out docs/results/paper-explore"
     } > $HERE/regenerate.sh
 fi
+}
+main "$@"
+exit
