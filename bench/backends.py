@@ -107,10 +107,10 @@ def spread(values: list[float], unit: str) -> str:
     return f"{statistics.median(values):7.2f} {unit} [{min(values):.2f}, {max(values):.2f}]"
 
 
-def paired(faster: list[float], slower: list[float]) -> str:
+def paired(numerator: list[float], denominator: list[float]) -> str:
     """The ratio within each round (its variants ran one after another, so a drift of the
     machine between rounds cancels): its median and range over the rounds."""
-    ratios = [f / s for f, s in zip(faster, slower, strict=True)]
+    ratios = [n / d for n, d in zip(numerator, denominator, strict=True)]
     return (f"; paired by round {statistics.median(ratios):.2f}x "
             f"[{min(ratios):.2f}, {max(ratios):.2f}]")  # fmt: skip
 

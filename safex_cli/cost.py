@@ -150,14 +150,15 @@ def runs_to_go(
     cells = cells if cells is not None else round_seeds(spec)[0]
     root = Path(spec.results)
 
-    def to_go(task: str, algo: str, safety: bool, seed: int) -> bool:
+    def to_go(task: str, algo: str, safety: bool, seeds: list[int]) -> int:
         if spec.rule is None:
-            return True
-        phases = make_config(task, algo, safety, seed, spec.profile, spec.set).phases
-        return not finished(run_dir(spec.experiment, task, algo, safety, seed, root), phases)
+            return len(seeds)
+        phases = make_config(task, algo, safety, 0, spec.profile, spec.set).phases  # one per kind
+        runs = (run_dir(spec.experiment, task, algo, safety, s, root) for s in seeds)
+        return sum(not finished(run, phases) for run in runs)
 
     return {
-        (task, algo, safety): sum(to_go(task, algo, safety, s) for s in seeds)
+        (task, algo, safety): to_go(task, algo, safety, seeds)
         for (task, algo), seeds in cells.items()
         for safety in spec.variants
     }

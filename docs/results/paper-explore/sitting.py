@@ -69,7 +69,7 @@ def main() -> int:
         restrict(spec, [c.strip() for c in args.cells.split(",") if c.strip()])
         return _print_grid(grid.run_grid(spec, "local", args.workers))
     except SafexError as e:
-        print(f"Error: {e}", file=sys.stderr)
+        print(f"error: {e}", file=sys.stderr)  # as safex itself says it
         return 2
 
 
