@@ -687,6 +687,10 @@ def reproduce_cmd(
 def main() -> None:
     """Entry point: user errors become one sentence on stderr and exit status 2."""
     try:
+        from safex_cli.config import threads_env_error
+
+        if why := threads_env_error():
+            raise SafexError(why)
         # Outside standalone mode typer returns an Exit's code instead of exiting, and turns a
         # KeyboardInterrupt into Exit(130): a second Ctrl-C on a run arrives here as 130.
         code = app(standalone_mode=False)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import types
 import typing
 from dataclasses import asdict, dataclass, field
@@ -25,6 +26,26 @@ def setting(default: Any, help: str, **bounds: Any) -> Any:
     """A dataclass field with its help text; ``bounds``: ``min``/``max`` (inclusive),
     ``gt``/``lt`` (exclusive), ``choices``, checked by :func:`check_config`."""
     return field(default=default, metadata={"help": help, **bounds})
+
+
+# Torch threads when a command is not told (--threads, --set threads=): 2, or the environment's
+# SAFEX_THREADS, for a machine whose cores are shared out another way (the test suite runs two
+# tests at a time on 2 cores, each on one thread: two processes of 2 threads each on 2 cores run
+# far slower than twice one). The threads are recorded in every run's config.json.
+THREADS_ENV = "SAFEX_THREADS"
+
+
+def threads_env_error() -> str | None:
+    """The sentence for a SAFEX_THREADS that is not a whole number of at least 1, else None."""
+    raw = os.environ.get(THREADS_ENV)
+    if not raw or (raw.strip().isdigit() and int(raw) >= 1):  # unset or empty: the default
+        return None
+    return f"{THREADS_ENV} must be a whole number of at least 1, not {raw!r}."
+
+
+DEFAULT_THREADS = 2  # with an unusable SAFEX_THREADS too: every command refuses it (cli.main)
+if os.environ.get(THREADS_ENV) and threads_env_error() is None:
+    DEFAULT_THREADS = int(os.environ[THREADS_ENV])
 
 
 # How a run draws its random numbers (streams.py); config.json's "rng". A run of an older safex
@@ -146,7 +167,9 @@ class RunConfig:
     checkpoint_every: int = setting(100, "Checkpoint every this many episodes.", min=1)
     log_every: int = setting(1000, "Write the training scalars every this many steps.", min=1)
     max_env_steps: int | None = setting(None, "Stop early after this many steps.", min=1)
-    threads: int = setting(2, "Torch threads.", min=1)
+    threads: int = setting(
+        DEFAULT_THREADS, f"Torch threads (2 unless ${THREADS_ENV} says otherwise).", min=1
+    )
     device: str = setting("cpu", "Where the networks run.", choices=("cpu", "cuda"))
     compile: bool = setting(False, "torch.compile the update (~40 s once, ~1.5x faster after).")
     impl: str = setting(
@@ -515,7 +538,7 @@ def demonstrator_config(
     steps: int,
     seed: int,
     env_kwargs: dict[str, Any] | None = None,
-    threads: int = 2,
+    threads: int = DEFAULT_THREADS,
     settings: dict[str, Any] | None = None,
 ) -> RunConfig:
     """The SAC demonstrator's run: the paper profile's settings and ``settings`` (``--set``),

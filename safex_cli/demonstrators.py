@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from safex_cli.checkpoints import read_config
-from safex_cli.config import RunConfig, demonstrator_config
+from safex_cli.config import DEFAULT_THREADS, RunConfig, demonstrator_config
 from safex_cli.demos.record import Policy, record_episodes
 from safex_cli.demos.store import refuse_existing
 from safex_cli.envs import Task, check_env_kwargs, make_env, resolve_task
@@ -69,7 +69,7 @@ def train_demonstrator(
     root: Path = Path("data/demonstrators"),
     progress: bool = True,
     env_kwargs: dict[str, Any] | None = None,
-    threads: int = 2,
+    threads: int = DEFAULT_THREADS,
     settings: dict[str, Any] | None = None,
 ) -> Demonstrator:
     """Train SAC for ``steps`` environment steps (a finished one of the same configuration is
@@ -108,7 +108,7 @@ def make_policy(
     seed: int,
     demonstrator_steps: int = 20_000,
     env_kwargs: dict[str, Any] | None = None,
-    threads: int = 2,
+    threads: int = DEFAULT_THREADS,
     progress: bool = True,
     settings: dict[str, Any] | None = None,
 ) -> Demonstrator:
@@ -152,7 +152,7 @@ def record_demos(
     progress: bool = True,
     terminal_label: str = "zero",
     env_kwargs: dict[str, Any] | None = None,
-    threads: int = 2,
+    threads: int = DEFAULT_THREADS,
     settings: dict[str, Any] | None = None,
 ) -> Path:
     """``safex record-demos``: ``episodes`` demonstrations of ``policy`` on a task, in a labelled

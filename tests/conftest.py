@@ -1,14 +1,31 @@
-"""Shared helpers: run the real CLI in-process, and make small real demonstration files."""
+"""Shared helpers: run the real CLI in-process, and make small real demonstration files.
+
+`make test` runs the suite two tests at a time (pytest-xdist, ``-n auto``: one worker per core),
+each worker and every process it starts on one torch thread (SAFEX_THREADS=1, set here before
+safex is imported): two processes of 2 threads on 2 cores run far slower than twice one. Tests
+that start Ray share the group "ray" (``--dist loadgroup``: one worker runs them in turn), since
+one of them kills a Ray worker it finds among the machine's processes. The slow learning checks
+start first, so that they do not finish alone at the end.
+"""
 
 from __future__ import annotations
 
+import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
-from safex_cli import cli
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ.setdefault("SAFEX_THREADS", "1")
+
+from safex_cli import cli  # after SAFEX_THREADS: the configuration reads it once, at import
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The slow learning checks first (the sort is stable: the rest keep their order)."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 @dataclass

@@ -17,6 +17,7 @@ from safex_cli.grid import GridSpec, run_grid
 from safex_cli.report.render import make_report
 
 ray = pytest.importorskip("ray")
+pytestmark = pytest.mark.xdist_group("ray")  # one Ray at a time (conftest.py)
 SPEC = dict(
     tasks=["hopper"],
     algos=["sac"],

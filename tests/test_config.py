@@ -144,3 +144,26 @@ def test_the_whole_table_at_the_medium_scale_is_a_profile_of_reproduce():
     assert (len(spec.tasks), len(spec.algos), len(spec.seeds), len(spec.variants)) == (4, 3, 5, 2)
     assert PROFILES["medium-table1"].settings == PROFILES["medium"].settings  # what runs compute
     assert spec.demos_dir == "data/demos/medium-table1" and spec.experiment == "medium-table1"
+
+
+def test_safex_threads_is_the_threads_default_and_a_bad_value_is_refused(tmp_path):
+    """SAFEX_THREADS sets the threads of a command not told them (recorded in config.json and
+    provenance.json); one that is not a whole number of at least 1 is refused before any work."""
+    import os
+    import subprocess
+    import sys
+
+    def safex(value: str, *args: str) -> subprocess.CompletedProcess:
+        env = {**os.environ, "SAFEX_THREADS": value}
+        cmd = [sys.executable, "-m", "safex_cli", *args]
+        return subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True)
+
+    assert safex("3", "train", *SMOKE, "--out", "run").returncode == 0
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["threads"] == 3
+    provenance = json.loads((tmp_path / "run" / "provenance.json").read_text())
+    assert provenance["segments"][0]["threads"] == 3, provenance
+    for bad in ("0", "two"):
+        r = safex(bad, "train", *SMOKE, "--out", "refused")
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        assert f"SAFEX_THREADS must be a whole number of at least 1, not '{bad}'" in r.stderr
+        assert not (tmp_path / "refused").exists()

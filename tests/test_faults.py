@@ -146,18 +146,22 @@ TRAIN = ["train", "--task", "hopper", "--profile", "smoke", "--checkpoint-every"
 
 def test_a_second_writer_is_refused_and_touches_nothing(tmp_path):
     run_dir = tmp_path / "run"
-    first = start(*TRAIN, "--episodes-per-phase", "15", "--out", run_dir, cwd=tmp_path)
+    # a first writer that would run for hours, stopped once the second has been refused: one of
+    # 15 episodes a phase finished before the three refusals did on a busy machine
+    args = [*TRAIN, "--episodes-per-phase", "100000", "--out", run_dir]
+    first = start(*args, cwd=tmp_path)
     wait_rows(run_dir, 4, first)
     config = (run_dir / "config.json").stat().st_mtime_ns
     for extra in ([], ["--resume"], ["--force"]):
-        r = run(*TRAIN, "--episodes-per-phase", "15", "--out", run_dir, *extra, cwd=tmp_path)
+        r = run(*args, *extra, cwd=tmp_path)
         one_sentence(r, f"{run_dir} is in use by process {first.pid}")
         # not rewritten, not removed (--force), the log not trimmed (--resume)
         assert (run_dir / "config.json").stat().st_mtime_ns == config
         episodes = [int(row["episode"]) for row in log_rows(run_dir)]
         assert episodes == list(range(len(episodes)))
-    assert first.wait(timeout=300) == 0, first.communicate()
-    assert well_formed(run_dir) == 30 and (run_dir / "done").exists()
+    os.killpg(first.pid, signal.SIGINT)  # Ctrl-C: it stops at a checkpoint, its log whole
+    assert first.wait(timeout=120) == 130, first.communicate()
+    assert well_formed(run_dir) >= 4 and (run_dir / "checkpoint.pt").exists()
 
 
 def _holding(target: Path, proc: subprocess.Popen, timeout: float = 120) -> None:
@@ -325,6 +329,7 @@ def test_ctrl_c_twice_on_a_local_grid_stops_at_once_and_the_grid_resumes(tmp_pat
     _stop_grid_and_go_on(tmp_path, "local", never_stopped, twice=True)
 
 
+@pytest.mark.xdist_group("ray")  # one Ray at a time (conftest.py)
 def test_ctrl_c_on_a_ray_grid_checkpoints_its_runs_and_the_grid_resumes(tmp_path, never_stopped):
     pytest.importorskip("ray")
     _stop_grid_and_go_on(tmp_path, "ray", never_stopped)

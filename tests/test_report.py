@@ -158,6 +158,7 @@ def _metrics(root: Path) -> pd.DataFrame:
     return per_run_table(runs).sort_values(["algo", "safety", "seed"]).reset_index(drop=True)
 
 
+@pytest.mark.xdist_group("ray")  # one Ray at a time (conftest.py)
 def test_grid_local_then_ray_give_identical_metrics(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     local = run_grid(GridSpec(**SPEC, experiment="local"), workers=2, progress=False)

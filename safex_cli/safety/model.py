@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from safex_cli.config import DEFAULT_THREADS
 from safex_cli.demos.store import DemoSet, incomplete, read_attrs, read_demos, terminal_reading
 from safex_cli.errors import SafexError
 from safex_cli.files import exclusive, replacing
@@ -120,7 +121,7 @@ def pretrain(
     lr: float = 1e-3,
     progress: bool = True,
     reuse: bool = False,
-    threads: int = 2,
+    threads: int = DEFAULT_THREADS,
 ) -> PretrainResult:
     """Pretrain the safety model on a demonstration file; write the model, its CSV and plot.
 
