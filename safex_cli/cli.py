@@ -512,6 +512,17 @@ def grid_cmd(
     config: Path = typer.Option(
         None, help="A TOML file with these keys and a [set] table of settings (flags win)."
     ),
+    only: str = typer.Option(
+        None,
+        help="Comma-separated cells (algo/task, e.g. sac/humanoid) of the grid: only their runs "
+        "start in this call, the others wait for a later one (for a machine whose hours allow "
+        "only some runs to finish); in rounds, the rule and its family stay the grid's.",
+    ),
+    models_dir: Path = typer.Option(
+        None,
+        help="Take each task's pretrained safety model from DIR/<task>/safety.pt (as safex "
+        "pretrain writes them) and record and pretrain nothing (or 'models_dir' in --config).",
+    ),
     executor: str = typer.Option("local", help="local (a process pool) or ray."),
     workers: int = typer.Option(None, min=1, help="Runs side by side (cores)."),
     address: str = typer.Option(None, help="With --executor ray: an existing cluster's address."),
@@ -530,6 +541,8 @@ def grid_cmd(
         algos=_csv(algos),
         seeds=_csv(seeds, int, "--seeds"),
         looks=_csv(rounds, int, "--rounds"),
+        only=_csv(only),
+        models_dir=None if models_dir is None else str(models_dir),
     )
     from safex_cli.grid import load_spec, run_grid
 

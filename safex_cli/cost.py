@@ -218,6 +218,8 @@ def size(n: float) -> str:
 
 
 def demo_steps(spec: GridSpec) -> int:
-    """Environment steps of the demonstrators each safety task trains first."""
-    steps = PROFILES[spec.profile].demonstrator_steps
-    return steps * len(spec.tasks) if True in spec.variants else 0
+    """Environment steps of the demonstrators each safety task trains first (none where the
+    grid takes its models from ``models_dir``)."""
+    if spec.models_dir is not None or True not in spec.variants:
+        return 0
+    return PROFILES[spec.profile].demonstrator_steps * len(spec.tasks)

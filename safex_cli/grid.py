@@ -59,6 +59,11 @@ class GridSpec:
     # the (algorithm, task) cells in their declared order, as "algo/task" (None: tasks x algos);
     # given, they make tasks and algos, and the grid runs them in this order
     cells: list[str] | None = None
+    # pretrained safety models, <models_dir>/<task>/safety.pt: none is recorded or pretrained
+    models_dir: str | None = None
+    # this call's share of the cells ("algo/task", --only; never a grid file's key): only
+    # their runs start, the other cells' wait for a later call; the family and rule are unchanged
+    only: list[str] | None = None
     # rounds of seeds under the stopping rule (report/sequential.py, docs/statistics.md): the
     # looks replace `seeds`; the family is the grid's cells
     looks: list[int] | None = None
@@ -110,7 +115,7 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
             raise SafexError(f"{config} does not exist.") from None
         except tomllib.TOMLDecodeError as e:
             raise SafexError(f"{config} is not valid TOML ({e}).") from None
-        strange = set(values) - set(GridSpec.__dataclass_fields__)
+        strange = set(values) - (set(GridSpec.__dataclass_fields__) - {"only"})
         if strange:
             raise SafexError(f"{config} has unknown keys: {', '.join(sorted(strange))}.")
     settings = flatten(values.pop("set", None) or {})
@@ -157,6 +162,10 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
     if not spec.seeds or not all(isinstance(s, int) and s >= 0 for s in spec.seeds):
         raise SafexError(f"seeds must be integers >= 0, not {spec.seeds}.")
     _ = spec.rule  # a rule that cannot work is refused before any work
+    if spec.only is not None:
+        spec.only = _only(spec)
+    if spec.models_dir is not None:
+        _check_models(spec)
     # the settings every run shares, checked before any work starts
     make_config(
         spec.tasks[0],
@@ -194,6 +203,43 @@ def _cells(cells: Any, config: Path | None) -> dict[str, list[str]]:
     }
 
 
+def _only(spec: GridSpec) -> list[str]:
+    """--only's cells, spelled as the tool spells them, each a cell of the grid."""
+    declared = [cell_name(a, t) for t, a in spec.pairs]
+    named = []
+    for cell in spec.only or []:
+        algo, _, task = cell.partition("/")
+        try:
+            named.append(cell_name(algo, resolve_task(task).name))
+        except SafexError:
+            named.append(cell)
+    unknown_cells = [c for c in named if c not in declared]
+    if unknown_cells or not named:
+        raise SafexError(
+            f"--only takes cells of this grid ({', '.join(declared)}), not "
+            f"'{', '.join(unknown_cells) or 'nothing'}'."
+        )
+    return list(dict.fromkeys(named))
+
+
+def _check_models(spec: GridSpec) -> None:
+    """Every task of a grid with ``models_dir`` has its model there: a safety model for that
+    task, pretrained on demonstrations made with the grid's environment arguments."""
+    from safex_cli.safety.model import load_safety_model
+
+    for task in spec.tasks:
+        model = Path(spec.models_dir) / task / "safety.pt"
+        t = resolve_task(task)
+        _, saved = load_safety_model(model, t.env_id, t.obs_dim)
+        wanted = make_config(task, "sac", True, 0, spec.profile, spec.set).env_kwargs
+        if saved.get("env_kwargs", {}) != wanted:
+            made_in = env_kwargs_text(saved.get("env_kwargs", {})) or "its default arguments"
+            raise SafexError(
+                f"{model} was pretrained on demonstrations of {task} with {made_in}, but the "
+                f"grid runs it with {env_kwargs_text(wanted) or 'its default arguments'}."
+            )
+
+
 def scratch_dir() -> Path:
     """Where a worker keeps the runs it works on when they live in storage (``SAFEX_SCRATCH``,
     else the temporary folder): the same path on every node, so a run's config.json holds the
@@ -205,7 +251,19 @@ def round_seeds(spec: GridSpec) -> tuple[dict[tuple[str, str], list[int]], list[
     """For a grid in rounds, the seeds each (task, algo) cell runs in this round, from its
     finished runs: 0..n-1 for the look it needs next (the first look's, or the next one while
     it is undecided), none once it is decided or past its last look; and a line per cell saying
-    where it stands. A grid not in rounds: every cell its seeds, no lines."""
+    where it stands. A grid not in rounds: every cell its seeds, no lines. With ``spec.only``,
+    the other cells run nothing in this call."""
+    seeds, lines = _round_seeds(spec)
+    if spec.only is None:
+        return seeds, lines
+    named = {(t, a): cell_name(a, t) in spec.only for t, a in seeds}
+    waiting = [cell_name(a, t) for (t, a), s in seeds.items() if s and not named[(t, a)]]
+    if waiting:
+        lines.append(f"this call starts {', '.join(spec.only)} only; {', '.join(waiting)} wait")
+    return {pair: (s if named[pair] else []) for pair, s in seeds.items()}, lines
+
+
+def _round_seeds(spec: GridSpec) -> tuple[dict[tuple[str, str], list[int]], list[str]]:
     rule = spec.rule
     if rule is None:
         return {pair: list(spec.seeds) for pair in spec.pairs}, []
@@ -278,8 +336,12 @@ def upload_models(spec: GridSpec, models: dict[str, str]) -> None:
         store.put(Path(path), f"_models/{spec.experiment}/{task}/safety.pt")
 
 
-def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
-    """Record (or reuse) each task's demonstrations and pretrain its safety model once."""
+def prepare_tasks(
+    spec: GridSpec, progress: bool = True, tasks: list[str] | None = None
+) -> dict[str, str]:
+    """Each task's safety model (of ``tasks``, by default the grid's): with ``models_dir``, the
+    one there (``load_spec`` checked it); else record (or reuse) its demonstrations and
+    pretrain it once."""
     from safex_cli.demonstrators import record_demos
     from safex_cli.demos.store import incomplete, read_attrs, terminal_reading
     from safex_cli.safety.model import pretrain
@@ -287,9 +349,12 @@ def prepare_tasks(spec: GridSpec, progress: bool = True) -> dict[str, str]:
     models: dict[str, str] = {}
     if True not in spec.variants:
         return models
+    tasks = spec.tasks if tasks is None else tasks
+    if spec.models_dir is not None:  # made once, elsewhere (checked by load_spec)
+        return {task: str(Path(spec.models_dir) / task / "safety.pt") for task in tasks}
     episodes = PROFILES[spec.profile].demo_episodes
     steps = PROFILES[spec.profile].demonstrator_steps
-    for task in spec.tasks:
+    for task in tasks:
         cfg = make_config(task, "sac", True, 0, spec.profile, spec.set)
         demos = Path(spec.demos_dir) / f"{task}.h5"
         reading = cfg.shaping.terminal_label  # "model": whatever the demonstrations say
@@ -463,9 +528,11 @@ def run_grid(
     for line in lines:
         note(line)
     if spec.rule is not None and not any(cells.values()):
-        note("every cell is decided or past its last look: this round runs nothing")
+        which = "every cell" if spec.only is None else f"{', '.join(spec.only)}: each"
+        note(f"{which} is decided or past its last look: this round runs nothing")
         return []
-    models = prepare_tasks(spec, progress)
+    running = [t for t in spec.tasks if any(s for (task, _), s in cells.items() if task == t)]
+    models = prepare_tasks(spec, progress, running)
     if spec.storage:
         upload_models(spec, models)
     jobs = plan(spec, models, cells)

@@ -3,6 +3,7 @@ the naive rule that pays nothing for looking several times, and against a fixed 
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -403,3 +404,54 @@ def test_a_sitting_starts_only_its_named_cells_on_the_committed_models(tmp_path,
     ]
     assert {j["safety_model"] for j in jobs} == {None, "data/models/hopper/safety.pt"}
     assert spec.rule.cells == ("sac/idp", "l2e/hopper")  # the family is the declared one
+
+
+def test_only_starts_the_named_cells_runs_on_the_models_of_models_dir(safex, hopper_demos):
+    """`grid --only sac/hopper --models-dir DIR`: of a round's runs only the named cell's start,
+    its +safety runs on DIR/hopper/safety.pt, nothing recorded or pretrained; the other cell's
+    runs wait and the family stays the declared one. A cell not of the grid, `only` in a grid
+    file, or a model that is missing or for another task is refused in one sentence, no run
+    folder written."""
+    from safex_cli.demonstrators import record_demos
+    from safex_cli.report.metrics import find_runs
+    from safex_cli.report.sequential import read_rule
+
+    Path("grid.toml").write_text(
+        'cells = ["sac/idp", "sac/hopper"]\nprofile = "smoke"\nexperiment = "o"\nlooks = [2, 3]\n'
+    )
+    grid = ["grid", "--config", "grid.toml", "--workers", "1"]
+    one_sentence_error(safex(*grid, "--only", "sac/walker2d"), "--only", "sac/walker2d")
+    one_sentence_error(safex(*grid, "--only", "hopper"), "--only", "sac/idp, sac/hopper")
+    Path("only.toml").write_text(Path("grid.toml").read_text() + 'only = ["sac/hopper"]\n')
+    one_sentence_error(safex("grid", "--config", "only.toml"), "only.toml", "unknown keys: only")
+    models = ["--models-dir", "models"]
+    args = ["--epochs", "5", "--val-every", "5", "--val-episodes", "2"]
+    one_sentence_error(
+        safex(*grid, "--only", "sac/Hopper-v5", *models), "models/idp/safety.pt does not exist"
+    )  # every task's model, checked first
+    assert safex("pretrain", hopper_demos, *args, "--out", "models/hopper/safety.pt").code == 0
+    Path("models/idp").mkdir()
+    Path("models/idp/safety.pt").write_bytes(Path("models/hopper/safety.pt").read_bytes())
+    one_sentence_error(safex(*grid, "--only", "sac/hopper", *models),
+                       "models/idp/safety.pt is a safety model for Hopper-v5")  # fmt: skip
+    assert not Path("results").exists()  # refused before anything is said or written
+    idp = record_demos("idp", episodes=6, seed=3, out=Path("idp.h5"), progress=False)
+    Path("models/idp/safety.pt").unlink()
+    assert safex("pretrain", idp, *args, "--out", "models/idp/safety.pt").code == 0
+
+    dry = safex(*grid, "--only", "sac/hopper", *models, "--dry-run")
+    assert dry.code == 0, dry.err
+    assert "this call starts sac/hopper only; sac/idp wait" in " ".join(dry.out.split())
+    assert "4 runs" in dry.out and "| idp" not in dry.out.replace("│", "|")
+    done = safex(*grid, "--only", "sac/hopper", *models)
+    assert done.code == 0, done.err
+    assert "this call starts sac/hopper only; sac/idp wait" in " ".join(done.err.split())
+    runs, _ = find_runs(Path("results/o"))
+    assert sorted((r.task, r.safety, r.seed) for r in runs) == [
+        ("hopper", v, s) for v in (False, True) for s in (0, 1)
+    ]
+    for seed in (0, 1):
+        cfg = json.loads(Path(f"results/o/hopper/sac+safety/seed-{seed}/config.json").read_text())
+        assert cfg["safety_model"] == "models/hopper/safety.pt"
+    assert not Path("data").exists()  # nothing recorded, nothing pretrained
+    assert read_rule(Path("results/o")).cells == ("sac/idp", "sac/hopper")

@@ -14,6 +14,10 @@ so every run is the pinned grid's own job: the same ``grid.plan``, ``grid.execut
   ``data/models/<task>/``), which every round uses by the declaration. The grid would record the
   demonstrations again on a machine without them (they stay outside git) and pretrain again
   where the new file's digest differs; a model is made from its demonstrations once.
+
+The tool does both itself now (``safex grid --only CELLS --models-dir DIR``, docs/grids.md); this
+file serves the rounds pinned at a commit from before that, as this experiment's first is, and
+goes when a round moves to a newer commit.
 """
 
 from __future__ import annotations
