@@ -85,6 +85,25 @@ def test_no_change_and_the_seeds_a_paper_sized_change_would_need():
     assert f"about {int(row.seeds_needed)}" in text and "the paper's size" in text
 
 
+def test_one_seed_per_arm_gives_its_change_and_says_there_is_no_interval():
+    """With one seed an arm there is no spread: the sentence and the table give the change and
+    no interval, never 'nan', and say nothing of the paper's change being inside it."""
+    from safex_cli.report.render import stats_lines
+
+    row = _overall({"hopper": [100.0]}, {"hopper": [110.0]})
+    assert math.isnan(row.ci_low) and row.change_pct == pytest.approx(10.0)
+    assert conclusion(row) == (
+        "SAC: +10.0% in exploration length, with no interval (1 task, 1 seed per variant: an "
+        "interval needs at least 2)."
+    )
+    text = "\n".join(
+        stats_lines(
+            exploration_stats(_per_run({"hopper": [100.0]}, {"hopper": [110.0]}), n_boot=200)
+        )
+    )
+    assert "+10.0% [no interval]" in text and "nan" not in text and "inside" not in text
+
+
 def test_a_tiny_variance_still_needs_two_seeds_per_variant():
     row = _overall({"hopper": [100.0, 101, 99, 100]}, {"hopper": [100.0, 99, 101, 100]})
     assert row.seeds_needed == 2  # the formula alone says 1, which shows no variance

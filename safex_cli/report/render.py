@@ -321,6 +321,17 @@ def _pct(v) -> str:
     return "" if v is None or pd.isna(v) else f"{v:+.1f}%"
 
 
+def _change(est: float, low: float, high: float) -> str:
+    """'+5.0% [-1.2%, +11.9%]', or the estimate alone where one seed gives no interval."""
+    if pd.isna(low) or pd.isna(high):
+        return f"{est:+.1f}% [no interval]"
+    return f"{est:+.1f}% [{low:+.1f}%, {high:+.1f}%]"
+
+
+def _p(v: float) -> str:
+    return "-" if pd.isna(v) else f"{v:.3f}"
+
+
 def stats_lines(gain: pd.DataFrame, compare_paper: bool = False) -> list[str]:
     """The conclusions, one sentence per algorithm, then the statistics behind them."""
     if gain.empty:
@@ -343,10 +354,10 @@ def stats_lines(gain: pd.DataFrame, compare_paper: bool = False) -> list[str]:
         pairs = ""
         if g.primary == "paired":
             pairs = (
-                f"**{g.paired_change_pct:+.1f}% [{g.paired_low:+.1f}%, {g.paired_high:+.1f}%]**, "
+                f"**{_change(g.paired_change_pct, g.paired_low, g.paired_high)}**, "
                 f"r = {g.correlation:.2f}"
             )
-        unpaired = f"{g.change_pct:+.1f}% [{g.ci_low:+.1f}%, {g.ci_high:+.1f}%]"
+        unpaired = _change(g.change_pct, g.ci_low, g.ci_high)
         if g.primary == "unpaired":
             unpaired = f"**{unpaired}**"
         lines.append(
@@ -355,7 +366,7 @@ def stats_lines(gain: pd.DataFrame, compare_paper: bool = False) -> list[str]:
             f"| [{g.boot_low:+.1f}%, {g.boot_high:+.1f}%] "
             f"| {g.prob_improvement:.2f} [{g.poi_low:.2f}, {g.poi_high:.2f}] "
             f"| {g.iqm_plain:.3f} -> {g.iqm_safety:.3f} | {int(g.seeds)} "
-            f"| {_pct(g.paper_change_pct)} | {needed} | {g.p_primary:.3f} [{g.p_holm:.3f}] |"
+            f"| {_pct(g.paper_change_pct)} | {needed} | {_p(g.p_primary)} [{_p(g.p_holm)}] |"
         )
     lines += [
         "",

@@ -414,7 +414,13 @@ def conclusion(row: pd.Series) -> str:
         if row.primary == "paired"
         else "Welch t interval of the ratio of means"
     )
-    where = f"{tasks} task{'s' if tasks > 1 else ''}, {int(row.seeds)} seeds per variant, {how}"
+    seeds = f"{int(row.seeds)} seed{'s' if row.seeds != 1 else ''} per variant"
+    if pd.isna(low) or pd.isna(high):  # one seed an arm: no spread, so no interval
+        return (
+            f"{name}: {change:+.1f}% in exploration length, with no interval ({tasks} "
+            f"task{'s' if tasks > 1 else ''}, {seeds}: an interval needs at least 2)."
+        )
+    where = f"{tasks} task{'s' if tasks > 1 else ''}, {seeds}, {how}"
     interval = f"{change:+.1f}% [{low:+.1f}%, {high:+.1f}%]"
     paper = row.paper_change_pct
     paper_text = (
