@@ -164,7 +164,7 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
     _ = spec.rule  # a rule that cannot work is refused before any work
     if spec.only is not None:
         spec.only = _only(spec)
-    if spec.models_dir is not None:
+    if spec.models_dir is not None and True in spec.variants:
         _check_models(spec)
     # the settings every run shares, checked before any work starts
     make_config(
@@ -531,7 +531,7 @@ def run_grid(
         which = "every cell" if spec.only is None else f"{', '.join(spec.only)}: each"
         note(f"{which} is decided or past its last look: this round runs nothing")
         return []
-    running = [t for t in spec.tasks if any(s for (task, _), s in cells.items() if task == t)]
+    running = list(dict.fromkeys(task for (task, _), seeds in cells.items() if seeds))
     models = prepare_tasks(spec, progress, running)
     if spec.storage:
         upload_models(spec, models)
