@@ -230,14 +230,8 @@ def _check_models(spec: GridSpec) -> None:
     for task in spec.tasks:
         model = Path(spec.models_dir) / task / "safety.pt"
         t = resolve_task(task)
-        _, saved = load_safety_model(model, t.env_id, t.obs_dim)
-        wanted = make_config(task, "sac", True, 0, spec.profile, spec.set).env_kwargs
-        if saved.get("env_kwargs", {}) != wanted:
-            made_in = env_kwargs_text(saved.get("env_kwargs", {})) or "its default arguments"
-            raise SafexError(
-                f"{model} was pretrained on demonstrations of {task} with {made_in}, but the "
-                f"grid runs it with {env_kwargs_text(wanted) or 'its default arguments'}."
-            )
+        env_kwargs = make_config(task, "sac", True, 0, spec.profile, spec.set).env_kwargs
+        load_safety_model(model, t.env_id, t.obs_dim, env_kwargs=env_kwargs)
 
 
 def scratch_dir() -> Path:

@@ -14,7 +14,6 @@ from safex_cli.agents.base import learning_reward, make_module
 from safex_cli.agents.sac import extrinsic
 from safex_cli.buffer import Batch, ReplayBuffer
 from safex_cli.config import RunConfig
-from safex_cli.envs import env_kwargs_text
 from safex_cli.errors import SafexError
 from safex_cli.safety.labels import DEFAULT_EPS, default_c
 from safex_cli.safety.learner import SafetyLearner
@@ -72,20 +71,13 @@ class Rewards:
             backend = cfg.impl != "reference"  # the hand-written model and step
             with streams.building("safety_init"):  # its weights are then loaded
                 model, saved = load_safety_model(
-                    Path(cfg.safety_model), cfg.env_id, obs_dim, backend
+                    Path(cfg.safety_model), cfg.env_id, obs_dim, backend, cfg.env_kwargs
                 )
             learner = FastSafetyLearner if backend else SafetyLearner
             self.safety = learner(model.to(device), lr=cfg.shaping.lr)
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))
             self.terminal = str(saved.get("safety_terminal", "zero"))
-            made_in = saved.get("env_kwargs", {})
-            if made_in != cfg.env_kwargs:
-                raise SafexError(
-                    f"{cfg.safety_model} was pretrained on demonstrations of {cfg.env_id} with "
-                    f"{env_kwargs_text(made_in) or 'its default arguments'}, not "
-                    f"{env_kwargs_text(cfg.env_kwargs) or 'its default arguments'} as this run."
-                )
             wanted = cfg.shaping.terminal_label
             if wanted not in ("model", self.terminal):
                 raise SafexError(

@@ -25,6 +25,7 @@ import torch
 
 from safex_cli.config import DEFAULT_THREADS
 from safex_cli.demos.store import DemoSet, incomplete, read_attrs, read_demos, terminal_reading
+from safex_cli.envs import env_kwargs_text
 from safex_cli.errors import SafexError
 from safex_cli.files import exclusive, replacing
 from safex_cli.progress import progress_bar
@@ -318,10 +319,15 @@ def _plot(path: Path, history, model: SafetyModel, demos: DemoSet, val_ids: list
 
 
 def load_safety_model(
-    path: Path, env_id: str | None = None, obs_dim: int | None = None, backend: bool = True
+    path: Path,
+    env_id: str | None = None,
+    obs_dim: int | None = None,
+    backend: bool = True,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> tuple[SafetyModel, dict[str, Any]]:
-    """A pretrained model and its metadata; refuses a damaged file or one for another task.
-    The model is the hand-written backend's (:class:`FastSafetyModel`) or, without
+    """A pretrained model and its metadata; refuses a damaged file, one for another task, or
+    (given ``env_kwargs``) one pretrained on demonstrations made with other environment
+    arguments. The model is the hand-written backend's (:class:`FastSafetyModel`) or, without
     ``backend``, the plain module."""
     path = Path(path)
     if not path.is_file():
@@ -342,4 +348,11 @@ def load_safety_model(
         raise SafexError(f"{path} is a safety model for {saved['env_id']}, not {env_id}.")
     if obs_dim is not None and saved["obs_dim"] != obs_dim:
         raise SafexError(f"{path} expects observations of size {saved['obs_dim']}, not {obs_dim}.")
+    made_in = saved.get("env_kwargs", {})
+    if env_kwargs is not None and made_in != env_kwargs:
+        raise SafexError(
+            f"{path} was pretrained on demonstrations of {saved['env_id']} with "
+            f"{env_kwargs_text(made_in) or 'its default arguments'}, not with "
+            f"{env_kwargs_text(env_kwargs) or 'its default arguments'}."
+        )
     return model, saved
