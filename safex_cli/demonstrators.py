@@ -165,7 +165,8 @@ def record_demos(
     keeps them, and the file says how many were asked for (``episodes_asked``).
 
     Raises:
-        Interrupted: Ctrl-C or SIGTERM stopped the demonstrator's training: no file is written.
+        Interrupted: Ctrl-C or SIGTERM stopped the demonstrator's training (no file is written)
+            or the recording (the file holds the episodes it finished).
     """
     import torch
 
@@ -189,10 +190,20 @@ def record_demos(
                 policy, task, seed, demonstrator_steps, env_kwargs, threads, progress, settings
             )
             label = policy if policy in ("random", "sac") else str(Path(policy).resolve())
-            record_episodes(
+            recorded = record_episodes(
                 task, made_by.act, episodes, out, label, seed, progress, terminal_label,
                 env_kwargs, extra=made_by.attrs,
             )  # fmt: skip
     finally:
         torch.set_num_threads(before)
+    if recorded == 0:
+        raise Interrupted(
+            f"stopped recording {out} before its first episode ended: nothing written."
+        )
+    if recorded < episodes:
+        raise Interrupted(
+            f"stopped recording {out} at {recorded} of its {episodes} episodes: the file keeps "
+            "them and says so, and pretrain refuses it; the same command with --force records "
+            "it again."
+        )
     return out

@@ -30,6 +30,7 @@ from safex_cli.config import PAPER_ALGOS, PROFILES, flatten, make_config
 from safex_cli.envs import env_kwargs_text, resolve_task
 from safex_cli.errors import SafexError, unknown
 from safex_cli.files import Busy, remove_stale
+from safex_cli.interrupts import StopRequest
 from safex_cli.progress import LineSink, PlainProgress, note, progress_bar
 from safex_cli.report.sequential import (
     StoppingRule,
@@ -539,7 +540,7 @@ def run_grid(
     display = progress_bar(progress)
     # without a terminal each run's lines go to the driver's log; on one, the grid's bar alone
     sink = display.sink if isinstance(display, PlainProgress) else None
-    with display as bar, GridStop(stop) as stopper, Relay(ctx, sink) as relay:
+    with display as bar, StopRequest(stop) as stopper, Relay(ctx, sink) as relay:
         task = bar.add_task(
             f"grid {spec.experiment}", total=len(jobs), stats="", every=1, seconds=0
         )
@@ -607,35 +608,6 @@ class Relay:
                 self._thread.join(timeout=10)
 
 
-class GridStop:
-    """SIGINT or SIGTERM on a grid: the first asks every running run to finish its episode and
-    checkpoint, and starts no more (``on_stop``); a second stops at once (``on_kill``, then
-    KeyboardInterrupt), which costs at most the episodes since each run's last checkpoint."""
-
-    def __init__(self, stop) -> None:
-        self.stop = stop
-        self.on_stop: Callable[[], object] = lambda: None
-        self.on_kill: Callable[[], object] = lambda: None
-        self._old: dict[int, Any] = {}
-
-    def __enter__(self) -> GridStop:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(ValueError):  # not the main thread: no handler
-                self._old[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def _handle(self, signum, frame) -> None:
-        if self.stop.is_set():
-            self.on_kill()
-            raise KeyboardInterrupt
-        self.stop.set()
-        self.on_stop()
-
-    def __exit__(self, *exc) -> None:
-        for sig, handler in self._old.items():
-            signal.signal(sig, handler)
-
-
 STATUSES = ("done", "skipped", "interrupted", "not started", "busy", "failed")
 
 
@@ -669,7 +641,7 @@ def _run_ray(jobs, workers: int, threads: int, address: str | None, progress: bo
         refs = {remote.remote(job, threads, flag, plain): job for job in jobs}
         results = []
         pending = list(refs)
-        with display as bar, GridStop(_RayEvent(flag)) as stopper:
+        with display as bar, StopRequest(_RayEvent(flag)) as stopper:
             stopper.on_kill = lambda: [ray.cancel(r, force=True) for r in pending]
             task = bar.add_task("grid (ray)", total=len(refs), stats="", every=1, seconds=0)
             while pending:
@@ -712,7 +684,8 @@ class GridChannel:
 
 
 class _RayEvent:
-    """The driver's view of a :class:`GridChannel`, with the methods :class:`GridStop` uses."""
+    """The driver's view of a :class:`GridChannel`: the flag a
+    :class:`~safex_cli.interrupts.StopRequest` sets."""
 
     def __init__(self, flag) -> None:
         self.flag, self._set = flag, False

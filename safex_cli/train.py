@@ -16,7 +16,6 @@ from __future__ import annotations
 import contextlib
 import json
 import shutil
-import signal
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -50,6 +49,7 @@ from safex_cli.config import (
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import RowLog, atomic_write, exclusive, remove_stale
+from safex_cli.interrupts import StopRequest
 from safex_cli.pretraining import prepare_safety
 from safex_cli.progress import note, progress_bar
 from safex_cli.provenance import record_run
@@ -87,30 +87,6 @@ def run_dir(
 
 
 # --- the loop -------------------------------------------------------------------------------
-
-
-class StopRequest:
-    """SIGINT/SIGTERM: finish the episode and checkpoint; a second signal stops at once."""
-
-    def __init__(self) -> None:
-        self.requested = False
-        self._old: dict[int, Any] = {}
-
-    def __enter__(self) -> StopRequest:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            # not the main thread (e.g. a Ray worker thread): no handler
-            with contextlib.suppress(ValueError):
-                self._old[sig] = signal.signal(sig, self._handle)
-        return self
-
-    def _handle(self, signum, frame) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-
-    def __exit__(self, *exc) -> None:
-        for sig, handler in self._old.items():
-            signal.signal(sig, handler)
 
 
 class RunExists(SafexError):

@@ -133,7 +133,10 @@ def cut_short(tmp_path) -> Path:
     proc.send_signal(signal.SIGINT)
     err = proc.communicate(timeout=120)[1]
     assert proc.returncode == 130 and "Traceback" not in err, (proc.returncode, err)
-    assert 1 <= read_attrs(out)["total_episodes"] < 3000
+    held = read_attrs(out)["total_episodes"]
+    assert 1 <= held < 3000
+    # the recording's own stop, not a KeyboardInterrupt that Python may swallow
+    assert f"at {held} of its 3000 episodes" in " ".join(err.split()), err
     return out
 
 

@@ -15,6 +15,7 @@ import numpy as np
 
 from safex_cli.demos.store import DemoWriter, Episode
 from safex_cli.envs import Task, make_env
+from safex_cli.interrupts import StopRequest
 from safex_cli.progress import progress_bar
 
 Policy = Callable[[np.ndarray], np.ndarray]
@@ -54,14 +55,18 @@ def record_episodes(
     terminal: str = "zero",
     env_kwargs: dict[str, Any] | None = None,
     extra: dict[str, Any] | None = None,
-) -> None:
+) -> int:
     """Roll out ``episodes`` of ``act`` into a labelled demonstration file at ``out``, each
     appended and flushed as it finishes. ``policy`` names the policy in the file's attributes
     and ``extra`` adds what its caller knows of it (``safex_cli.demonstrators``: the steps its
     demonstrator trained, whether it finished, its settings). ``terminal``: the reading of the
     final observations' label; ``env_kwargs``: the environment's arguments, kept in the file
     (JSON). The file also keeps the episodes asked for (``episodes_asked``: a recording stopped
-    part-way leaves fewer) and what made it (``provenance``, JSON: ``safex_cli.provenance``)."""
+    part-way leaves fewer) and what made it (``provenance``, JSON: ``safex_cli.provenance``).
+
+    Ctrl-C or SIGTERM ends the recording after the episode it is in (a second signal at once):
+    the file is put in place with the episodes it finished, or not at all before the first.
+    Returns how many it holds."""
     from safex_cli.provenance import provenance
 
     env_kwargs = env_kwargs or {}
@@ -84,16 +89,25 @@ def record_episodes(
     }
     lengths: list[int] = []
     returns: list[float] = []
-    with DemoWriter(out, attrs) as writer, progress_bar(progress) as bar:
-        job = bar.add_task(f"record {task.name}", total=episodes, stats="", unit="ep")
-        for k in range(episodes):
-            ep = run_episode(env, act, seed=seed if k == 0 else None)
-            writer.append(ep)
-            lengths.append(ep.length)
-            returns.append(ep.episode_return)
-            bar.update(
-                job,
-                advance=1,
-                stats=f"len {np.mean(lengths):.0f}  return {np.mean(returns):.1f}",
-            )
+    with StopRequest() as stop, progress_bar(progress) as bar:
+        writer = DemoWriter(out, attrs)
+        kept = False  # a recording stopped before its first episode ended leaves no file
+        try:
+            job = bar.add_task(f"record {task.name}", total=episodes, stats="", unit="ep")
+            for k in range(episodes):
+                if stop.requested:
+                    break
+                ep = run_episode(env, act, seed=seed if k == 0 else None)
+                writer.append(ep)
+                lengths.append(ep.length)
+                returns.append(ep.episode_return)
+                bar.update(
+                    job,
+                    advance=1,
+                    stats=f"len {np.mean(lengths):.0f}  return {np.mean(returns):.1f}",
+                )
+            kept = writer.episodes > 0
+        finally:
+            writer.close(ok=kept)
     env.close()
+    return writer.episodes
