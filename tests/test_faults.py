@@ -195,9 +195,12 @@ def test_a_second_recorder_or_pretrainer_is_refused(tmp_path, hopper_demos):
     one_sentence(
         run(*args, "--epochs", "5", cwd=tmp_path), f"m.pt is in use by process {pretrainer.pid}"
     )
-    pretrainer.kill()
-    pretrainer.wait()
-    assert not (tmp_path / "m.pt").exists()
+    # Ctrl-C: its handler is set before it takes the lock, so it stops at the end of an epoch
+    pretrainer.send_signal(signal.SIGINT)
+    err = pretrainer.communicate(timeout=120)[1]
+    assert pretrainer.returncode == 130 and "Traceback" not in err, err
+    assert "stopped pretraining" in err and "nothing written" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("m.pt")) == []
 
 
 def test_two_grids_over_one_experiment_share_its_runs(tmp_path):

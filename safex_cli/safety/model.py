@@ -26,8 +26,9 @@ import torch
 from safex_cli.config import DEFAULT_THREADS
 from safex_cli.demos.store import DemoSet, incomplete, read_attrs, read_demos, terminal_reading
 from safex_cli.envs import env_kwargs_text
-from safex_cli.errors import SafexError
+from safex_cli.errors import Interrupted, SafexError
 from safex_cli.files import exclusive, replacing
+from safex_cli.interrupts import StopRequest
 from safex_cli.progress import progress_bar
 from safex_cli.safety.learner import CLIP, SafetyModel
 from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
@@ -130,6 +131,9 @@ def pretrain(
     same options (``threads`` included: they change the numbers) and this safex's input
     normalisation is kept as it is. A file that is not whole (its demonstrator did not finish,
     or its recording was stopped: ``demos.store.incomplete``) is refused.
+
+    Raises:
+        Interrupted: Ctrl-C or SIGTERM stopped it (at the end of an epoch): nothing is written.
     """
     demo_file = Path(demo_file)
     out = Path(out) if out is not None else default_model_path(demo_file)
@@ -141,16 +145,18 @@ def pretrain(
     before = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        with exclusive(out):
+        # the handler first: once the lock is held, Ctrl-C stops at the end of an epoch
+        with StopRequest() as stop, exclusive(out):
             return _pretrain(demo_file, out, epochs, val_every, val_episodes, seed, batch_size,
-                             lr, progress, reuse, threads)  # fmt: skip
+                             lr, progress, reuse, threads, stop)  # fmt: skip
     finally:
         torch.set_num_threads(before)
 
 
 def _pretrain(
-    demo_file, out, epochs, val_every, val_episodes, seed, batch_size, lr, progress, reuse, threads
-) -> PretrainResult:
+    demo_file, out, epochs, val_every, val_episodes, seed, batch_size, lr, progress, reuse, threads,
+    stop,
+) -> PretrainResult:  # fmt: skip
     options = {
         "epochs": epochs,
         "val_every": val_every,
@@ -212,6 +218,11 @@ def _pretrain(
     with progress_bar(progress) as bar:
         job = bar.add_task("pretrain safety", total=epochs, stats="", unit="epoch")
         for epoch in range(1, epochs + 1):
+            if stop.requested:
+                raise Interrupted(
+                    f"stopped pretraining {out} at epoch {epoch - 1} of {epochs}: nothing "
+                    "written; the same command pretrains it again."
+                )
             perm = torch.randperm(len(xt), generator=gen)
             total = torch.zeros(())
             for i in range(0, len(xt), batch_size):
