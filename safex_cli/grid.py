@@ -540,6 +540,8 @@ def run_grid(
     display = progress_bar(progress)
     # without a terminal each run's lines go to the driver's log; on one, the grid's bar alone
     sink = display.sink if isinstance(display, PlainProgress) else None
+    # Ctrl-C: every running run finishes its episode and checkpoints, and no more start; a second
+    # stops at once, costing at most the episodes since each run's last checkpoint
     with display as bar, StopRequest(stop) as stopper, Relay(ctx, sink) as relay:
         task = bar.add_task(
             f"grid {spec.experiment}", total=len(jobs), stats="", every=1, seconds=0
