@@ -66,6 +66,12 @@ def env_kwargs_text(env_kwargs: dict[str, Any]) -> str:
     return ",".join(f"{k}={json.dumps(v)}" for k, v in sorted(env_kwargs.items()))
 
 
+def env_kwargs_said(env_kwargs: dict[str, Any]) -> str:
+    """The environment's arguments as a sentence names them: their text, or "its default
+    arguments" where there are none."""
+    return env_kwargs_text(env_kwargs) or "its default arguments"
+
+
 def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any], source: str = "--set") -> None:
     """Refuse, in one sentence, an argument the environment's constructor does not take, or the
     step cap (each task's, fixed: episode_cap)."""

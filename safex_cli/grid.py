@@ -27,7 +27,7 @@ import tomllib
 
 from safex_cli.algorithms import REGISTRY
 from safex_cli.config import PAPER_ALGOS, PROFILES, flatten, make_config
-from safex_cli.envs import env_kwargs_text, resolve_task
+from safex_cli.envs import env_kwargs_said, resolve_task
 from safex_cli.errors import SafexError, unknown
 from safex_cli.files import Busy, remove_stale
 from safex_cli.interrupts import StopRequest
@@ -370,8 +370,8 @@ def prepare_tasks(
         if made_in != cfg.env_kwargs:
             raise SafexError(
                 f"{demos} holds demonstrations of {task} with "
-                f"{env_kwargs_text(made_in) or 'its default arguments'}, but the grid runs it with "
-                f"{env_kwargs_text(cfg.env_kwargs) or 'its default arguments'}: give the grid "
+                f"{env_kwargs_said(made_in)}, but the grid runs it with "
+                f"{env_kwargs_said(cfg.env_kwargs)}: give the grid "
                 "another demos_dir."
             )
         found = terminal_reading(attrs, demos)

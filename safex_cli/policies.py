@@ -12,7 +12,7 @@ from safex_cli.agents.sac import SAC
 from safex_cli.agents.sac_fast import FastSAC
 from safex_cli.checkpoints import load_checkpoint, read_config
 from safex_cli.config import RunConfig
-from safex_cli.envs import env_kwargs_text, make_env
+from safex_cli.envs import env_kwargs_said, make_env
 from safex_cli.errors import SafexError
 
 
@@ -56,9 +56,7 @@ def load_policy(
         shapes = env.observation_space.shape[0], env.action_space.shape[0]
         env.close()
         if shapes != (agent.obs_dim, agent.act_dim):
-            made, wanted = (
-                env_kwargs_text(k) or "its default arguments" for k in (cfg.env_kwargs, env_kwargs)
-            )
+            made, wanted = (env_kwargs_said(k) for k in (cfg.env_kwargs, env_kwargs))
             raise SafexError(
                 f"{path} holds a policy of {agent.obs_dim} observations and {agent.act_dim} "
                 f"actions ({env_id} with {made}), but {env_id} with {wanted} has {shapes[0]} "

@@ -91,6 +91,25 @@ def test_killed_recording_keeps_finished_episodes(tmp_path):
     assert read_attrs(out)["total_episodes"] == len(demos.episodes)
 
 
+def test_a_recording_stopped_before_its_first_episode_leaves_the_file_that_was_there(
+    tmp_path, hopper_demos
+):
+    """A Ctrl-C before the first episode ends (``--force`` over an existing file): the writer
+    closes cleanly with no episode, and the old file stays, byte for byte, with nothing beside."""
+    import shutil
+
+    from safex_cli.demos.store import DemoWriter
+
+    out = tmp_path / "d.h5"
+    shutil.copyfile(hopper_demos, out)
+    before = out.read_bytes()
+    with DemoWriter(out, dict(read_attrs(hopper_demos))) as writer:
+        assert (tmp_path / "d.h5.partial").exists()
+    assert writer.episodes == 0
+    assert out.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d.h5"]
+
+
 # --- Minari -------------------------------------------------------------------------------------
 
 

@@ -89,25 +89,19 @@ def record_episodes(
     }
     lengths: list[int] = []
     returns: list[float] = []
-    with StopRequest() as stop, progress_bar(progress) as bar:
-        writer = DemoWriter(out, attrs)
-        kept = False  # a recording stopped before its first episode ended leaves no file
-        try:
-            job = bar.add_task(f"record {task.name}", total=episodes, stats="", unit="ep")
-            for k in range(episodes):
-                if stop.requested:
-                    break
-                ep = run_episode(env, act, seed=seed if k == 0 else None)
-                writer.append(ep)
-                lengths.append(ep.length)
-                returns.append(ep.episode_return)
-                bar.update(
-                    job,
-                    advance=1,
-                    stats=f"len {np.mean(lengths):.0f}  return {np.mean(returns):.1f}",
-                )
-            kept = writer.episodes > 0
-        finally:
-            writer.close(ok=kept)
+    with StopRequest() as stop, DemoWriter(out, attrs) as writer, progress_bar(progress) as bar:
+        job = bar.add_task(f"record {task.name}", total=episodes, stats="", unit="ep")
+        for k in range(episodes):
+            if stop.requested:
+                break
+            ep = run_episode(env, act, seed=seed if k == 0 else None)
+            writer.append(ep)
+            lengths.append(ep.length)
+            returns.append(ep.episode_return)
+            bar.update(
+                job,
+                advance=1,
+                stats=f"len {np.mean(lengths):.0f}  return {np.mean(returns):.1f}",
+            )
     env.close()
     return writer.episodes

@@ -106,10 +106,11 @@ class DemoWriter:
 
     The file is built under a temporary name (``<name>.partial``). With ``atomic=True`` it is
     renamed into place on a clean close and removed otherwise (imports: all or nothing). With
-    ``atomic=False`` (recordings) it goes into place however the writer stops, with the episodes
-    it finished; and while it records, a whole copy is put in place after the first episode and
-    then at most every ``snapshot_s`` seconds, so that even a SIGKILL, which can leave the file
-    being written half-updated, leaves a readable file of the episodes up to that copy.
+    ``atomic=False`` (recordings) it goes into place however the writer stops, with the
+    episodes it finished, if it finished one (else a file that was there stays); and while it
+    records, a whole copy is put in place after the first episode and then at most every
+    ``snapshot_s`` seconds, so that even a SIGKILL, which can leave the file being written
+    half-updated, leaves a readable file of the episodes up to that copy.
     """
 
     def __init__(
@@ -170,8 +171,9 @@ class DemoWriter:
         self._snapshot_at = time.monotonic()
 
     def close(self, ok: bool = True) -> None:
-        """Close the file; put it in place if ``ok``, or if a recording stopped with finished
-        episodes; else remove it (a recording then keeps its last copy, if any)."""
+        """Close the file; put it in place if ``ok`` (an import) or if it holds an episode (a
+        recording, however it stopped); else remove it (a recording then keeps its last copy,
+        if any)."""
         closed = False
         try:
             with writing(self.path):
@@ -180,7 +182,7 @@ class DemoWriter:
         except SafexError:
             if ok:
                 raise
-        if closed and (ok or (not self.atomic and self.episodes > 0)):
+        if closed and (ok if self.atomic else self.episodes > 0):
             fsync(self._target)
             os.replace(self._target, self.path)
         else:

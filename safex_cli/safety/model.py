@@ -25,7 +25,7 @@ import torch
 
 from safex_cli.config import DEFAULT_THREADS
 from safex_cli.demos.store import DemoSet, incomplete, read_attrs, read_demos, terminal_reading
-from safex_cli.envs import env_kwargs_text
+from safex_cli.envs import env_kwargs_said
 from safex_cli.errors import Interrupted, SafexError
 from safex_cli.files import exclusive, replacing
 from safex_cli.interrupts import StopRequest
@@ -363,7 +363,7 @@ def load_safety_model(
     if env_kwargs is not None and made_in != env_kwargs:
         raise SafexError(
             f"{path} was pretrained on demonstrations of {saved['env_id']} with "
-            f"{env_kwargs_text(made_in) or 'its default arguments'}, not with "
-            f"{env_kwargs_text(env_kwargs) or 'its default arguments'}."
+            f"{env_kwargs_said(made_in)}, not with "
+            f"{env_kwargs_said(env_kwargs)}."
         )
     return model, saved
