@@ -33,7 +33,7 @@ cd $PIN
 mkdir -p docs/results/paper-explore/demos results/paper-explore data/models
 cp -n $HERE/demos/*.h5 docs/results/paper-explore/demos/ 2>/dev/null
 if [ -f $HERE/demos/SHA256SUMS ]; then  # the demonstrations are not in git: the same files?
-    (cd docs/results/paper-explore/demos && sha256sum --status -c $HERE/demos/SHA256SUMS) ||
+    (cd docs/results/paper-explore/demos && sha256sum --status -c $HERE/demos/SHA256SUMS 2>/dev/null) ||
         echo "note: the demonstrations here are not the ones SHA256SUMS names (or are missing):" \
             "the grid records and pretrains again, and this round's models differ from models/" \
             "(with CELLS, sitting.py takes the committed models and records nothing)."
