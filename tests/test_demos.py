@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -13,7 +14,7 @@ import h5py
 import numpy as np
 import pytest
 
-from safex_cli.demos.store import read_attrs, read_demos
+from safex_cli.demos.store import DemoWriter, read_attrs, read_demos
 from safex_cli.safety.labels import safety_labels
 from tests.conftest import one_sentence_error
 
@@ -94,12 +95,9 @@ def test_killed_recording_keeps_finished_episodes(tmp_path):
 def test_a_recording_stopped_before_its_first_episode_leaves_the_file_that_was_there(
     tmp_path, hopper_demos
 ):
-    """A Ctrl-C before the first episode ends (``--force`` over an existing file): the writer
-    closes cleanly with no episode, and the old file stays, byte for byte, with nothing beside."""
-    import shutil
-
-    from safex_cli.demos.store import DemoWriter
-
+    """What a Ctrl-C before the first episode ends leaves the writer (``--force`` over an
+    existing file): a clean close with no episode, after which the old file stays, byte for byte,
+    with nothing beside it."""
     out = tmp_path / "d.h5"
     shutil.copyfile(hopper_demos, out)
     before = out.read_bytes()

@@ -6,12 +6,12 @@
 so every run is the pinned grid's own job: the same ``grid.plan``, ``grid.execute`` and
 ``grid.run_grid``. Two things differ from ``safex grid --config GRID``, both orchestration:
 
-- **Only the named cells' runs start.** A run's checkpoint (with its replay buffer, 0.1 GB to
-  1.4 GB on Humanoid) cannot be committed: it resumes in a later sitting only where the machine
-  keeps its scratch space, which some have and some have not. So a sitting names the cells whose
-  runs it can best spend its hours on, priced from the plain arm's measured lengths, never from
-  the comparison. The other cells' runs wait for a later sitting; the rule, its family and its
-  looks are unchanged.
+- **Only the named cells' runs start.** A run's checkpoint cannot be committed (its replay
+  buffer alone is 1.3 to 1.8 GB in a finished SAC Humanoid run): it resumes in a later sitting
+  only where the machine keeps its scratch space, which some have and some have not. So a
+  sitting names the cells whose runs it can best spend its hours on, priced from the plain
+  arm's measured lengths, never from the comparison. The other cells' runs wait for a later
+  sitting; the rule, its family and its looks are unchanged.
 - **The +safety runs take the committed models** (``models/``, restored by run.sh into
   ``data/models/<task>/``), which every round uses by the declaration. The grid would record the
   demonstrations again on a machine without them (they stay outside git) and pretrain again
