@@ -106,7 +106,7 @@ def cell_page(
             f"**{look.decision}** at the look of {look.n} seeds per arm: "
             f"{_pct(look.estimate)} [{low}, {high}] ({look.design}, the rule's sequential "
             f"interval{paper}; inside +-{look.smallest_margin_pct:.1f}%)."
-            + (f" {look.note}." if look.note else ""),
+            + (f" {look.note[:1].upper()}{look.note[1:]}." if look.note else ""),
             "",
         ]
     if not seeds:

@@ -187,7 +187,8 @@ def look_at(
     n, notes = done[-1], []
     extra = sorted(s for s in set(plain) | set(safe) if s >= n)
     if extra:
-        notes.append(f"seeds {', '.join(map(str, extra))} ignored (beyond the look at {n})")
+        seeds = f"seed{'s' if len(extra) > 1 else ''} {', '.join(map(str, extra))}"
+        notes.append(f"{seeds} ignored: beyond the look at {n}")
     if any(s > whole for s in extra):  # seeds past a hole: the hole is a failed or missing run
         notes.append(f"seed {whole} missing in an arm: the next look waits for it")
     xs = np.array([plain[s] for s in range(n)], dtype=float)
