@@ -9,11 +9,12 @@
 # With CELLS, only those cells' runs of this round start (sitting.py: the runs a sitting's hours
 # let finish), on the committed models.
 #
-# This machine keeps nothing but the repository between sittings: a run must finish within
-# one (its checkpoints are lost with the sitting), so what makes a cell's inference whole is
-# committed as it is made: the pretrained models once, and the demonstrations' digests (the
-# files, 2 to 24 MB, stay outside git; one demonstrator and one model per task, every
-# round), each finished run's small files (runs/), and the rule.
+# A machine may keep nothing but the repository between sittings (a run stopped at a
+# checkpoint resumes only where the scratch space survives: its replay buffer alone is 1.3 to
+# 1.8 GB, too large to commit), so what makes a cell's inference whole is committed as it is
+# made: the pretrained models once, and the demonstrations' digests (the files, 2 to 24 MB,
+# stay outside git; one demonstrator and one model per task, every round), each finished
+# run's small files (runs/), and the rule.
 # Every call first restores them into the worktree, then runs, then publishes what finished.
 set -uo pipefail
 # One function, read whole before any of it runs: bash reads a script as it goes, so a commit
