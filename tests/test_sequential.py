@@ -150,11 +150,11 @@ def test_a_look_uses_seeds_0_to_n_minus_1_and_says_what_it_ignores_or_awaits():
     assert next_seeds(RULE, None) == 3
     look = look_at(RULE, "sac/humanoid", plain, safe, paper_pct=104.2)
     assert look.n == 5 and "seeds 5, 6 ignored: beyond the look at 5" in look.note
+    assert "missing" not in look.note  # nothing awaited: seeds 0-6 all there
     four = range(4)  # one seed past the look at 3
     plain4, safe4 = ({s: arm[s] for s in four} for arm in (plain, safe))
     one_more = look_at(RULE, "sac/humanoid", plain4, safe4)
     assert one_more.n == 3 and one_more.note == "seed 3 ignored: beyond the look at 3"
-    assert "missing" not in look.note  # nothing awaited: seeds 0-6 all there
     del safe[3]  # a failed or missing run below the look: the look before it, awaiting it
     held = look_at(RULE, "sac/humanoid", plain, safe)
     assert held.n == 3 and "seed 3 missing in an arm: the next look waits for it" in held.note
