@@ -80,10 +80,22 @@ def test_pretrained_model_ranks_early_states_above_late(pretrained, demos):
             pred = model(torch.from_numpy(ep.observations.astype(np.float32))).numpy()
         rhos.append(pd.Series(pred).corr(pd.Series(ep.safety), method="spearman"))
     # The demonstrator's 4000 steps train differently on each CPU's kernels and thread count, so
-    # the level is a machine's: 0.73 on an AMD EPYC with one torch thread (the suite's), 0.96
-    # there with two, above 0.8 on the Intel Xeons. A model that orders the states as the labels
-    # do clears 0.6 on each of them.
-    assert np.mean(rhos) > 0.6, rhos
+    # the level is a machine's (0.73 on an AMD EPYC with the suite's one torch thread, 0.96 with
+    # two, above 0.8 on the Intel Xeons); what pretraining must add is measured against the same
+    # model, its normaliser kept, with the layers it started from.
+    untrained, _ = load_safety_model(pretrained.model_path, "Hopper-v5", 11, backend=False)
+    torch.manual_seed(0)
+    for layer in untrained.net:
+        if isinstance(layer, torch.nn.Linear):
+            layer.reset_parameters()
+    untrained_rhos = []
+    for k in meta["val_episodes"]:
+        ep = data.episodes[k]
+        with torch.no_grad():
+            pred = untrained(torch.from_numpy(ep.observations.astype(np.float32))).numpy()
+        untrained_rhos.append(pd.Series(pred).corr(pd.Series(ep.safety), method="spearman"))
+    # 0.73 against 0.51 there: a state alone already tells early from late in part
+    assert np.mean(rhos) > max(0.6, np.mean(untrained_rhos) + 0.1), (rhos, untrained_rhos)
     assert not set(meta["val_episodes"]) & set(meta["train_episodes"])
     # pretrain.csv's and the model's rank correlation is this one: theta against -i
     assert meta["best_val_rank_corr"] == pytest.approx(np.mean(rhos))
