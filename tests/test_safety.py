@@ -73,12 +73,17 @@ def test_pretrained_model_ranks_early_states_above_late(pretrained, demos):
     """
     model, meta = load_safety_model(pretrained.model_path, "Hopper-v5", 11)
     data = read_demos(demos)
-    rhos = []
-    for k in meta["val_episodes"]:
-        ep = data.episodes[k]
-        with torch.no_grad():
-            pred = model(torch.from_numpy(ep.observations.astype(np.float32))).numpy()
-        rhos.append(pd.Series(pred).corr(pd.Series(ep.safety), method="spearman"))
+
+    def held_out_rank_corrs(net) -> list[float]:
+        rhos = []
+        for k in meta["val_episodes"]:
+            ep = data.episodes[k]
+            with torch.no_grad():
+                pred = net(torch.from_numpy(ep.observations.astype(np.float32))).numpy()
+            rhos.append(pd.Series(pred).corr(pd.Series(ep.safety), method="spearman"))
+        return rhos
+
+    rhos = held_out_rank_corrs(model)
     # The demonstrator's 4000 steps train differently on each CPU's kernels and thread count, so
     # the level is a machine's (0.73 on an AMD EPYC with the suite's one torch thread, 0.96 with
     # two, above 0.8 on the Intel Xeons); what pretraining must add is measured against the same
@@ -88,12 +93,7 @@ def test_pretrained_model_ranks_early_states_above_late(pretrained, demos):
     for layer in untrained.net:
         if isinstance(layer, torch.nn.Linear):
             layer.reset_parameters()
-    untrained_rhos = []
-    for k in meta["val_episodes"]:
-        ep = data.episodes[k]
-        with torch.no_grad():
-            pred = untrained(torch.from_numpy(ep.observations.astype(np.float32))).numpy()
-        untrained_rhos.append(pd.Series(pred).corr(pd.Series(ep.safety), method="spearman"))
+    untrained_rhos = held_out_rank_corrs(untrained)
     # 0.73 against 0.51 there: a state alone already tells early from late in part
     assert np.mean(rhos) > max(0.6, np.mean(untrained_rhos) + 0.1), (rhos, untrained_rhos)
     assert not set(meta["val_episodes"]) & set(meta["train_episodes"])
