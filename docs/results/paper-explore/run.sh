@@ -59,8 +59,12 @@ for model in data/models/*/; do
 done
 rm -f $HERE/models/*/*.pdf
 # the report by the repository's own safex, not the pin's: the runs are the pinned code's, what
-# publishes them is today's (it refuses, in one sentence, a folder with no finished run yet)
-if PYTHONPATH=$ROOT .venv/bin/safex report results/paper-explore --out $HERE --keep-runs > /dev/null; then
+# publishes them is today's (it refuses, in one sentence, a folder with no finished run yet);
+# then once more from the committed copies, as regenerate.sh does, so that the published
+# report names the folder it reads
+if PYTHONPATH=$ROOT .venv/bin/safex report results/paper-explore --out $HERE --keep-runs > /dev/null &&
+    (cd $ROOT && PYTHONPATH=$ROOT .venv/bin/safex report docs/results/paper-explore/runs \
+        --out docs/results/paper-explore > /dev/null); then
     rm -f $HERE/*.pdf $HERE/table1.tex
     {
         echo "# The paper-scale exploration tables from their committed runs, from the repository"
