@@ -104,6 +104,40 @@ def test_one_seed_per_arm_gives_its_change_and_says_there_is_no_interval():
     assert "+10.0% [no interval]" in text and "nan" not in text and "inside" not in text
 
 
+def test_a_task_with_one_seed_is_left_out_of_the_pooled_row_and_of_holms_family():
+    """A task still at one seed per variant beside one at five: the over-task row is the
+    five-seed task's own paired analysis and says the other was left out, and the one-seed
+    row, which makes no statement, does not enlarge Holm's family."""
+    from safex_cli.report.stats import per_task_claims
+
+    rng = np.random.default_rng(7)
+    base = list(rng.normal(240, 20, 5))
+    plain = {"humanoid": base, "idp": [282.2]}
+    safe = {"humanoid": [v * rng.normal(1.0, 0.05) for v in base], "idp": [281.9]}
+    per_run = _per_run(plain, safe)
+    per_run["crn"] = True
+    gain = exploration_stats(per_run, n_boot=300)
+    humanoid, idp, pooled = (gain[gain.task == t].iloc[0] for t in ("humanoid", "idp", "all"))
+    assert pooled.tasks == 1 and pooled.seeds == 5 and pooled.left_out == "idp"
+    assert pooled.primary == "paired" and pooled.paired_low == pytest.approx(humanoid.paired_low)
+    assert humanoid.p_holm == pytest.approx(humanoid.p_primary) and humanoid.holm_family == 1
+    assert math.isnan(idp.p_holm) and idp.holm_family == 0
+    said = conclusion(pooled)
+    assert "no interval" not in said and "idp left out, with 1 seed per variant" in said
+    assert "(1 task, 5 seeds per variant, paired by seed" in said
+    # once the other task has 2 seeds it is pooled, and the sentence gives both seed counts
+    per_run = _per_run({**plain, "idp": [282.2, 285.5]}, {**safe, "idp": [281.9, 285.4]})
+    per_run["crn"] = True
+    both = exploration_stats(per_run, n_boot=300)
+    pooled = both[both.task == "all"].iloc[0]
+    assert pooled.tasks == 2 and pooled.left_out == "" and pooled.holm_family == 1
+    assert "(2 tasks, 2 to 5 seeds per variant, paired by seed" in conclusion(pooled)
+    assert per_task_claims(gain[gain.task != "all"]).startswith(
+        "Per task, Holm's adjustment over the 1 algorithm-task statement (1 more, with 1 seed"
+    )
+    assert (both[both.task != "all"].holm_family == 2).all()
+
+
 def test_a_tiny_variance_still_needs_two_seeds_per_variant():
     row = _overall({"hopper": [100.0, 101, 99, 100]}, {"hopper": [100.0, 99, 101, 100]})
     assert row.seeds_needed == 2  # the formula alone says 1, which shows no variance

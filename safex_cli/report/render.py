@@ -184,6 +184,12 @@ DECISION_COLOURS = {  # a row's colour in effects.png: what its interval lets a 
 }
 
 
+def _over_tasks(row: pd.Series) -> str:
+    text = f"over {int(row.tasks)} task{'s' if row.tasks != 1 else ''}"
+    left_out = row.get("left_out")
+    return text + (f" ({left_out} left out)" if isinstance(left_out, str) and left_out else "")
+
+
 def effects_figure(gain: pd.DataFrame, decisions: dict[str, str], path: Path) -> list[Path]:
     """``effects.png``: a forest plot of the change in Exp. Length, a row per algorithm and task
     and one per algorithm over its tasks; each row's primary interval, the paper's change as a
@@ -213,7 +219,7 @@ def effects_figure(gain: pd.DataFrame, decisions: dict[str, str], path: Path) ->
                 claimed = (low > 0 or high < 0) and row.p_holm < 0.05
                 decision = "a change" if claimed else "no detectable change"
             name = f"{algorithms.label(algo, False)}, " + (
-                f"over {int(row.tasks)} tasks" if row.task == "all" else row.task
+                _over_tasks(row) if row.task == "all" else row.task
             )
             rows_.append((name, change, low, high, row.paper_change_pct, decision))
     fig, ax = plt.subplots(figsize=(7.5, 0.42 * len(rows_) + 1.6))

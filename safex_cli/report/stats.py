@@ -301,7 +301,11 @@ def _resample(x: np.ndarray, n_boot: int, rng: np.random.Generator) -> np.ndarra
     return x[rng.integers(0, len(x), (n_boot, len(x)))]
 
 
-def _row(algo: str, task: str, cells: list[Cell], boots, paper) -> dict:
+def _seeds(cell: Cell) -> int:
+    return min(len(cell.plain), len(cell.safe))
+
+
+def _row(algo: str, task: str, cells: list[Cell], boots, paper, left_out: str = "") -> dict:
     boots_ratio, boots_poi = boots
     plains = np.concatenate([c.plain for c in cells])
     safes = np.concatenate([c.safe for c in cells])
@@ -313,7 +317,9 @@ def _row(algo: str, task: str, cells: list[Cell], boots, paper) -> dict:
         "algo": algo,
         "task": task,
         "tasks": len(cells),
-        "seeds": min(min(len(c.plain), len(c.safe)) for c in cells),
+        "seeds": min(_seeds(c) for c in cells),
+        "seeds_max": max(_seeds(c) for c in cells),  # over tasks, the seeds may differ by task
+        "left_out": left_out,  # an over-task row's tasks with too few seeds to pool
         "exp_length_plain": float(plains.mean()),
         "exp_length_safety": float(safes.mean()),
         "primary": "paired" if is_paired else "unpaired",
@@ -361,26 +367,30 @@ def primary(row: pd.Series) -> tuple[float, float, float]:
 
 
 def exploration_stats(per_run: pd.DataFrame, n_boot: int = 5000, seed: int = 0) -> pd.DataFrame:
-    """One row per algorithm and task, and one per algorithm over all its tasks (task 'all')."""
+    """One row per algorithm and task, and one per algorithm over its tasks (task 'all').
+
+    The over-task row pools only the tasks with at least 2 seeds per variant, where it has
+    any: a task with one seed has no spread, and pooling it would take the interval away from
+    the tasks that have one (its ``left_out`` names the tasks left out)."""
     rng = np.random.default_rng(seed)
     rows = []
     for algo in per_run.algo.unique():
         cells = _cells(per_run, algo)
         if not cells:
             continue
-        ratio_sum, poi_sum = np.zeros(n_boot), np.zeros(n_boot)
+        boots = {}
         for cell in cells:
             pb, sb = _resample(cell.plain, n_boot, rng), _resample(cell.safe, n_boot, rng)
-            ratio = np.log(sb.mean(1) / pb.mean(1))
-            poi = prob_improvement(sb, pb)
-            ratio_sum += ratio
-            poi_sum += poi
+            boots[cell.task] = (np.log(sb.mean(1) / pb.mean(1)), prob_improvement(sb, pb))
             paper = paper_change(algo, cell.task)
-            rows.append(_row(algo, cell.task, [cell], (ratio, poi), paper))
-        papers = [paper_change(algo, c.task) for c in cells]
+            rows.append(_row(algo, cell.task, [cell], boots[cell.task], paper))
+        pooled = [c for c in cells if _seeds(c) >= 2] or cells
+        papers = [paper_change(algo, c.task) for c in pooled]
         paper_all = None if None in papers else float(np.mean(papers))
-        boots = (ratio_sum / len(cells), poi_sum / len(cells))
-        rows.append(_row(algo, "all", cells, boots, paper_all))
+        pooled_boots = tuple(np.mean([boots[c.task][i] for c in pooled], axis=0) for i in (0, 1))
+        pooled_tasks = {c.task for c in pooled}
+        left_out = ", ".join(c.task for c in cells if c.task not in pooled_tasks)
+        rows.append(_row(algo, "all", pooled, pooled_boots, paper_all, left_out))
     return adjust(pd.DataFrame(rows))
 
 
@@ -388,13 +398,16 @@ def adjust(gain: pd.DataFrame) -> pd.DataFrame:
     """Add each row's primary p (the paired t test's, or Welch's, as its interval) and that p
     adjusted by Holm's method within its family: the per-task statements of every algorithm
     (the 12 of a whole Table 1) are one family, the over-task statements (one per algorithm)
-    another. A p that cannot be computed (no variance) counts as 1."""
+    another. A row with one seed per variant makes no statement (it has no spread), so it is
+    no member of a family; a p that cannot be computed at 2 seeds or more (no variance)
+    counts as 1."""
     if gain.empty:
         return gain
     gain = gain.copy()
     gain["p_primary"] = np.where(gain.primary == "paired", gain.paired_p, gain.welch_p)
     gain["p_holm"], gain["holm_family"] = math.nan, 0
-    for family in (gain.task != "all", gain.task == "all"):
+    testable = gain.seeds >= 2
+    for family in (testable & (gain.task != "all"), testable & (gain.task == "all")):
         if family.any():
             ps = gain.loc[family, "p_primary"].fillna(1.0).tolist()
             gain.loc[family, "p_holm"] = holm(ps)
@@ -414,13 +427,19 @@ def conclusion(row: pd.Series) -> str:
         if row.primary == "paired"
         else "Welch t interval of the ratio of means"
     )
-    seeds = f"{int(row.seeds)} seed{'s' if row.seeds != 1 else ''} per variant"
+    most = row.get("seeds_max", row.seeds)
+    most = row.seeds if pd.isna(most) else most
+    seeds = f"{int(row.seeds)}{f' to {int(most)}' if most > row.seeds else ''} seed"
+    seeds += f"{'s' if most != 1 else ''} per variant"
     if pd.isna(low) or pd.isna(high):  # one seed an arm: no spread, so no interval
         return (
             f"{name}: {change:+.1f}% in exploration length, with no interval ({tasks} "
             f"task{'s' if tasks > 1 else ''}, {seeds}: an interval needs at least 2)."
         )
     where = f"{tasks} task{'s' if tasks > 1 else ''}, {seeds}, {how}"
+    left_out = row.get("left_out")
+    if isinstance(left_out, str) and left_out:
+        where += f"; {left_out} left out, with 1 seed per variant"
     interval = f"{change:+.1f}% [{low:+.1f}%, {high:+.1f}%]"
     paper = row.paper_change_pct
     paper_text = (
@@ -466,9 +485,15 @@ def conclusion(row: pd.Series) -> str:
 
 def per_task_claims(per_task: pd.DataFrame) -> str:
     """One sentence on the per-task statements (rows of one family): which changes survive
-    Holm's adjustment over them."""
+    Holm's adjustment over them. A row with one seed per variant makes no statement."""
+    untested = int((per_task.seeds < 2).sum())
+    per_task = per_task[per_task.seeds >= 2]
     m = len(per_task)
-    head = f"Per task, Holm's adjustment over the {m} algorithm-task statements: "
+    if m == 0:
+        return "Per task: no statement yet (every task has 1 seed per variant)."
+    plural = "s" if m > 1 else ""
+    head = f"Per task, Holm's adjustment over the {m} algorithm-task statement{plural}"
+    head += f" ({untested} more, with 1 seed per variant, make none): " if untested else ": "
     survivors = per_task[per_task.p_holm < 0.05]
     if survivors.empty:
         return head + f"no change survives (smallest adjusted p = {per_task.p_holm.min():.3f})."
