@@ -485,9 +485,11 @@ def conclusion(row: pd.Series) -> str:
 
 def per_task_claims(per_task: pd.DataFrame) -> str:
     """One sentence on the per-task statements (rows of one family): which changes survive
-    Holm's adjustment over them. A row with one seed per variant makes no statement."""
-    untested = int((per_task.seeds < 2).sum())
-    per_task = per_task[per_task.seeds >= 2]
+    Holm's adjustment over them. A row that adjust() put in no family (one seed per
+    variant) makes no statement."""
+    tested = per_task.holm_family > 0
+    untested = int((~tested).sum())
+    per_task = per_task[tested]
     m = len(per_task)
     if m == 0:
         return "Per task: no statement yet (every task has 1 seed per variant)."
