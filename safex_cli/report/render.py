@@ -186,8 +186,7 @@ DECISION_COLOURS = {  # a row's colour in effects.png: what its interval lets a 
 
 def _over_tasks(row: pd.Series) -> str:
     text = f"over {int(row.tasks)} task{'s' if row.tasks != 1 else ''}"
-    left_out = row.get("left_out")
-    return text + (f" ({left_out} left out)" if isinstance(left_out, str) and left_out else "")
+    return text + (f" ({row.left_out} left out)" if row.left_out else "")
 
 
 def effects_figure(gain: pd.DataFrame, decisions: dict[str, str], path: Path) -> list[Path]:

@@ -427,8 +427,7 @@ def conclusion(row: pd.Series) -> str:
         if row.primary == "paired"
         else "Welch t interval of the ratio of means"
     )
-    most = row.get("seeds_max", row.seeds)
-    most = row.seeds if pd.isna(most) else most
+    most = row.seeds_max
     seeds = f"{int(row.seeds)}{f' to {int(most)}' if most > row.seeds else ''} seed"
     seeds += f"{'s' if most != 1 else ''} per variant"
     if pd.isna(low) or pd.isna(high):  # one seed an arm: no spread, so no interval
@@ -437,9 +436,8 @@ def conclusion(row: pd.Series) -> str:
             f"task{'s' if tasks > 1 else ''}, {seeds}: an interval needs at least 2)."
         )
     where = f"{tasks} task{'s' if tasks > 1 else ''}, {seeds}, {how}"
-    left_out = row.get("left_out")
-    if isinstance(left_out, str) and left_out:
-        where += f"; {left_out} left out, with 1 seed per variant"
+    if row.left_out:
+        where += f"; {row.left_out} left out, with 1 seed per variant"
     interval = f"{change:+.1f}% [{low:+.1f}%, {high:+.1f}%]"
     paper = row.paper_change_pct
     paper_text = (
