@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 import torch
 
+from safex_cli.config import RNG_SCHEME
 from safex_cli.grid import GridSpec, run_grid
 from safex_cli.report.metrics import find_runs, per_run_table
 from safex_cli.report.render import make_report
@@ -26,22 +27,20 @@ def _fake_run(
     task_lengths: list[int],
     task_returns: list[float],
     done: bool = True,
+    rng: str | None = None,
 ) -> None:
     run = root / "hopper" / (algo + ("+safety" if safety else "")) / f"seed-{seed}"
     run.mkdir(parents=True)
     e = len(explore)
-    (run / "config.json").write_text(
-        json.dumps(
-            {
-                "task": "hopper",
-                "env_id": "Hopper-v5",
-                "algo": algo,
-                "safety": safety,
-                "seed": seed,
-                "episodes_per_phase": e,
-            }
-        )
-    )
+    config = {
+        "task": "hopper",
+        "env_id": "Hopper-v5",
+        "algo": algo,
+        "safety": safety,
+        "seed": seed,
+        "episodes_per_phase": e,
+    }
+    (run / "config.json").write_text(json.dumps(config if rng is None else {**config, "rng": rng}))
     rows = []
     for k, length in enumerate(explore + task_lengths):
         phase = "explore" if k < e else "task"
@@ -95,6 +94,40 @@ def test_table_numbers_from_known_logs(fake_results):
     # the unfinished Proto run is named, not counted
     assert any("proto/seed-0: unfinished" in n for n in report.notes)
     assert "unfinished" in files["report"].read_text()
+
+
+def test_a_run_whose_twin_is_unfinished_is_in_table1_but_waits_out_of_the_comparison(tmp_path):
+    """Seeds 0 and 1 have both arms, seed 2 only its plain run (its twin still running): Table 1
+    counts all three, the comparison pairs seeds 0 and 1 and says seed 2 waits. An arm of one
+    seed prints its mean alone: one run has no spread."""
+    root = tmp_path / "exp"
+    for seed, plain, safe in (
+        (0, [10, 20], [20, 40]),
+        (1, [30, 40], [33, 44]),
+        (2, [50, 60], None),
+    ):
+        _fake_run(root, "sac", False, seed, plain, [30], [100.0], rng=RNG_SCHEME)
+        if safe is not None:
+            _fake_run(root, "sac", True, seed, safe, [30], [100.0], rng=RNG_SCHEME)
+    _fake_run(root, "proto", False, 0, [7, 9], [30], [120.0], rng=RNG_SCHEME)
+    report = make_report(root, tmp_path / "out", figures=False)
+    table = pd.read_csv(report.files["table_csv"]).set_index(["algo", "safety"])
+    assert (
+        table.loc[("sac", False), "seeds"] == 3
+        and table.loc[("sac", False), "exp_length_mean"] == 35
+    )
+    stats = pd.read_csv(report.files["stats_csv"]).set_index("task")
+    assert stats.loc["hopper", "primary"] == "paired" and stats.loc["hopper", "seeds"] == 2
+    assert stats.loc["hopper", "exp_length_plain"] == 25  # seeds 0 and 1 only
+    # seed 0 doubles, seed 1 gains 10%: the mean log ratio of the two pairs
+    assert stats.loc["hopper", "paired_change_pct"] == pytest.approx(100 * (2**0.5 * 1.1**0.5 - 1))
+    text = report.files["report"].read_text()
+    assert "- hopper: SAC seed 2 waits for its SAC+Ours twin to finish" in text
+    assert (
+        "| Proto | 120 | 8 | 30 | 1 |" in text
+        and "| SAC | 100 ± 0 | 35 ± 20 | 30 ± 0 | 3 |" in text
+    )
+    assert r"$120$ & $8$ & $30$" in report.files["table_tex"].read_text()
 
 
 def test_a_run_without_a_column_the_tables_need_is_named_and_left_out(fake_results):

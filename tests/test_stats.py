@@ -25,6 +25,7 @@ from safex_cli.report.stats import (
     prob_improvement,
     seeds_needed,
     unpaired,
+    waiting_runs,
 )
 from tests.conftest import one_sentence_error
 
@@ -325,6 +326,28 @@ def test_arms_that_share_random_numbers_are_analysed_paired():
     assert "paired by seed" in conclusion(row) and "shortens" in conclusion(row)
     per_run.loc[per_run.index[0], "crn"] = False  # one run drew its own numbers: not paired
     assert exploration_stats(per_run, n_boot=500).iloc[-1].primary == "unpaired"
+
+
+def test_a_run_whose_twin_has_not_finished_waits_and_the_complete_seeds_stay_paired():
+    """A grid in progress: seed 4's plain run has finished, its +safety twin not yet. The task
+    is compared over seeds 0-3, paired, as if seed 4 had not started; without the shared
+    random numbers there is no pairing to keep and every run counts (Welch)."""
+    rng = np.random.default_rng(7)
+    base = rng.normal(130, 15, 5)
+    safe = list(base[:4] * 1.05 + rng.normal(0, 2, 4))
+    per_run = _per_run({"hopper": list(base)}, {"hopper": safe}).assign(crn=True)
+    assert waiting_runs(per_run).tolist() == [False] * 4 + [True] + [False] * 4
+    row = exploration_stats(per_run, n_boot=500).iloc[0]
+    complete = exploration_stats(per_run[per_run.seed < 4], n_boot=500).iloc[0]
+    assert row.primary == "paired" and row.seeds == 4
+    assert row.paired_change_pct == complete.paired_change_pct
+    assert row.exp_length_plain == pytest.approx(base[:4].mean())  # not over the lone run
+    drew_their_own = per_run.assign(crn=False)
+    assert not waiting_runs(drew_their_own).any()
+    row = exploration_stats(drew_their_own, n_boot=500).iloc[0]
+    assert row.primary == "unpaired" and row.exp_length_plain == pytest.approx(base.mean())
+    # no seed with both arms yet: nothing to pair, nothing waits
+    assert not waiting_runs(per_run[per_run.seed == 4]).any()
 
 
 def test_arms_identical_on_every_seed_get_welchs_interval_not_a_point():

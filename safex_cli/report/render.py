@@ -39,6 +39,7 @@ from safex_cli.report.stats import (
     paper_change,
     per_task_claims,
     primary,
+    waiting_runs,
 )
 from safex_cli.storage import REPORTED
 from safex_cli.tags import RENAMED_TAGS, read_scalars
@@ -52,10 +53,17 @@ COLUMNS = [
 FLOAT = "%.10g"  # CSV digits: a last-bit difference of a sum does not change a published file
 
 
+def _mean_sd(row: pd.Series, metric: str, pm: str = " ± ") -> str:
+    """'250 ± 71'; one seed has no spread to print, so its mean stands alone (the seeds column
+    says 1)."""
+    mean = f"{row[f'{metric}_mean']:.0f}"
+    return mean if row.seeds < 2 else f"{mean}{pm}{row[f'{metric}_std']:.0f}"
+
+
 def _cell(row: pd.Series, metric: str) -> str:
     if np.isnan(row[f"{metric}_mean"]):  # no task phase played (phases = explore)
         return "not played"
-    return f"{row[f'{metric}_mean']:.0f} ± {row[f'{metric}_std']:.0f}"
+    return _mean_sd(row, metric)
 
 
 def task_order(present) -> list[str]:
@@ -109,7 +117,7 @@ def table_latex(summary: pd.DataFrame) -> str:
                 cells.append(
                     "--"
                     if r.empty or np.isnan(r.iloc[0][f"{m}_mean"])
-                    else f"${r.iloc[0][f'{m}_mean']:.0f} \\pm {r.iloc[0][f'{m}_std']:.0f}$"
+                    else "$" + _mean_sd(r.iloc[0], m, r" \pm ") + "$"
                 )
         out.append(label + " & " + " & ".join(cells) + r" \\")
     out += [r"\bottomrule", r"\end{tabular}", ""]
@@ -468,6 +476,13 @@ def make_report(
     per_run = per_run_table(runs)
     summary = summary_table(per_run)
     gain = exploration_stats(per_run)
+    for r in per_run[waiting_runs(per_run)].itertuples():
+        twin = algorithms.label(r.algo, not r.safety)
+        notes.append(
+            f"{r.task}: {algorithms.label(r.algo, r.safety)} seed {r.seed} waits for its {twin} "
+            "twin to finish: the comparison pairs the seeds that have both arms (Table 1 counts "
+            "every finished run)"
+        )
     rule = read_rule(results)  # an experiment in rounds misses only its declared cells
     for task in _tasks(summary):
         for algo, safety, label in rows(summary.algo):

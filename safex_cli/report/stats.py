@@ -297,6 +297,20 @@ def _cells(per_run: pd.DataFrame, algo: str) -> list[Cell]:
     return cells
 
 
+def waiting_runs(per_run: pd.DataFrame) -> pd.Series:
+    """Which runs wait out of their task's comparison: where every run of an algorithm on a task
+    shares its random numbers and some seed has finished both arms, a run whose other arm has
+    not finished yet (a grid in progress) waits for it, so that one half-finished pair does not
+    turn the task's design from paired to unpaired; the complete seeds are compared paired."""
+    crn = per_run["crn"] if "crn" in per_run else pd.Series(False, index=per_run.index)
+    waiting = pd.Series(False, index=per_run.index)
+    for _, g in per_run.groupby(["algo", "task"]):
+        both = set(g[g.safety].seed) & set(g[~g.safety].seed)
+        if both and bool(crn[g.index].all()):
+            waiting[g.index] = ~g.seed.isin(both)
+    return waiting
+
+
 def _resample(x: np.ndarray, n_boot: int, rng: np.random.Generator) -> np.ndarray:
     return x[rng.integers(0, len(x), (n_boot, len(x)))]
 
@@ -371,9 +385,11 @@ def exploration_stats(per_run: pd.DataFrame, n_boot: int = 5000, seed: int = 0) 
 
     The over-task row pools only the tasks with at least 2 seeds per variant, where it has
     any: a task with one seed has no spread, and pooling it would take the interval away from
-    the tasks that have one (its ``left_out`` names the tasks left out)."""
+    the tasks that have one (its ``left_out`` names the tasks left out). A run whose twin has
+    not finished is left out (``waiting_runs``)."""
     rng = np.random.default_rng(seed)
     rows = []
+    per_run = per_run[~waiting_runs(per_run)]
     for algo in per_run.algo.unique():
         cells = _cells(per_run, algo)
         if not cells:
