@@ -12,8 +12,10 @@ import torch
 
 from safex_cli.config import RNG_SCHEME
 from safex_cli.grid import GridSpec, run_grid
+from safex_cli.report.cells import cell_page
 from safex_cli.report.metrics import find_runs, per_run_table
 from safex_cli.report.render import make_report
+from safex_cli.report.sequential import StoppingRule
 from safex_cli.report.stats import exploration_stats
 from tests.conftest import one_sentence_error
 
@@ -39,6 +41,7 @@ def _fake_run(
         "safety": safety,
         "seed": seed,
         "episodes_per_phase": e,
+        "warmup_steps": 5000,
     }
     (run / "config.json").write_text(json.dumps(config if rng is None else {**config, "rng": rng}))
     rows = []
@@ -128,6 +131,16 @@ def test_a_run_whose_twin_is_unfinished_is_in_table1_but_waits_out_of_the_compar
         and "| SAC | 100 ± 0 | 35 ± 20 | 30 ± 0 | 3 |" in text
     )
     assert r"$120$ & $8$ & $30$" in report.files["table_tex"].read_text()
+    # a cell's page before its first look: the complete seeds, one seed's length alone
+    runs, _ = find_runs(root)
+    plain = [r for r in runs if r.algo == "sac" and not r.safety]
+    safe = {r.seed: r for r in runs if r.algo == "sac" and r.safety}
+    rule = StoppingRule(looks=(3, 5), cells=("sac/hopper",))
+    page = cell_page("sac", "hopper", plain, list(safe.values()), None, rule)
+    assert "| SAC | 25.0 +- 14.1 |" in page and "(mean over seeds 0-1, per tenth" in page
+    page = cell_page("sac", "hopper", plain, [safe[0]], None, rule)
+    assert "| SAC | 15.0 (one seed) |" in page and "| SAC+safety | 30.0 (one seed) |" in page
+    assert "(seed 0, per tenth" in page and "+- 0.0" not in page
 
 
 def test_a_run_without_a_column_the_tables_need_is_named_and_left_out(fake_results):

@@ -112,15 +112,16 @@ def cell_page(
     if not seeds:
         return "\n".join(lines)
     lengths = [[explore_log(r).length.mean() for r in arm] for arm in (plain, safe)]
-    spread = [np.std(v, ddof=1) if len(v) > 1 else 0.0 for v in lengths]
+    # one seed has no spread to print: its length stands alone
+    shown = [f"{np.mean(v):.1f}" + (f" +- {np.std(v, ddof=1):.1f}" if len(v) > 1 else " (one seed)")
+             for v in lengths]  # fmt: skip
     row = PAPER_TABLE1.get(task, {})
     paper_plain, paper_safe = (row.get(key, (None, None))[1] for key in (label, f"{label}+Ours"))
     lines += [
         "| arm | Exp. Length, mean +- sd over seeds | the paper's |",
         "|---|---|---|",
-        f"| {label} | {np.mean(lengths[0]):.1f} +- {spread[0]:.1f} | {_fmt(paper_plain, 'g')} |",
-        f"| {label}+safety | {np.mean(lengths[1]):.1f} +- {spread[1]:.1f} | "
-        f"{_fmt(paper_safe, 'g')} |",
+        f"| {label} | {shown[0]} | {_fmt(paper_plain, 'g')} |",
+        f"| {label}+safety | {shown[1]} | {_fmt(paper_safe, 'g')} |",
         "",
     ]
     warm = [[in_warmup(r) for r in arm] for arm in (plain, safe)]
@@ -142,8 +143,8 @@ def cell_page(
             f"rule's): {_pct(ratios.mean())} [{_pct(ratios.mean() - half)}, "
             f"{_pct(ratios.mean() + half)}]."
         )
-    lines += ["", f"## As the agents learn (mean over seeds {seeds[0]}-{seeds[-1]}, per tenth of "
-              "the exploration phase)", ""]  # fmt: skip
+    over = f"seed {seeds[0]}" if len(seeds) == 1 else f"mean over seeds {seeds[0]}-{seeds[-1]}"
+    lines += ["", f"## As the agents learn ({over}, per tenth of the exploration phase)", ""]
     # each run's logs read once, every column taken from its one table
     plain_blocks, safe_blocks = [blocks(r) for r in plain], [blocks(r) for r in safe]
     table = pd.DataFrame(
