@@ -43,7 +43,9 @@ def _fake_run(
         "episodes_per_phase": e,
         "warmup_steps": 5000,
     }
-    (run / "config.json").write_text(json.dumps(config if rng is None else {**config, "rng": rng}))
+    if rng is not None:  # the runs' random-number scheme (RNG_SCHEME: the arms share them)
+        config["rng"] = rng
+    (run / "config.json").write_text(json.dumps(config))
     rows = []
     for k, length in enumerate(explore + task_lengths):
         phase = "explore" if k < e else "task"

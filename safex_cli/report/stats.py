@@ -267,8 +267,14 @@ class Cell:
     cap: int = EPISODE_CAP  # the task's step cap, the scale of the IQM
 
 
+def _shares_numbers(per_run: pd.DataFrame) -> pd.Series:
+    """Which runs draw their seed's random numbers shared with the other arm (``crn``; a frame
+    without the column, as one built by hand, shares none)."""
+    return per_run["crn"] if "crn" in per_run else pd.Series(False, index=per_run.index)
+
+
 def _cells(per_run: pd.DataFrame, algo: str) -> list[Cell]:
-    crn = per_run["crn"] if "crn" in per_run else pd.Series(False, index=per_run.index)
+    crn = _shares_numbers(per_run)
     cells = []
     for task in sorted(per_run.task.unique()):
         g = per_run[(per_run.algo == algo) & (per_run.task == task)]
@@ -302,7 +308,7 @@ def waiting_runs(per_run: pd.DataFrame) -> pd.Series:
     shares its random numbers and some seed has finished both arms, a run whose other arm has
     not finished yet (a grid in progress) waits for it, so that one half-finished pair does not
     turn the task's design from paired to unpaired; the complete seeds are compared paired."""
-    crn = per_run["crn"] if "crn" in per_run else pd.Series(False, index=per_run.index)
+    crn = _shares_numbers(per_run)
     waiting = pd.Series(False, index=per_run.index)
     for _, g in per_run.groupby(["algo", "task"]):
         both = set(g[g.safety].seed) & set(g[~g.safety].seed)
