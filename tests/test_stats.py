@@ -63,6 +63,44 @@ def _overall(plain, safe) -> pd.Series:
     return s[s.task == "all"].iloc[0]
 
 
+def test_a_cells_bootstrap_does_not_move_when_another_cell_gains_a_seed_or_is_added():
+    """Each cell draws its resamples from its own stream: Humanoid's interval is the same whether
+    Hopper (sorted before it) has 1 seed, 2 seeds or no runs at all, or another algorithm's
+    cells come first; a different seed of the report does move it."""
+    rng = np.random.default_rng(3)
+    humanoid = list(rng.normal(240, 30, 5)), list(rng.normal(260, 30, 5))
+    cols = ["boot_low", "boot_high", "poi_low", "poi_high"]
+
+    def humanoid_row(hopper_seeds: int, seed: int = 0, other_algo: bool = False) -> pd.Series:
+        plain, safe = {"humanoid": humanoid[0]}, {"humanoid": humanoid[1]}
+        if hopper_seeds:
+            plain["hopper"] = list(rng.normal(300, 50, hopper_seeds))
+            safe["hopper"] = list(rng.normal(330, 50, hopper_seeds))
+        per_run = _per_run(plain, safe)
+        if other_algo:
+            l2e = _per_run({"humanoid": [30.0, 35.0]}, {"humanoid": [40.0, 31.0]})
+            per_run = pd.concat([l2e.assign(algo="l2e"), per_run], ignore_index=True)
+        gain = exploration_stats(per_run, n_boot=400, seed=seed)
+        return gain[(gain.algo == "sac") & (gain.task == "humanoid")].iloc[0][cols].rename(None)
+
+    alone = humanoid_row(0)
+    for hopper_seeds in (1, 2):
+        pd.testing.assert_series_equal(humanoid_row(hopper_seeds), alone)
+    pd.testing.assert_series_equal(humanoid_row(2, other_algo=True), alone)
+    assert not humanoid_row(0, seed=1).equals(alone)
+
+
+def test_one_seed_has_no_standard_deviation_in_the_summary():
+    """A row with one seed has no spread: table1.csv leaves its std empty, not 0."""
+    from safex_cli.report.metrics import summary_table
+
+    summary = summary_table(_per_run({"hopper": [100.0, 120.0]}, {"hopper": [130.0]}))
+    plain, safe = (summary[summary.safety == s].iloc[0] for s in (False, True))
+    assert plain.exp_length_std == pytest.approx(np.std([100.0, 120.0], ddof=1))
+    assert math.isnan(safe.exp_length_std) and safe.seeds == 1
+    assert ",," in summary.to_csv(index=False).splitlines()[2]  # written empty
+
+
 def test_a_clear_gain_is_detected_and_compared_with_the_paper():
     rng = np.random.default_rng(1)
     plain = {t: list(100 + 5 * rng.standard_normal(8)) for t in ("hopper", "walker2d")}

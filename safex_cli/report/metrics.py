@@ -11,6 +11,7 @@ with the enhancement are in ``stats.py``.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -130,7 +131,8 @@ def per_run_table(runs: list[Run]) -> pd.DataFrame:
 
 
 def summary_table(per_run: pd.DataFrame) -> pd.DataFrame:
-    """Mean, standard deviation (ddof=1; 0 for one seed) and seed count per task and row."""
+    """Mean, standard deviation (ddof=1; NaN for one seed, which has no spread, so table1.csv
+    leaves it empty rather than claiming 0) and seed count per task and row."""
     rows = []
     for (task, algo, safety), g in per_run.groupby(["task", "algo", "safety"]):
         row = {
@@ -142,7 +144,7 @@ def summary_table(per_run: pd.DataFrame) -> pd.DataFrame:
         }
         for m in METRICS:
             row[f"{m}_mean"] = float(g[m].mean())
-            row[f"{m}_std"] = float(g[m].std(ddof=1)) if len(g) > 1 else 0.0
+            row[f"{m}_std"] = float(g[m].std(ddof=1)) if len(g) > 1 else math.nan
         rows.append(row)
     return pd.DataFrame(rows)
 

@@ -33,6 +33,7 @@ from safex_cli.report.sequential import (
     read_rule,
 )
 from safex_cli.report.stats import (
+    SPREAD_SEEDS,
     compare_arms,
     conclusion,
     exploration_stats,
@@ -57,7 +58,7 @@ def _mean_sd(row: pd.Series, metric: str, pm: str = " ± ") -> str:
     """'250 ± 71'; one seed has no spread to print, so its mean stands alone (the seeds column
     says 1)."""
     mean = f"{row[f'{metric}_mean']:.0f}"
-    return mean if row.seeds < 2 else f"{mean}{pm}{row[f'{metric}_std']:.0f}"
+    return mean if row.seeds < SPREAD_SEEDS else f"{mean}{pm}{row[f'{metric}_std']:.0f}"
 
 
 def _cell(row: pd.Series, metric: str) -> str:
@@ -676,8 +677,8 @@ def make_comparison(
         tasks = sorted(table.task.unique())
         if len(tasks) > 1:
             raise SafexError(f"{folder} holds runs of {', '.join(tasks)}: an arm is one task.")
-        if len(table) < 2:
-            raise SafexError(f"{folder} holds one run: an arm needs at least 2 seeds.")
+        if len(table) < SPREAD_SEEDS:
+            raise SafexError(f"{folder} holds one run: an arm needs at least {SPREAD_SEEDS} seeds.")
         if table.seed.duplicated().any():
             raise SafexError(f"{folder} holds two runs of one seed: an arm is one kind of run.")
         return name or folder, table

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +40,7 @@ from safex_cli.tasks import EPISODE_CAP
 LEVEL = 0.95
 POWER = 0.8
 EXACT_LIMIT = 1_000_000  # permutations enumerated whole up to this many, else sampled
+SPREAD_SEEDS = 2  # the fewest seeds per arm with a spread: one seed has no variance
 
 
 def pct(log_ratio: float) -> float:
@@ -82,7 +84,7 @@ class Estimate:
 def _var_of_log_mean(x: np.ndarray) -> tuple[float, float]:
     """(variance of log(mean x) by the delta method, its degrees of freedom)."""
     n = len(x)
-    if n < 2:
+    if n < SPREAD_SEEDS:
         return math.nan, math.nan
     return float(x.var(ddof=1) / (n * x.mean() ** 2)), float(n - 1)
 
@@ -190,7 +192,7 @@ def seeds_needed(
     if not effect_pct or len(cells) == 0:
         return None
     k = len(cells)
-    if any(min(len(plain), len(safe)) < 2 for plain, safe in cells):
+    if any(min(len(plain), len(safe)) < SPREAD_SEEDS for plain, safe in cells):
         return None  # no variance from one seed
     unit = []  # per-seed variance components of the mean log ratio over tasks
     for plain, safe in cells:
@@ -283,7 +285,7 @@ def _cells(per_run: pd.DataFrame, algo: str) -> list[Cell]:
             continue
         both = sorted(set(plain.index) & set(safe.index))
         is_paired = (
-            len(both) == len(plain) == len(safe) >= 2 and bool(crn[g.index].all())
+            len(both) == len(plain) == len(safe) >= SPREAD_SEEDS and bool(crn[g.index].all())
         )  # fmt: skip
         if is_paired:
             plain, safe = plain.loc[both], safe.loc[both]
@@ -319,6 +321,13 @@ def waiting_runs(per_run: pd.DataFrame) -> pd.Series:
 
 def _resample(x: np.ndarray, n_boot: int, rng: np.random.Generator) -> np.ndarray:
     return x[rng.integers(0, len(x), (n_boot, len(x)))]
+
+
+def cell_rng(seed: int, algo: str, task: str) -> np.random.Generator:
+    """The bootstrap's random numbers for one algorithm-task cell: a stream of its own, from the
+    seed and the cell's name (a stable digest, not Python's salted ``hash``), so that one cell's
+    interval does not move when another cell gains a seed or a cell is added before it."""
+    return np.random.default_rng([seed, zlib.crc32(f"{algo}/{task}".encode())])
 
 
 def _seeds(cell: Cell) -> int:
@@ -393,7 +402,6 @@ def exploration_stats(per_run: pd.DataFrame, n_boot: int = 5000, seed: int = 0) 
     any: a task with one seed has no spread, and pooling it would take the interval away from
     the tasks that have one (its ``left_out`` names the tasks left out). A run whose twin has
     not finished is left out (``waiting_runs``)."""
-    rng = np.random.default_rng(seed)
     rows = []
     per_run = per_run[~waiting_runs(per_run)]
     for algo in per_run.algo.unique():
@@ -402,11 +410,12 @@ def exploration_stats(per_run: pd.DataFrame, n_boot: int = 5000, seed: int = 0) 
             continue
         boots = {}
         for cell in cells:
+            rng = cell_rng(seed, algo, cell.task)
             pb, sb = _resample(cell.plain, n_boot, rng), _resample(cell.safe, n_boot, rng)
             boots[cell.task] = (np.log(sb.mean(1) / pb.mean(1)), prob_improvement(sb, pb))
             paper = paper_change(algo, cell.task)
             rows.append(_row(algo, cell.task, [cell], boots[cell.task], paper))
-        pooled = [c for c in cells if _seeds(c) >= 2] or cells
+        pooled = [c for c in cells if _seeds(c) >= SPREAD_SEEDS] or cells
         papers = [paper_change(algo, c.task) for c in pooled]
         paper_all = None if None in papers else float(np.mean(papers))
         pooled_boots = tuple(np.mean([boots[c.task][i] for c in pooled], axis=0) for i in (0, 1))
@@ -428,7 +437,7 @@ def adjust(gain: pd.DataFrame) -> pd.DataFrame:
     gain = gain.copy()
     gain["p_primary"] = np.where(gain.primary == "paired", gain.paired_p, gain.welch_p)
     gain["p_holm"], gain["holm_family"] = math.nan, 0
-    testable = gain.seeds >= 2
+    testable = gain.seeds >= SPREAD_SEEDS
     for family in (testable & (gain.task != "all"), testable & (gain.task == "all")):
         if family.any():
             ps = gain.loc[family, "p_primary"].fillna(1.0).tolist()
@@ -546,8 +555,8 @@ def compare_arms(baseline: pd.DataFrame, arms: dict[str, pd.DataFrame]) -> pd.Da
     (``scipy.stats.dunnett``) and simultaneous intervals of the differences of mean log
     lengths (``dunnett_critical``).
     """
-    if len(baseline) < 2 or any(len(a) < 2 for a in arms.values()):
-        raise ValueError("every arm and the baseline need at least 2 seeds")
+    if len(baseline) < SPREAD_SEEDS or any(len(a) < SPREAD_SEEDS for a in arms.values()):
+        raise ValueError(f"every arm and the baseline need at least {SPREAD_SEEDS} seeds")
     base = baseline.set_index("seed")
 
     def shares(arm: pd.DataFrame) -> bool:
