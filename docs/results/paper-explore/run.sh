@@ -7,7 +7,8 @@
 # moves to a newer commit only between rounds, by naming it. Start it in the background
 # (setsid nohup ... &) at a sitting's start; stop it with Ctrl-C (or SIGINT to its group).
 # With CELLS, only those cells' runs of this round start (sitting.py: the runs a sitting's hours
-# let finish), on the committed models.
+# let finish), on the committed models. With PUBLISH_ONLY=1 nothing runs: it restores, then
+# publishes what the worktree holds (for a round whose own publishing failed).
 #
 # A machine may keep nothing but the repository between sittings (a run stopped at a
 # checkpoint resumes only where the scratch space survives: its replay buffer alone is 1.3 to
@@ -44,7 +45,9 @@ for model in $HERE/models/*/; do  # pretrain's own folder for them: data/models/
 done
 [ -d $HERE/runs ] && cp -rn $HERE/runs/. results/paper-explore/
 echo "round from $(date -u +%FT%TZ) on $(lscpu | sed -n 's/^Model name: *//p' | head -1), commit $COMMIT"
-if [ -n "${CELLS:-}" ]; then  # a sitting that starts only the cells its hours allow (sitting.py)
+if [ -n "${PUBLISH_ONLY:-}" ]; then  # publish what finished, run nothing (after a failed publish)
+    echo "PUBLISH_ONLY: no run starts"
+elif [ -n "${CELLS:-}" ]; then  # a sitting that starts only the cells its hours allow (sitting.py)
     .venv/bin/python $HERE/sitting.py --config $HERE/grid.toml --cells "$CELLS" --workers 2
 else
     .venv/bin/safex grid --config $HERE/grid.toml --workers 2
@@ -73,5 +76,4 @@ if PYTHONPATH=$ROOT .venv/bin/safex report results/paper-explore --out $HERE --k
     } > $HERE/regenerate.sh
 fi
 }
-main "$@"
-exit
+main "$@"; exit  # one line: bash has parsed the exit before main runs, whatever an edit moves
