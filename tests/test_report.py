@@ -190,6 +190,7 @@ def test_compare_paper_shows_the_gains_of_the_papers_table(safex, tmp_path):
     # paper's text says +55%, +55% and +6%
     for algo, table, text in (("sac", 55.4, 55.0), ("proto", 6.0, 55.0), ("l2e", 55.1, 6.0)):
         assert f"| {algo} | +{table:.1f}% | +{text:.1f}% |" in report
+    assert "stopping rule" not in report  # no rule here: the fixed-sample analysis is the answer
 
 
 def test_report_bad_input(safex, tmp_path):

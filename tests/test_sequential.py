@@ -210,7 +210,7 @@ def test_a_grid_in_rounds_runs_the_undecided_cells_until_none_is_left(safex, tmp
     decided or at its last look, a call runs nothing and says so, and calling again changes
     nothing. Another rule for the same experiment is refused; the report gives the decisions."""
     from safex_cli.report.metrics import find_runs, per_run_table
-    from safex_cli.report.sequential import cell_looks, read_rule
+    from safex_cli.report.sequential import FIXED_SAMPLE_NOTE, cell_looks, read_rule
     from safex_cli.report.stats import paper_change
 
     (tmp_path / "grid.toml").write_text(
@@ -259,6 +259,9 @@ def test_a_grid_in_rounds_runs_the_undecided_cells_until_none_is_left(safex, tmp
         assert "identical in both arms on every seed" in page  # the warm-up's episodes
         assert page.count("\n| 0-") == 1  # the first tenth of the exploration phase
     assert "one pretrained safety model" in text and (tmp_path / "rep" / "effects.png").is_file()
+    # the fixed-sample section says it is secondary, between its heading and the rule's section
+    heading, decisions = "## Does the safety model lengthen exploration?", "## Decisions by the"
+    assert text.index(heading) < text.index(FIXED_SAMPLE_NOTE) < text.index(decisions)
 
 
 def test_a_grid_file_declares_its_cells_and_their_order(safex, tmp_path):

@@ -23,6 +23,7 @@ from safex_cli.report.metrics import (
 )
 from safex_cli.report.paper import IDP_NOTE, PAPER_TABLE1, PAPER_TEXT_GAIN, exp_length_gains
 from safex_cli.report.sequential import (
+    FIXED_SAMPLE_NOTE,
     RULE_FILE,
     StoppingRule,
     cell_looks,
@@ -535,6 +536,7 @@ def make_report(
         *([IDP_NOTE, ""] if compare_paper and "idp" in set(summary.task) else []),
         "## Does the safety model lengthen exploration?",
         "",
+        *([FIXED_SAMPLE_NOTE, ""] if rule is not None else []),
         *gain_lines,
         "",
     ]

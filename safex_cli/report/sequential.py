@@ -357,6 +357,17 @@ def decision_row(name: str, seeds: str, look: Look) -> str:
     )
 
 
+# Said above the fixed-sample statistics of an experiment run in rounds: read at the seed counts
+# the rule's looks reached, a fixed-sample 95% interval does not keep its 95%.
+FIXED_SAMPLE_NOTE = (
+    "This experiment runs in rounds under a stopping rule, so this section is a secondary, "
+    "fixed-sample analysis at the seed counts the rule's looks reached: its 95% does not hold "
+    "under those looks (read at every look, a fixed-sample interval claims a change where there "
+    "is none in 12% to 30% of experiments, docs/statistics.md). The decisions are the rule's, "
+    "in the next section."
+)
+
+
 def decision_lines(
     rule: StoppingRule, looks: dict[str, Look | None], paper: Callable[[str, str], float | None]
 ) -> list[str]:
