@@ -393,7 +393,9 @@ def test_a_run_of_the_exploration_phase_only_is_continued_into_its_task_phase_as
     never = tmp_path / "never"
     assert safex("train", *short, "--out", never).code == 0
     run = tmp_path / "results" / "hopper" / "sac" / "seed-0"
-    assert safex("train", *short, "--set", "phases=explore", "--out", run).code == 0
+    explored = safex("train", *short, "--set", "phases=explore", "--out", run)
+    assert explored.code == 0, explored.err
+    assert "ep 4/4  explore  len" in explored.err, explored.err  # its last line: the phase played
     assert (run / "explored").exists() and not (run / "done").exists()
     assert rows(run) == rows(never)[:4]
     again = safex("train", *short, "--set", "phases=explore", "--out", run)
