@@ -104,7 +104,6 @@ class ProgressCallback(Callback):
         self.since, self.steps = time.perf_counter(), 0
 
     def on_episode(self, run: Run, row: dict[str, Any]) -> None:
-        # the phase of the episode just played: the run has already switched after its last
         length, ret = row["length"], float(row["return"])
         self.recent.append((length, ret))
         self.steps += length
@@ -112,7 +111,7 @@ class ProgressCallback(Callback):
         self.bar.update(
             self.job,
             completed=run.env_steps if self.by_steps else run.episode,
-            stats=(
+            stats=(  # the row's phase: after its last episode the run has switched already
                 f"{row['phase']}  len {np.mean([r[0] for r in self.recent]):.0f}  "
                 f"return {np.mean([r[1] for r in self.recent]):.1f}  "
                 f"{self.steps / max(now - self.since, 1e-9):.0f} steps/s"

@@ -15,7 +15,7 @@ from safex_cli.grid import GridSpec, run_grid
 from safex_cli.report.cells import cell_page
 from safex_cli.report.metrics import find_runs, per_run_table
 from safex_cli.report.render import make_report
-from safex_cli.report.sequential import StoppingRule
+from safex_cli.report.sequential import FIXED_SAMPLE_NOTE, StoppingRule
 from safex_cli.report.stats import exploration_stats
 from tests.conftest import one_sentence_error
 
@@ -190,7 +190,7 @@ def test_compare_paper_shows_the_gains_of_the_papers_table(safex, tmp_path):
     # paper's text says +55%, +55% and +6%
     for algo, table, text in (("sac", 55.4, 55.0), ("proto", 6.0, 55.0), ("l2e", 55.1, 6.0)):
         assert f"| {algo} | +{table:.1f}% | +{text:.1f}% |" in report
-    assert "stopping rule" not in report  # no rule here: the fixed-sample analysis is the answer
+    assert FIXED_SAMPLE_NOTE not in report  # no rule here: the fixed-sample analysis is the answer
 
 
 def test_report_bad_input(safex, tmp_path):

@@ -363,8 +363,8 @@ FIXED_SAMPLE_NOTE = (
     "This experiment runs in rounds under a stopping rule, so this section is a secondary, "
     "fixed-sample analysis at the seed counts the rule's looks reached: its 95% does not hold "
     "under those looks (read at every look, a fixed-sample interval claims a change where there "
-    "is none in 12% to 30% of experiments, docs/statistics.md). The decisions are the rule's, "
-    "in the next section."
+    "is none more often than 5%: docs/statistics.md). The decisions are the rule's, in the next "
+    "section."
 )
 
 
