@@ -37,3 +37,28 @@ def cpu_model() -> str:
     isa = next(iter(numeric_flags()), "")
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return f"{name}{f' ({isa})' if isa else ''}, {cores} cores"
+
+
+def cpu_identity() -> dict[str, str]:
+    """What tells two CPU models apart where their names agree ('AMD EPYC' names several): the
+    vendor, family, model, stepping and microcode of /proc/cpuinfo, 'unknown' where it gives
+    none."""
+    info = _cpuinfo()
+    fields = {
+        "vendor": "vendor_id",
+        "family": "cpu family",
+        "model": "model",
+        "stepping": "stepping",
+        "microcode": "microcode",
+    }
+    return {name: info.get(key) or "unknown" for name, key in fields.items()}
+
+
+def machine_id() -> str:
+    """This boot's identifier (/proc/sys/kernel/random/boot_id): it differs between two machines
+    of one CPU model, and a reboot counts as another machine (what a machine kept, a reboot may
+    not); 'unknown' where the system gives none. Not /etc/machine-id: a disk image copies it."""
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text().strip() or "unknown"
+    except OSError:
+        return "unknown"

@@ -2,7 +2,9 @@
 
 One form for every artefact that numbers come from (a demonstration file's ``provenance``
 attribute, JSON): two results can be compared only when their code and CPU are known, since
-another commit or another CPU's instructions (AVX2, AVX-512, AMX) round differently.
+another commit or another CPU's instructions (AVX2, AVX-512, AMX) round differently. The CPU is
+named as a person reads it (``cpu``) and as the system tells models apart (``cpu_id``: vendor,
+family, model, stepping, microcode), and the machine by its boot identifier (``machine``).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any
 
-from safex_cli.machine import cpu_model, numeric_flags
+from safex_cli.machine import cpu_identity, cpu_model, machine_id, numeric_flags
 
 LIBRARIES = ("torch", "numpy", "mujoco", "gymnasium")
 
@@ -52,14 +54,17 @@ def _version(name: str) -> str | None:
 
 
 def provenance(threads: int | None = None) -> dict[str, Any]:
-    """safex's version and commit, the CPU (model, numeric flags, torch's CPU capability), the
-    torch threads (``threads``, or torch's present setting) and the libraries' versions."""
+    """safex's version and commit, the CPU (model, identity, numeric flags, torch's CPU
+    capability), the machine (its boot identifier), the torch threads (``threads``, or torch's
+    present setting) and the libraries' versions."""
     import torch
 
     return {
         "safex": _version("safex"),
         "commit": git_commit(),
         "cpu": cpu_model(),
+        "cpu_id": cpu_identity(),
+        "machine": machine_id(),
         "cpu_flags": numeric_flags(),
         "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
         "threads": int(threads if threads is not None else torch.get_num_threads()),
@@ -67,26 +72,47 @@ def provenance(threads: int | None = None) -> dict[str, Any]:
     }
 
 
+def _now() -> str:
+    from datetime import datetime, timezone
+
+    return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _segments(path: Path) -> list[dict[str, Any]]:
+    import json
+
+    try:
+        return list(json.loads(path.read_text())["segments"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return []  # damaged or missing: the run goes on, its provenance from here
+
+
 def record_run(out: Path, threads: int, episode: int) -> None:
     """Keep what runs a run in its ``provenance.json`` (written atomically): a list of segments,
-    the first at its start; a resumed run adds one, from the episode it resumes at, when any of
-    the code, CPU, threads or libraries differ from the last (a run resumed on another CPU goes
-    on: its pairing with its other arm weakens, it is not biased)."""
+    one for each start, from the episode it starts at (0, or the checkpoint's it resumes from),
+    with when it started and what ran it; :func:`record_stop` adds where and when it stopped. A
+    resume on another machine, CPU or commit goes on: its pairing with its other arm weakens,
+    it is not biased, and the report names it."""
     import json
-    from datetime import datetime, timezone
 
     from safex_cli.files import atomic_write
 
     path = out / "provenance.json"
-    segments: list[dict[str, Any]] = []
-    if episode > 0 and path.is_file():
-        try:
-            segments = list(json.loads(path.read_text())["segments"])
-        except (ValueError, KeyError, TypeError):
-            segments = []  # damaged: the run goes on, its provenance from here
-    now = provenance(threads)
-    if segments and {k: segments[-1].get(k) for k in now} == now:
+    segments = _segments(path) if episode > 0 else []
+    segments.append({"from_episode": episode, "started": _now(), **provenance(threads)})
+    atomic_write(path, json.dumps({"segments": segments}, indent=2) + "\n")
+
+
+def record_stop(out: Path, episode: int) -> None:
+    """The last segment's end: the episode it stopped before and when (a SIGKILL records none;
+    the next segment's ``from_episode`` then says where the run went on from)."""
+    import json
+
+    from safex_cli.files import atomic_write
+
+    path = out / "provenance.json"
+    segments = _segments(path)
+    if not segments:
         return
-    started = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
-    segments.append({"from_episode": episode, "started": started, **now})
+    segments[-1].update(to_episode=episode, stopped=_now())
     atomic_write(path, json.dumps({"segments": segments}, indent=2) + "\n")

@@ -52,7 +52,7 @@ from safex_cli.files import RowLog, atomic_write, exclusive, remove_stale
 from safex_cli.interrupts import StopRequest
 from safex_cli.pretraining import prepare_safety
 from safex_cli.progress import note, progress_bar
-from safex_cli.provenance import record_run
+from safex_cli.provenance import record_run, record_stop
 from safex_cli.rewards import Rewards
 from safex_cli.scalars import (
     SAC_SUMS,
@@ -221,6 +221,7 @@ def _learn(cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mir
                         callback.close()
         finally:
             run.close()
+            record_stop(out, run.episode)  # where and when this start ended
     finally:
         if mirror is not None:
             mirror.close(finished)

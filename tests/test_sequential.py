@@ -210,7 +210,12 @@ def test_a_grid_in_rounds_runs_the_undecided_cells_until_none_is_left(safex, tmp
     decided or at its last look, a call runs nothing and says so, and calling again changes
     nothing. Another rule for the same experiment is refused; the report gives the decisions."""
     from safex_cli.report.metrics import find_runs, per_run_table
-    from safex_cli.report.sequential import FIXED_SAMPLE_NOTE, cell_looks, read_rule
+    from safex_cli.report.sequential import (
+        FIXED_SAMPLE_HEADING,
+        FIXED_SAMPLE_NOTE,
+        cell_looks,
+        read_rule,
+    )
     from safex_cli.report.stats import paper_change
 
     (tmp_path / "grid.toml").write_text(
@@ -260,8 +265,11 @@ def test_a_grid_in_rounds_runs_the_undecided_cells_until_none_is_left(safex, tmp
         assert page.count("\n| 0-") == 1  # the first tenth of the exploration phase
     assert "one pretrained safety model" in text and (tmp_path / "rep" / "effects.png").is_file()
     # the fixed-sample section says it is secondary, between its heading and the rule's section
-    heading, decisions = "## Does the safety model lengthen exploration?", "## Decisions by the"
+    heading, decisions = FIXED_SAMPLE_HEADING, "## Decisions by the"
     assert text.index(heading) < text.index(FIXED_SAMPLE_NOTE) < text.index(decisions)
+    section = text[text.index(heading) : text.index(decisions)]  # numbers, and no finding
+    assert not any(w in section for w in ("lengthens", "shortens", "no detectable")), section
+    assert "secondary: it decides nothing" in section, section
 
 
 def test_a_grid_file_declares_its_cells_and_their_order(safex, tmp_path):

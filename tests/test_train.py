@@ -357,14 +357,15 @@ def test_a_log_begun_by_an_older_safex_is_resumed_under_this_ones_header(safex, 
     assert len(runs) == 1 and not notes
 
 
-def test_a_run_says_which_code_and_cpu_made_it_and_a_resume_that_changes_them_adds_a_segment(
+def test_a_run_says_which_code_cpu_and_machine_made_it_each_start_and_where_each_stopped(
     safex, tmp_path
 ):
-    """provenance.json: safex's commit (this checkout's), the CPU, threads and libraries; a run
-    resumed with other threads gets a segment from the episode it resumed at; one resumed as it
-    was, none."""
-    from safex_cli.machine import cpu_model
-    from safex_cli.provenance import git_commit, record_run
+    """provenance.json: safex's commit (this checkout's), the CPU (name and identity), the
+    machine (its boot), threads and libraries, a segment for each start from the episode it
+    started at; a clean stop records where it ended, a SIGKILL nothing (the next segment's start
+    says where the run went on from)."""
+    from safex_cli.machine import cpu_identity, cpu_model, machine_id
+    from safex_cli.provenance import git_commit
 
     run = tmp_path / "run"
     cmd = [sys.executable, "-m", "safex_cli", "train", *SMOKE, "--threads", "2", "--out", str(run)]
@@ -377,10 +378,12 @@ def test_a_run_says_which_code_and_cpu_made_it_and_a_resume_that_changes_them_ad
     head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True).stdout
     assert first["commit"] == git_commit() and first["commit"].startswith(head.strip())
     assert first["cpu"] == cpu_model() and first["torch"] == torch.__version__.split("+")[0]
+    assert first["cpu_id"] == cpu_identity() and set(first["cpu_id"]) >= {"family", "stepping"}
+    assert first["machine"] == resumed["machine"] == machine_id() != ""
     assert (first["from_episode"], first["threads"], resumed["threads"]) == (0, 2, 1)
     assert resumed["from_episode"] in (3, 6)  # a checkpoint's episode (every 3), not 0
-    record_run(run, 1, 9)  # resumed again as it was: nothing added
-    assert len(json.loads((run / "provenance.json").read_text())["segments"]) == 2
+    assert "stopped" not in first and resumed["to_episode"] == len(rows(run))
+    assert resumed["stopped"] >= resumed["started"]
 
 
 def test_a_run_of_the_exploration_phase_only_is_continued_into_its_task_phase_as_if_never_stopped(

@@ -14,6 +14,7 @@ from safex_cli.algorithms import colour, rows
 from safex_cli.errors import SafexError, did_you_mean
 from safex_cli.files import atomic_write, replacing
 from safex_cli.report.cells import write_cell_pages
+from safex_cli.report.machines import LOST_FILE, provenance_lines, sitting_lines
 from safex_cli.report.metrics import (
     Run,
     bootstrap_mean_ci,
@@ -23,6 +24,7 @@ from safex_cli.report.metrics import (
 )
 from safex_cli.report.paper import IDP_NOTE, PAPER_TABLE1, PAPER_TEXT_GAIN, exp_length_gains
 from safex_cli.report.sequential import (
+    FIXED_SAMPLE_HEADING,
     FIXED_SAMPLE_NOTE,
     RULE_FILE,
     StoppingRule,
@@ -41,8 +43,10 @@ from safex_cli.report.stats import (
     paper_change,
     per_task_claims,
     primary,
+    secondary_line,
     waiting_runs,
 )
+from safex_cli.rounds import ROUNDS_FILE
 from safex_cli.storage import REPORTED
 from safex_cli.tags import RENAMED_TAGS, read_scalars
 from safex_cli.tasks import TASKS
@@ -347,15 +351,28 @@ def _p(v: float) -> str:
     return "-" if pd.isna(v) else f"{v:.3f}"
 
 
-def stats_lines(gain: pd.DataFrame, compare_paper: bool = False) -> list[str]:
-    """The conclusions, one sentence per algorithm, then the statistics behind them."""
+def stats_lines(
+    gain: pd.DataFrame, compare_paper: bool = False, findings: bool = True
+) -> list[str]:
+    """The conclusions, one sentence per algorithm, then the statistics behind them; without
+    ``findings`` (an experiment under a stopping rule, whose decisions are the rule's), the
+    same intervals as numbers, labelled secondary, and no sentence that states a finding."""
     if gain.empty:
         return ["No algorithm has runs both with and without the safety model.", ""]
     overall = gain[gain.task == "all"]
-    lines = [f"- {conclusion(row)}" for _, row in overall.iterrows()]
     per_task = gain[gain.task != "all"]
-    if len(per_task) > 1:
-        lines.append(f"- {per_task_claims(per_task)}")
+    if findings:
+        lines = [f"- {conclusion(row)}" for _, row in overall.iterrows()]
+        if len(per_task) > 1:
+            lines.append(f"- {per_task_claims(per_task)}")
+    else:
+        lines = [f"- {secondary_line(row)}" for _, row in overall.iterrows()]
+        tested = per_task[per_task.holm_family > 0]
+        if len(tested) > 1:
+            lines.append(
+                f"- Per task, the smallest of the {len(tested)} Holm-adjusted p-values: "
+                f"{tested.p_holm.min():.3f} (secondary)."
+            )
     lines += [
         "",
         "| algorithm | task | Exp. Length without -> with | change [95% CI] | permutation p "
@@ -522,7 +539,7 @@ def make_report(
         for tag, data in scalar_data.items():
             stem = "scalar-" + tag.replace("/", "-")
             files[stem] = scalar_figure(data, tag, out / stem)[0]
-    gain_lines = stats_lines(gain, compare_paper)
+    gain_lines = stats_lines(gain, compare_paper, findings=rule is None)
     report = [
         f"# safex report: {name or results}",
         "",
@@ -534,9 +551,11 @@ def make_report(
         "",
         md,
         *([IDP_NOTE, ""] if compare_paper and "idp" in set(summary.task) else []),
-        "## Does the safety model lengthen exploration?",
-        "",
-        *([FIXED_SAMPLE_NOTE, ""] if rule is not None else []),
+        *(
+            ["## Does the safety model lengthen exploration?", ""]
+            if rule is None
+            else [FIXED_SAMPLE_HEADING, "", FIXED_SAMPLE_NOTE, ""]
+        ),
         *gain_lines,
         "",
     ]
@@ -547,6 +566,9 @@ def make_report(
             f"[{p.stem}](cells/{p.name})" for p in pages) + ".", ""]  # fmt: skip
         if keep_runs and copies:
             atomic_write(out / "runs" / RULE_FILE, (results / RULE_FILE).read_bytes())
+    for record in (ROUNDS_FILE, LOST_FILE):  # what the sitting log reads beside the runs
+        if keep_runs and copies and (results / record).is_file():
+            atomic_write(out / "runs" / record, (results / record).read_bytes())
     if figures:
         report += [
             "## Figures",
@@ -562,53 +584,14 @@ def make_report(
             "",
             *[f"![{tag}](scalar-{tag.replace('/', '-')}.png)\n" for tag in scalars or []],
         ]
-    report += provenance_lines(runs)
+    report += provenance_lines(runs, results)
+    files["sittings"] = out / "sittings.md"
+    atomic_write(files["sittings"], "\n".join(sitting_lines(runs, results)))
+    report += ["The sitting log, which machine ran what and when: [sittings.md](sittings.md).", ""]
     if notes:
         report += ["## Runs left out", "", *[f"- {n}" for n in notes], ""]
     atomic_write(files["report"], "\n".join(report))
     return Report(files, notes)
-
-
-def provenance_lines(runs: list[Run]) -> list[str]:
-    """The report's section on which code and CPUs made its runs: each commit and CPU with the
-    runs (segments) it ran, the runs that keep no provenance, and every seed whose two arms ran
-    on another commit or CPU (their pairing is weaker; nothing is biased)."""
-    made: dict[tuple[str, str], int] = {}
-    unknown = 0
-    for r in runs:
-        if r.provenance is None:
-            unknown += 1
-            continue
-        for seg in r.provenance:
-            key = (str(seg.get("commit") or "no git commit"), str(seg.get("cpu")))
-            made[key] = made.get(key, 0) + 1
-    lines = ["## Code and CPUs", ""]
-    for (commit, cpu), n in sorted(made.items()):
-        lines.append(f"- {n} run segment{'s' if n > 1 else ''}: commit {commit[:12]}, {cpu}")
-    if unknown:
-        lines.append(
-            f"- {unknown} runs keep no provenance (made before safex recorded it: the "
-            "experiment's own pages say where they ran)"
-        )
-    arms: dict[tuple, dict[bool, Run]] = {}
-    for r in runs:
-        arms.setdefault((r.task, r.algo, r.seed), {})[r.safety] = r
-    mixed = []
-    for (task, algo, seed), pair in sorted(arms.items()):
-        if len(pair) < 2 or pair[False].provenance is None or pair[True].provenance is None:
-            continue
-        sides = [
-            {(s.get("commit"), s.get("cpu")) for s in pair[arm].provenance} for arm in (False, True)
-        ]
-        if sides[0] != sides[1]:
-            mixed.append(f"{task} {algo} seed {seed}")
-    if len(made) > 1 or mixed:
-        lines.append(
-            "- this table mixes " + f"{len(made)} commit-and-CPU combinations"
-            + (f"; arms of one seed on different ones: {', '.join(mixed)}" if mixed else
-               "; the two arms of every seed ran on the same one")
-        )  # fmt: skip
-    return [*lines, ""]
 
 
 def _run_copies(results: Path, runs: list[Run], dest: Path, source_name: str) -> dict:

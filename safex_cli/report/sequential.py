@@ -359,6 +359,7 @@ def decision_row(name: str, seeds: str, look: Look) -> str:
 
 # Said above the fixed-sample statistics of an experiment run in rounds: read at the seed counts
 # the rule's looks reached, a fixed-sample 95% interval does not keep its 95%.
+FIXED_SAMPLE_HEADING = "## The fixed-sample analysis (secondary)"
 FIXED_SAMPLE_NOTE = (
     "This experiment runs in rounds under a stopping rule, so this section is a secondary, "
     "fixed-sample analysis at the seed counts the rule's looks reached: its 95% does not hold "

@@ -512,6 +512,23 @@ def conclusion(row: pd.Series) -> str:
     return text + "."
 
 
+def secondary_line(row: pd.Series) -> str:
+    """An algorithm's fixed-sample interval over its tasks (a row with task 'all') as numbers,
+    for an experiment whose decisions are a stopping rule's: no verb of a finding."""
+    change, low, high = primary(row)
+    design = "paired by seed" if row.primary == "paired" else "Welch"
+    interval = (
+        f"{change:+.1f}% (no interval: one seed)"
+        if pd.isna(low) or pd.isna(high)
+        else f"{change:+.1f}% [{low:+.1f}%, {high:+.1f}%]"
+    )
+    tasks = int(row.tasks)
+    return (
+        f"{label(row.algo, False)} over {tasks} task{'s' if tasks > 1 else ''}: {interval}, "
+        f"fixed-sample 95% ({design}), secondary: it decides nothing."
+    )
+
+
 def per_task_claims(per_task: pd.DataFrame) -> str:
     """One sentence on the per-task statements (rows of one family): which changes survive
     Holm's adjustment over them. A row that adjust() put in no family (one seed per

@@ -7,7 +7,8 @@
 # moves to a newer commit only between rounds, by naming it. Start it in the background
 # (setsid nohup ... &) at a sitting's start; stop it with Ctrl-C (or SIGINT to its group).
 # With CELLS, only those cells' runs of this round start (sitting.py: the runs a sitting's hours
-# let finish), on the committed models. With PUBLISH_ONLY=1 nothing runs: it restores, then
+# let finish), on the committed models; without CELLS, on a machine that lacks the committed
+# demonstrations, it refuses (the grid would record and pretrain new ones). With PUBLISH_ONLY=1 nothing runs: it restores, then
 # publishes what the worktree holds (for a round whose own publishing failed).
 #
 # A machine may keep nothing but the repository between sittings (a run stopped at a
@@ -34,17 +35,25 @@ cd $PIN
 # restore: demonstrations, models and finished runs as committed
 mkdir -p docs/results/paper-explore/demos results/paper-explore data/models
 cp -n $HERE/demos/*.h5 docs/results/paper-explore/demos/ 2>/dev/null
-if [ -f $HERE/demos/SHA256SUMS ]; then  # the demonstrations are not in git: the same files?
-    (cd docs/results/paper-explore/demos && sha256sum --status -c $HERE/demos/SHA256SUMS 2>/dev/null) ||
-        echo "note: the demonstrations here are not the ones SHA256SUMS names (or are missing):" \
-            "the grid records and pretrains again, and this round's models differ from models/" \
-            "(with CELLS, sitting.py takes the committed models and records nothing)."
+if [ -f $HERE/demos/SHA256SUMS ] && [ -z "${CELLS:-}${PUBLISH_ONLY:-}" ] &&
+    ! (cd docs/results/paper-explore/demos && sha256sum --status -c $HERE/demos/SHA256SUMS 2>/dev/null); then
+    # the demonstrations are not in git: without them the pinned grid would record and pretrain
+    # again, and the round would use models other than the committed models/
+    echo "error: the demonstrations here are not the ones demos/SHA256SUMS names (or are" \
+        "missing), so this round would make new models: run it on the committed ones with" \
+        "CELLS=<the undecided cells> bash docs/results/paper-explore/run.sh." >&2
+    exit 2
 fi
 for model in $HERE/models/*/; do  # pretrain's own folder for them: data/models/<task>/
     [ -d $model ] && cp -rn $model data/models/
 done
 [ -d $HERE/runs ] && cp -rn $HERE/runs/. results/paper-explore/
-echo "round from $(date -u +%FT%TZ) on $(lscpu | sed -n 's/^Model name: *//p' | head -1), commit $COMMIT"
+STARTED=$(date -u +%FT%TZ)
+echo "round from $STARTED on $(lscpu | sed -n 's/^Model name: *//p' | head -1), commit $COMMIT"
+# the pinned code's provenance.json names no machine and records no stop: this round's are
+# recorded beside the runs (rounds.csv, by the repository's own safex; report.md reads it)
+ROUNDS="env PYTHONPATH=$ROOT .venv/bin/python -m safex_cli.rounds"
+$ROUNDS count results/paper-explore > results/.round-before.json
 if [ -n "${PUBLISH_ONLY:-}" ]; then  # publish what finished, run nothing (after a failed publish)
     echo "PUBLISH_ONLY: no run starts"
 elif [ -n "${CELLS:-}" ]; then  # a sitting that starts only the cells its hours allow (sitting.py)
@@ -53,6 +62,8 @@ else
     .venv/bin/safex grid --config $HERE/grid.toml --workers 2
 fi
 echo "grid ended with status $? at $(date -u +%FT%TZ)"
+[ -n "${PUBLISH_ONLY:-}" ] || $ROUNDS record results/paper-explore --before results/.round-before.json \
+    --started $STARTED --commit $COMMIT --out results/paper-explore/rounds.csv
 # publish: the demonstrations and models made here (once), every finished run, the report
 mkdir -p $HERE/demos $HERE/models
 cp -n docs/results/paper-explore/demos/*.h5 $HERE/demos/ 2>/dev/null

@@ -1,0 +1,102 @@
+"""Does a run repeated on another machine give the same episodes? A published run's first steps
+played again here, from the commit that made it, and its episode log compared row for row (every
+column but the wall clock) with the published one.
+
+    .venv/bin/python bench/repeat_run.py RUN [--steps N] [--safety-model MODEL]
+
+RUN is a run folder (its ``config.json``, ``episodes.csv`` and ``provenance.json``); the repeat
+runs from a git worktree at the commit its ``provenance.json`` names, with this virtual
+environment, to ``--steps`` environment steps (by default 20,000: 15,000 updates past the
+paper's 5,000 warm-up steps), and is checked to be the same run (its ``config.json`` equal to
+RUN's but for ``max_env_steps``). It prints both machines (CPU and boot) and the first episode
+that differs, or that the whole prefix is equal. A +safety run needs its pretrained model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from safex_cli.provenance import provenance  # noqa: E402
+
+IGNORED = ("wall_s",)  # the clock: the one column two machines cannot share
+
+
+def worktree(commit: str, scratch: Path) -> Path:
+    """A worktree of ``commit`` under ``scratch``, with this virtual environment."""
+    tree = scratch / f"safex-{commit[:12]}"
+    subprocess.run(
+        ["git", "-C", str(ROOT), "worktree", "add", "-f", "--detach", str(tree), commit],
+        check=True, capture_output=True,
+    )  # fmt: skip
+    (tree / ".venv").symlink_to(ROOT / ".venv")
+    return tree
+
+
+def repeat(run: Path, steps: int, model: Path | None, scratch: Path) -> Path:
+    """Play ``run``'s first ``steps`` steps again into a folder under ``scratch``."""
+    cfg = json.loads((run / "config.json").read_text())
+    commit = json.loads((run / "provenance.json").read_text())["segments"][0]["commit"]
+    tree = worktree(commit.removesuffix("+dirty"), scratch)
+    out = scratch / "repeat"
+    cmd = [
+        str(ROOT / ".venv/bin/python"), "-m", "safex_cli", "train", "--task", cfg["task"],
+        "--algo", cfg["algo"], "--seed", str(cfg["seed"]), "--profile", cfg["profile"],
+        "--set", f"phases={cfg['phases']}", "--max-env-steps", str(steps), "--out", str(out),
+    ]  # fmt: skip
+    if cfg["safety"]:
+        if model is None:
+            sys.exit(f"{run} is a +safety run: name its model with --safety-model.")
+        cmd += ["--safety", "--safety-model", str(model)]
+    env = {**os.environ, "PYTHONPATH": str(tree)}  # the commit's safex, not this checkout's
+    subprocess.run(cmd, cwd=tree, env=env, check=True, stdout=subprocess.DEVNULL)
+    again = json.loads((out / "config.json").read_text())
+    differs = sorted(k for k in cfg if k != "max_env_steps" and again.get(k) != cfg[k])
+    if cfg["safety"]:
+        differs.remove("safety_model")  # its path: where this machine keeps the same file
+    if differs:
+        sys.exit(f"the repeat is not the same run: {', '.join(differs)} differ")
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("run", type=Path)
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--safety-model", type=Path)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as scratch:
+        out = repeat(args.run, args.steps, args.safety_model, Path(scratch))
+        published = pd.read_csv(args.run / "episodes.csv", dtype=str).drop(columns=list(IGNORED))
+        here = pd.read_csv(out / "episodes.csv", dtype=str).drop(columns=list(IGNORED))
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "prune"], check=False)
+    made = json.loads((args.run / "provenance.json").read_text())["segments"][0]
+    now = provenance()
+    for who, seg in (("published", made), ("repeated here", now)):
+        print(f"{who}: {seg['cpu']}, {seg.get('cpu_id', 'cpu identity not recorded')}, "
+              f"machine {seg.get('machine', 'not recorded')}, torch {seg['torch_cpu_capability']}")
+    prefix = published.head(len(here))
+    equal = prefix.reset_index(drop=True).eq(here.reset_index(drop=True)).all(axis=1)
+    steps = int(here.env_steps.astype(int).iloc[-1]) if len(here) else 0
+    if equal.all():
+        print(f"the same episodes: all {len(here)} (to step {steps}) equal, every column but "
+              f"{', '.join(IGNORED)}")
+    else:
+        first = int(equal.idxmin())
+        print(f"they differ from episode {first} of {len(here)} (step "
+              f"{int(here.env_steps.astype(int).iloc[first])}): {len(here) - first} of {len(here)} "
+              "differ in some column")
+
+
+if __name__ == "__main__":
+    main()
