@@ -331,6 +331,38 @@ def upload_models(spec: GridSpec, models: dict[str, str]) -> None:
         store.put(Path(path), f"_models/{spec.experiment}/{task}/safety.pt")
 
 
+SUMS_FILE = "SHA256SUMS"  # in a demos_dir: the digests of the demonstrations an experiment made
+
+
+def _check_committed(demos: Path) -> None:
+    """A demos_dir whose ``SHA256SUMS`` names ``demos`` holds an experiment's demonstrations,
+    made once (the files stay outside git, their digests and models are committed): where the
+    file is missing or another, the grid refuses to make a new demonstrator, demonstration set or
+    model, which would give the experiment's runs other models than its committed ones."""
+    import hashlib
+
+    sums = demos.parent / SUMS_FILE
+    if not sums.is_file():
+        return
+    named = {}
+    for line in sums.read_text().splitlines():
+        digest, _, name = line.partition("  ")
+        named[name.strip()] = digest.strip()
+    if demos.name not in named:
+        return
+    state = None
+    if not demos.is_file():
+        state = "missing"
+    elif hashlib.sha256(demos.read_bytes()).hexdigest() != named[demos.name]:
+        state = "not the file"
+    if state is not None:
+        raise SafexError(
+            f"{demos} is {state} {sums} names, and this experiment's demonstrations are made "
+            "once: the grid makes no new demonstrator, demonstrations or model for it; run it "
+            "on its committed models with --models-dir DIR (the folder of <task>/safety.pt)."
+        )
+
+
 def prepare_tasks(
     spec: GridSpec, progress: bool = True, tasks: list[str] | None = None
 ) -> dict[str, str]:
@@ -352,6 +384,7 @@ def prepare_tasks(
     for task in tasks:
         cfg = make_config(task, "sac", True, 0, spec.profile, spec.set)
         demos = Path(spec.demos_dir) / f"{task}.h5"
+        _check_committed(demos)
         reading = cfg.shaping.terminal_label  # "model": whatever the demonstrations say
         cut_short = demos.exists() and incomplete(read_attrs(demos), demos) is not None
         if cut_short:  # a stopped recording, or an unfinished demonstrator's: not reused

@@ -450,6 +450,30 @@ def test_a_grid_never_reuses_demonstrations_made_another_way(hopper_demos, tmp_p
     assert sorted(p.name for p in (tmp_path / "demos").iterdir()) == ["hopper.h5"]
 
 
+def test_a_grid_makes_no_new_demonstrations_where_an_experiment_committed_their_digests(
+    hopper_demos, tmp_path
+):
+    """A demos_dir whose SHA256SUMS names the task's file: the grid refuses, in one sentence
+    naming --models-dir, to record or pretrain where that file is missing or another; the named
+    file itself is used as before."""
+    import hashlib
+
+    from safex_cli.errors import SafexError
+    from safex_cli.grid import prepare_tasks
+
+    demos = tmp_path / "demos"
+    demos.mkdir()
+    digest = hashlib.sha256(hopper_demos.read_bytes()).hexdigest()
+    (demos / "SHA256SUMS").write_text(f"{digest}  hopper.h5\n")
+    spec = GridSpec(["hopper"], ["sac"], profile="smoke", demos_dir=str(demos))
+    with pytest.raises(SafexError, match=r"hopper\.h5 is missing .*SHA256SUMS names.*--models-dir"):
+        prepare_tasks(spec, progress=False)
+    assert sorted(p.name for p in demos.iterdir()) == ["SHA256SUMS"]  # nothing recorded
+    (demos / "hopper.h5").write_bytes(hopper_demos.read_bytes() + b"another file")
+    with pytest.raises(SafexError, match=r"hopper\.h5 is not the file .*SHA256SUMS names"):
+        prepare_tasks(spec, progress=False)
+
+
 def test_the_iqm_of_lengths_is_on_each_tasks_own_step_cap(fake_results):
     """A task with its own cap (InvertedPendulum-v5 keeps its registered 1000 steps): its IQM
     of lengths is over that cap, not over the paper's 500."""

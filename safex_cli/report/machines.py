@@ -105,7 +105,7 @@ def provenance_lines(runs: list[Run], root: Path) -> list[str]:
     )
     if not_known:
         machine_line += (
-            f"; {not_known} seed{'s' if not_known > 1 else ''}' machines are not recorded "
+            f"; the machines of {not_known} seed{'s' if not_known > 1 else ''} are not recorded "
             "(runs made before safex or its driver recorded the machine: the experiment's page "
             "says what is known of them)"
         )
