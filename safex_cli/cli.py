@@ -620,6 +620,24 @@ def report_cmd(
         out.print(f"{name:10s} {path}")
 
 
+@app.command("page")
+def page_cmd(
+    pages: list[Path] = typer.Argument(
+        ..., help="Results pages (README.md) whose generated blocks to fill."
+    ),
+) -> None:
+    """Fill each results page's generated blocks from the files they name (a report's
+    results.md, a table, a comparison): the part of a page no one types."""
+    from safex_cli.report.page import fill
+
+    for page in pages:
+        if not page.is_file():
+            raise SafexError(f"{page} is not a file.")
+        used = fill(page)
+        blocks = f"{len(used)} block{'s' if len(used) != 1 else ''}"
+        out.print(f"{page}: {blocks} from {', '.join(used)}")
+
+
 @app.command("compare")
 def compare_cmd(
     baseline: str = typer.Argument(

@@ -130,4 +130,4 @@ def test_a_lost_checkpoint_costs_the_runs_own_clock_to_that_episode(tmp_path):
     assert "- hopper/sac/seed-0: 2 episodes lost (found lost today), 2.00 core-hours" in sittings
     assert "seed-9: 5 episodes lost (not published), its cost is computed once" in sittings
     assert "hopper/sac+safety/seed-0: lost (found lost today), its episodes not counted" in sittings
-    assert "In all 2.00 core-hours" in sittings
+    assert "In all 3 runs started again, 2.00 core-hours" in sittings

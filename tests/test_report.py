@@ -407,6 +407,8 @@ def test_every_published_experiment_regenerates_from_its_committed_runs(tmp_path
     for script in scripts:
         commands = [ln for ln in script.read_text().splitlines() if ln.startswith("safex ")]
         assert commands, script
+        # `safex page` fills a page's blocks from these files: tests/test_pages.py checks them
+        commands = [ln for ln in commands if not ln.startswith("safex page ")]
         for k, line in enumerate(commands):
             args = shlex.split(line)[1:]
             published = Path(args[args.index("--out") + 1])
@@ -419,7 +421,7 @@ def test_every_published_experiment_regenerates_from_its_committed_runs(tmp_path
                 assert stop.code in (0, None), line
             pages = sorted(p.relative_to(fresh).as_posix() for p in fresh.glob("cells/*.md"))
             for name in ("table1.md", "exploration_stats.csv", "comparison.md", "comparison.csv",
-                         *pages):  # fmt: skip
+                         "results.md", "sittings.md", *pages):  # fmt: skip
                 if (fresh / name).exists():
                     assert _text(fresh / name) == _text(published / name), (line, name)
                     compared += 1

@@ -43,7 +43,9 @@ def blocks(run: Run) -> pd.DataFrame:
     log = explore_log(run)
     size = max(1, math.ceil(run.episodes_per_phase / BLOCKS))
     log = log.assign(block=log.episode // size)
-    out = log.groupby("block").agg(length=("length", "mean"), last_step=("env_steps", "max"))
+    out = log.groupby("block").agg(
+        length=("length", "mean"), last_step=("env_steps", "max"), alpha=("alpha", "mean")
+    )
     path = run.path / "scalars.csv"
     scalars = read_scalars(path) if path.is_file() else pd.DataFrame({"step": []})
     scalars = scalars[scalars.step <= log.env_steps.iloc[-1]].sort_values("step")
@@ -66,6 +68,32 @@ def blocks(run: Run) -> pd.DataFrame:
         .agg({name: how[name] for name in present.values()})
     )
     return out.join(per_block)
+
+
+def _capped_share(run: Run) -> float:
+    """The share of a run's exploration steps in episodes that reach its step cap."""
+    log = explore_log(run)
+    return float(log.length[log.length >= run.cap].sum() / log.length.sum())
+
+
+def _cost_lines(plain: list[Run], safe: list[Run]) -> list[str]:
+    """Each arm's speed (steps per second of its own clock) and the core-hours of a seed's
+    pair, on the CPUs that made them."""
+    speeds, hours = [], []
+    for arm in (plain, safe):
+        logs = [explore_log(r) for r in arm]
+        if not all("wall_s" in g and len(g) and g.wall_s.iloc[-1] > 0 for g in logs):
+            return []
+        speeds.append(np.mean([g.env_steps.iloc[-1] / g.wall_s.iloc[-1] for g in logs]))
+        hours.append([g.wall_s.iloc[-1] / 3600 for g in logs])
+    pairs = np.array(hours[0]) + np.array(hours[1])
+    cpus = sorted({str(seg.get("cpu")) for r in plain + safe for seg in r.provenance or []})
+    return [
+        f"Cost: {speeds[0]:.0f} steps per second in the plain arm and {speeds[1]:.0f} in the "
+        f"+safety arm (each run on one core, by its own clock), {pairs.mean():.2f} core-hours "
+        f"a seed's pair ({pairs.min():.2f} to {pairs.max():.2f}), on "
+        f"{'; '.join(cpus) if cpus else 'CPUs not recorded'}."
+    ]
 
 
 def _mean_over(tables: list[pd.DataFrame], column: str) -> pd.Series:
@@ -124,6 +152,16 @@ def cell_page(
         f"| {label}+safety | {shown[1]} | {_fmt(paper_safe, 'g')} |",
         "",
     ]
+    lines += [
+        "| seed | " + " | ".join(map(str, seeds)) + " |",
+        "|---|" + "---|" * len(seeds),
+        f"| {label} | " + " | ".join(f"{v:.1f}" for v in lengths[0]) + " |",
+        f"| {label}+safety | " + " | ".join(f"{v:.1f}" for v in lengths[1]) + " |",
+        "| change | " + " | ".join(
+            _pct(math.log(b / a)) if a > 0 and b > 0 else "" for a, b in zip(*lengths, strict=True)
+        ) + " |",
+        "",
+    ]  # fmt: skip
     warm = [[in_warmup(r) for r in arm] for arm in (plain, safe)]
     share = np.mean([w.mean() for w in warm[0]])
     same = all(a.equals(b) for a, b in zip(*warm, strict=True))
@@ -133,6 +171,16 @@ def cell_page(
         + ("identical in both arms on every seed" if same else "not identical in both arms")
         + ")."
     )
+    capped = [np.mean([_capped_share(r) for r in arm]) for arm in (plain, safe)]
+    cap = plain[0].cap
+    lines.append(
+        f"At the cap: {100 * capped[0]:.1f}% of the plain arm's exploration steps and "
+        f"{100 * capped[1]:.1f}% of the +safety arm's are in episodes that reach the step cap of "
+        f"{cap}, where an episode cannot grow longer; the cap bounds any change of the mean at "
+        f"{_pct(math.log(cap / np.mean(lengths[0])))} over the plain arm's "
+        f"{np.mean(lengths[0]):.1f}."
+    )
+    lines += _cost_lines(plain, safe)
     after = [[explore_log(r)[~w].length.mean() for r, w in zip(arm, ws, strict=True)]
              for arm, ws in zip((plain, safe), warm, strict=True)]  # fmt: skip
     ratios = np.log(np.array(after[1]) / np.array(after[0]))
@@ -156,28 +204,31 @@ def cell_page(
             "factor": _mean_over(safe_blocks, "factor"),
             "critic_plain": _mean_over(plain_blocks, "critic"),
             "critic_safe": _mean_over(safe_blocks, "critic"),
+            "alpha": _mean_over(safe_blocks, "alpha"),
         }
     )
     size = max(1, math.ceil(plain[0].episodes_per_phase / BLOCKS))
     lines += [
-        f"| episodes | {label} length | +safety length | change | rank corr | largest "
+        f"| episodes | {label} length | +safety length | change | alpha | rank corr | largest "
         "prediction | largest reward factor | critic loss, plain | critic loss, +safety |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for block, r in table.iterrows():
         first, last = int(block) * size, int(block) * size + size - 1
         change = _pct(math.log(r.safe / r.plain)) if r.plain > 0 and r.safe > 0 else ""
         lines.append(
             f"| {first}-{last} | {_fmt(r.plain)} | {_fmt(r.safe)} | {change} | "
+            f"{_fmt(r.alpha, '.2f')} | "
             f"{_fmt(r.rank_corr, '.2f')} | {_fmt(r.pred_max, '.3f')} | {_fmt(r.factor, '.3f')} | "
             f"{_fmt(r.critic_plain, '.3g')} | {_fmt(r.critic_safe, '.3g')} |"
         )
     lines += [
         "",
-        "Rank corr: the safety model's rank correlation with the true steps to the end on the "
-        "agent's own states (mean over the logged windows); largest prediction and reward "
-        "factor `1 + alpha * prediction`: the largest over the windows (alpha falls to 0 over "
-        "the phase); critic loss: the mean over the windows.",
+        "Alpha: the shaping's weight, the mean over the block's +safety episodes (it falls to "
+        "0 over the phase). Rank corr: the safety model's rank correlation with the true steps "
+        "to the end on the agent's own states (mean over the logged windows); largest "
+        "prediction and reward factor `1 + alpha * prediction`: each seed's largest over the "
+        "block's windows, averaged over the seeds; critic loss: the mean over the windows.",
         "",
     ]
     return "\n".join(lines)

@@ -1,6 +1,7 @@
-"""Which code, CPU and machine made each run, and when: the report's "Code and CPUs" section (with
-every seed whose two arms ran on different CPU models, commits or machines) and the experiment's
-sitting log (``sittings.md``), both generated from what the runs and their driver recorded.
+"""Which code, CPU and machine made each run, and when: the report's "Code, CPUs and machines"
+section (with every seed whose two arms ran on different CPU models, commits or machines) and the
+experiment's sitting log (``sittings.md``), both generated from what the runs and their driver
+recorded.
 
 A run records a segment for each start in its ``provenance.json`` (safex's own code: from which
 episode, when, the commit, the CPU's name and identity, the machine's boot, and where it stopped);
@@ -83,10 +84,14 @@ def provenance_lines(runs: list[Run], root: Path) -> list[str]:
     arms: dict[tuple, dict[bool, Run]] = {}
     for r in runs:
         arms.setdefault((r.task, r.algo, r.seed), {})[r.safety] = r
-    other_cpu, other_machine, not_known = [], [], 0
+    other_cpu, other_machine, not_known, no_provenance, compared = [], [], 0, 0, 0
     for (task, algo, seed), pair in sorted(arms.items()):
-        if len(pair) < 2 or pair[False].provenance is None or pair[True].provenance is None:
+        if len(pair) < 2:
             continue
+        if pair[False].provenance is None or pair[True].provenance is None:
+            no_provenance += 1
+            continue
+        compared += 1
         (cpu0, m0), (cpu1, m1) = (_made_by(pair[arm], rounds, root) for arm in (False, True))
         name = f"{task} {algo} seed {seed}"
         if cpu0 != cpu1:
@@ -95,11 +100,15 @@ def provenance_lines(runs: list[Run], root: Path) -> list[str]:
             not_known += 1
         elif m0 != m1:
             other_machine.append(name)
-    pairs = sum(len(p) == 2 for p in arms.values())
-    lines.append(
-        "- arms of one seed on different CPU models or commits: "
-        + (", ".join(other_cpu) if other_cpu else f"none of the {pairs} seeds with both arms")
+    unknown_pairs = (
+        f"; {no_provenance} seed{'s' if no_provenance > 1 else ''} with both arms keep no "
+        "provenance, so neither is known for them" if no_provenance else ""
     )
+    cpu_line = "- arms of one seed on different CPU models or commits: " + (
+        ", ".join(other_cpu) if other_cpu else
+        f"none of the {compared} seeds with both arms' provenance" if compared else "none known"
+    )  # fmt: skip
+    lines.append(cpu_line + unknown_pairs)
     machine_line = "- arms of one seed on different machines (boots): " + (
         ", ".join(other_machine) if other_machine else "none recorded"
     )
@@ -193,5 +202,6 @@ def sitting_lines(runs: list[Run], root: Path) -> list[str]:
                 total += hours
                 cost = f"{hours:.2f} core-hours (its own clock to episode {n})"
             lines.append(f"- {row['run']}: {n} episodes lost ({row['noted']}), {cost}")
-        lines += ["", f"In all {total:.2f} core-hours of the published runs' own clocks.", ""]
+        lines += ["", f"In all {len(lost)} runs started again, {total:.2f} core-hours by the "
+                  "published runs' own clocks.", ""]  # fmt: skip
     return lines

@@ -46,6 +46,7 @@ from safex_cli.report.stats import (
     secondary_line,
     waiting_runs,
 )
+from safex_cli.report.summary import results_lines
 from safex_cli.rounds import ROUNDS_FILE
 from safex_cli.storage import REPORTED
 from safex_cli.tags import RENAMED_TAGS, read_scalars
@@ -526,8 +527,8 @@ def make_report(
     atomic_write(files["runs_csv"], per_run.to_csv(index=False, float_format=FLOAT))
     atomic_write(files["stats_csv"], gain.to_csv(index=False, float_format=FLOAT))
     looks = cell_looks(rule, per_run, paper_change) if rule is not None else {}
+    every = {**looks, **(over_tasks(rule, looks) if rule is not None else {})}
     if figures:
-        every = {**looks, **(over_tasks(rule, looks) if rule is not None else {})}
         decided = {cell: (look.decision, look.change_pct) for cell, look in every.items() if look}
         if not gain.empty:  # a comparison to draw: both arms of some task
             files["effects"] = effects_figure(gain, decided, out / "effects")[0]
@@ -559,6 +560,7 @@ def make_report(
         *gain_lines,
         "",
     ]
+    pages = []
     if rule is not None:  # an experiment run in rounds: its rule's decisions, its rule kept
         report += decision_lines(rule, looks, paper_change)
         pages = write_cell_pages(runs, rule, looks, out)
@@ -584,7 +586,14 @@ def make_report(
             "",
             *[f"![{tag}](scalar-{tag.replace('/', '-')}.png)\n" for tag in scalars or []],
         ]
-    report += provenance_lines(runs, results)
+    machine_lines = provenance_lines(runs, results)
+    report += machine_lines
+    drawn = [*(["effects.png"] if not gain.empty else []), "figure2.png", "figure3.png"]
+    files["results"] = out / "results.md"  # the generated part of the experiment's page
+    atomic_write(files["results"], "\n".join(results_lines(
+        rule, looks, every, per_run, runs, md, [ln for ln in gain_lines if ln.startswith("- ")],
+        machine_lines, drawn, [p.stem for p in pages],
+    )))  # fmt: skip
     files["sittings"] = out / "sittings.md"
     atomic_write(files["sittings"], "\n".join(sitting_lines(runs, results)))
     report += ["The sitting log, which machine ran what and when: [sittings.md](sittings.md).", ""]

@@ -30,3 +30,4 @@ mv $OUT/regenerate.sh.tmp $OUT/regenerate.sh
 PATH=.venv/bin:$PATH bash $OUT/regenerate.sh > /dev/null
 rm -f $OUT/*.pdf $OUT/*/*.pdf $OUT/*/table1.tex
 .venv/bin/python $OUT/summarise.py
+.venv/bin/safex page $OUT/README.md  # the page's generated block, from summary.md

@@ -12,3 +12,4 @@ safex compare plain=docs/results/table1-medium/runs/idp/sac +safety=docs/results
 safex compare plain=docs/results/table1-medium/runs/walker2d/l2e +safety=docs/results/table1-medium/runs/walker2d/l2e+safety --out docs/results/table1-medium/diagnostics/walker2d-l2e --scalar safety/rank_corr --scalar safety/mean_prediction
 safex compare plain=docs/results/table1-medium/runs/walker2d/proto +safety=docs/results/table1-medium/runs/walker2d/proto+safety --out docs/results/table1-medium/diagnostics/walker2d-proto --scalar safety/rank_corr --scalar safety/mean_prediction
 safex compare plain=docs/results/table1-medium/runs/walker2d/sac +safety=docs/results/table1-medium/runs/walker2d/sac+safety --out docs/results/table1-medium/diagnostics/walker2d-sac --scalar safety/rank_corr --scalar safety/mean_prediction
+safex page docs/results/table1-medium/README.md
