@@ -52,7 +52,8 @@ def repeat(run: Path, steps: int, model: Path | None, scratch: Path) -> Path:
     cmd = [
         str(ROOT / ".venv/bin/python"), "-m", "safex_cli", "train", "--task", cfg["task"],
         "--algo", cfg["algo"], "--seed", str(cfg["seed"]), "--profile", cfg["profile"],
-        "--set", f"phases={cfg['phases']}", "--max-env-steps", str(steps), "--out", str(out),
+        "--set", f"phases={cfg['phases']}", "--threads", str(cfg["threads"]),
+        "--max-env-steps", str(steps), "--out", str(out),
     ]  # fmt: skip
     if cfg["safety"]:
         if model is None:

@@ -232,3 +232,25 @@ class RowLog:
 
     def close(self) -> None:
         os.close(self._fd)
+
+
+@contextlib.contextmanager
+def staged(out: Path) -> Iterator[Path]:
+    """A folder to write a set of outputs into, beside ``out`` (``.<name>.partial-<pid>``): on a
+    clean exit each file it holds is renamed into its place under ``out`` (subfolders kept), on
+    any other the folder goes and ``out`` is as it was. So a command whose outputs depend on one
+    another (a report's tables, pages and figures) leaves all of them or none."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stage = out.parent / f".{out.name}.partial-{os.getpid()}"
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir()
+    try:
+        yield stage
+        with signals_held():  # Ctrl-C waits for the renames, which are quick
+            for source in sorted(p for p in stage.rglob("*") if p.is_file()):
+                target = out / source.relative_to(stage)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(source, target)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)

@@ -36,6 +36,7 @@ from safex_cli.report.sequential import (
     StoppingRule,
     cell_looks,
     cell_name,
+    check_rule,
     keep_rule,
     next_seeds,
 )
@@ -248,6 +249,8 @@ def round_seeds(spec: GridSpec) -> tuple[dict[tuple[str, str], list[int]], list[
     it is undecided), none once it is decided or past its last look; and a line per cell saying
     where it stands. A grid not in rounds: every cell its seeds, no lines. With ``spec.only``,
     the other cells run nothing in this call."""
+    if spec.rule is not None:
+        check_rule(spec.rule, spec.folder)  # a damaged or another rule: refused before planning
     seeds, lines = _round_seeds(spec)
     if spec.only is None:
         return seeds, lines

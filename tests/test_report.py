@@ -145,14 +145,16 @@ def test_a_run_whose_twin_is_unfinished_is_in_table1_but_waits_out_of_the_compar
     assert "(seed 0, per tenth" in page and "+- 0.0" not in page
 
 
-def test_a_run_without_a_column_the_tables_need_is_named_and_left_out(fake_results):
+def test_a_run_without_a_column_the_tables_need_is_refused_and_nothing_is_written(
+    fake_results, tmp_path
+):
+    from safex_cli.errors import SafexError
+
     log = fake_results / "hopper" / "sac" / "seed-1" / "episodes.csv"
     pd.read_csv(log).drop(columns="return").to_csv(log, index=False)
-    report = make_report(fake_results)
-    assert any(n.endswith("sac/seed-1: its episodes.csv has no column return, left out")
-               for n in report.notes), report.notes  # fmt: skip
-    table = pd.read_csv(report.files["table_csv"])
-    assert table[(table.algo == "sac") & ~table.safety].seeds.tolist() == [1]
+    with pytest.raises(SafexError, match=r"sac/seed-1/episodes\.csv is damaged: it has no column"):
+        make_report(fake_results, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
 
 
 def test_exploration_gain_and_interval(fake_results):

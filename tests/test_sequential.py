@@ -258,9 +258,11 @@ def test_a_grid_in_rounds_runs_the_undecided_cells_until_none_is_left(safex, tmp
     text = (tmp_path / "rep" / "report.md").read_text()
     final = cell_looks(rule, per_run_table(find_runs(folder)[0]), paper_change)
     for cell, look in final.items():
-        assert f"| {cell} | {look.n} | {look.decision}" in text
+        assert f"| {cell} | {look.n} | {look.said}" in text
         page = (tmp_path / "rep" / "cells" / f"{cell.replace('/', '-')}.md").read_text()
-        assert f"**{look.decision}** at the look of {look.n} seeds per arm" in page, page
+        assert f"**{look.said}** at the look of {look.n} seeds per arm" in page, page
+        if look.decision == "equivalent":  # a margin of 99% holds the paper's +51% or 0%
+            assert "it does not exclude the paper's change" in look.said, look.said
         assert "identical in both arms on every seed" in page  # the warm-up's episodes
         assert page.count("\n| 0-") == 1  # the first tenth of the exploration phase
     assert "one pretrained safety model" in text and (tmp_path / "rep" / "effects.png").is_file()
@@ -379,8 +381,17 @@ def test_compare_decides_each_arm_by_the_rule_with_the_arms_as_its_family(safex,
     for name, folder in arms.items():
         look = look_at(rule, name, lengths(base), lengths(folder), paper_pct=paper)
         est, low, high = look.change_pct
-        assert f"| {name} | 5 | {look.decision} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%]" in text
+        assert f"| {name} | 5 | {look.said} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%]" in text
+    assert "holds the paper's" not in text  # +-5% is below the paper's +60.2%
     one_sentence_error(safex("compare", base, arms["frozen"], "--looks", "3,x"), "--looks")
+    # a margin at or above the paper's change: said in one sentence, and no bare "equivalent"
+    wide = safex("compare", base, f"frozen={arms['frozen']}", "--out", "w", "--looks", "3,5",
+                 "--margin", "70", "--no-figures")  # fmt: skip
+    assert wide.code == 0, wide.err
+    text = (tmp_path / "w" / "comparison.md").read_text()
+    assert "The margin +-70% holds the paper's +60.2% on hopper" in " ".join(wide.out.split())
+    assert "| frozen | 5 | equivalent within +-70%, which holds the paper's +60.2%: it does not " \
+        "exclude the paper's change |" in text, text
 
 
 def test_a_sitting_starts_only_its_named_cells_on_the_committed_models(tmp_path, monkeypatch):

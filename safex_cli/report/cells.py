@@ -4,7 +4,6 @@ agents learn, the warm-up's share, and what the shaping did, from the cell's run
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -27,7 +26,8 @@ def explore_log(run: Run) -> pd.DataFrame:
 
 
 def warmup_steps(run: Run) -> int:
-    return int(json.loads((run.path / "config.json").read_text())["warmup_steps"])
+    """The run's warm-up steps (config.json's, or its profile's for an older run)."""
+    return int(run.warmup_steps if run.warmup_steps is not None else 0)
 
 
 def in_warmup(run: Run) -> pd.Series:
@@ -131,7 +131,7 @@ def cell_page(
         paper = "" if look.paper_pct is None else f"; the paper's change {look.paper_pct:+.1f}%"
         low, high = _pct(look.low), _pct(look.high)
         lines += [
-            f"**{look.decision}** at the look of {look.n} seeds per arm: "
+            f"**{look.said}** at the look of {look.n} seeds per arm: "
             f"{_pct(look.estimate)} [{low}, {high}] ({look.design}, the rule's sequential "
             f"interval{paper}; inside +-{look.smallest_margin_pct:.1f}%)."
             + (f" {look.note[:1].upper()}{look.note[1:]}." if look.note else ""),

@@ -21,7 +21,9 @@ import pandas as pd
 from safex_cli.algorithms import label
 from safex_cli.config import RNG_SCHEME  # one stream per purpose: the arms of a seed share them
 from safex_cli.envs import env_kwargs_text
+from safex_cli.errors import SafexError
 from safex_cli.storage import DONE, EXPLORED
+from safex_cli.tags import read_scalars
 from safex_cli.tasks import EPISODE_CAP, episode_cap
 
 METRICS = ("acc_reward", "exp_length", "task_length")
@@ -39,35 +41,124 @@ class Run:
     crn: bool = False  # shares its seed's random numbers with its other arm (RNG_SCHEME)
     cap: int = EPISODE_CAP  # its task's step cap
     provenance: list[dict] | None = None  # provenance.json's segments; None: an older run's
+    warmup_steps: int | None = None  # config.json's, or its profile's where it lacks the field
+
+
+# A run folder, read one way by every command that reads runs (report, compare, grid, cost):
+# each file checked, a damaged one refused in one sentence naming it, never averaged over; a
+# field an older published format lacks is read with the documented default below, said once.
+REQUIRED = {"task": str, "algo": str, "safety": bool, "seed": int, "episodes_per_phase": int}
+DEFAULTS = {  # config.json's fields added after runs were published, and what an older run means
+    "warmup_steps": "its profile's warm-up (every run before the field used its profile's)",
+    "env_id": "its task's environment",
+    "phases": "both phases",
+    "rng": "one generator for everything (no random numbers shared with its other arm)",
+}
+REPORTED_COLUMNS = ("phase", "length", "return")  # of episodes.csv: what the tables need
+NUMERIC_COLUMNS = ("length", "return", "env_steps", "wall_s")  # finite wherever present
 
 
 def read_provenance(run: Path) -> list[dict] | None:
     """The segments of a run's ``provenance.json`` (which code and CPU ran it, from which
-    episode), or None for a run made before safex kept them, or a damaged file."""
-    try:
-        return list(json.loads((run / "provenance.json").read_text())["segments"])
-    except (OSError, ValueError, KeyError, TypeError):
+    episode), or None for a run made before safex kept them; a damaged one is refused."""
+    path = run / "provenance.json"
+    if not path.exists():
         return None
+    try:
+        segments = json.loads(path.read_text())["segments"]
+        if not isinstance(segments, list) or not all(isinstance(x, dict) for x in segments):
+            raise TypeError
+        return list(segments)
+    except (OSError, ValueError, KeyError, TypeError):
+        raise SafexError(
+            f"{path} is damaged: it is not a JSON object with a list of segments."
+        ) from None
 
 
-REPORTED_COLUMNS = ("phase", "length", "return")  # of episodes.csv: what the tables need
+def read_config(run: Path) -> tuple[dict, list[str]]:
+    """A run's ``config.json``, checked, with the documented defaults filled in for the fields
+    an older format lacks; and the names of those it filled."""
+    from safex_cli.config import PROFILES
+    from safex_cli.tasks import TASKS
+
+    path = run / "config.json"
+    try:
+        cfg = json.loads(path.read_text())
+    except (OSError, ValueError) as e:
+        raise SafexError(f"{path} is damaged: not JSON ({type(e).__name__}).") from None
+    if not isinstance(cfg, dict):
+        raise SafexError(f"{path} is damaged: not a JSON object.")
+    for key, kind in REQUIRED.items():
+        value = cfg.get(key)
+        ok = isinstance(value, kind) and not (kind is int and isinstance(value, bool))
+        if not ok or (kind is int and value < (1 if key == "episodes_per_phase" else 0)):
+            what = "missing" if key not in cfg else f"{value!r}, not a {kind.__name__}"
+            raise SafexError(f"{path} is damaged: its {key} is {what}.")
+    filled = []
+    if "warmup_steps" not in cfg:
+        profile = PROFILES.get(str(cfg.get("profile")))
+        if profile is None or "warmup_steps" not in profile.settings:
+            raise SafexError(
+                f"{path} has no warmup_steps and no known profile to read it from."
+            )
+        cfg["warmup_steps"] = profile.settings["warmup_steps"]
+        filled.append("warmup_steps")
+    elif not isinstance(cfg["warmup_steps"], int) or cfg["warmup_steps"] < 0:
+        raise SafexError(f"{path} is damaged: its warmup_steps is {cfg['warmup_steps']!r}.")
+    if "env_id" not in cfg and cfg["task"] in TASKS:
+        cfg["env_id"] = TASKS[cfg["task"]].env_id
+        filled.append("env_id")
+    if "phases" not in cfg:
+        cfg["phases"] = "both"
+        filled.append("phases")
+    return cfg, filled
+
+
+def read_log(run: Path) -> pd.DataFrame:
+    """A run's ``episodes.csv``, checked: a table with the reported columns, a known phase in
+    every row, and finite numbers (a NaN or infinite length or return is damage, never a value
+    to average over)."""
+    path = run / "episodes.csv"
+    if not path.is_file():
+        raise SafexError(f"{path} is missing.")
+    if path.stat().st_size == 0:
+        raise SafexError(f"{path} is empty (0 bytes): not an episode log.")
+    try:
+        log = pd.read_csv(path)
+    except (OSError, ValueError) as e:
+        raise SafexError(f"{path} is damaged: not a CSV table ({type(e).__name__}).") from None
+    missing = [c for c in REPORTED_COLUMNS if c not in log.columns]
+    if missing:
+        raise SafexError(f"{path} is damaged: it has no column {', '.join(missing)}.")
+    phases = set(log.phase.dropna().unique()) - {"explore", "task"}
+    if phases or log.phase.isna().any():
+        raise SafexError(f"{path} is damaged: a row's phase is not explore or task.")
+    for column in (c for c in NUMERIC_COLUMNS if c in log.columns):
+        values = pd.to_numeric(log[column], errors="coerce")
+        bad = ~np.isfinite(values.to_numpy(dtype=float))
+        if bad.any():
+            row = int(np.flatnonzero(bad)[0])
+            raise SafexError(
+                f"{path} is damaged: its {column} in row {row + 1} is "
+                f"{log[column].iloc[row]!r}, not a finite number."
+            )
+        log[column] = values
+    return log
 
 
 def find_runs(root: Path) -> tuple[list[Run], list[str]]:
-    """Every run directory under ``root``; and a note for each one that cannot be used."""
+    """Every finished run under ``root``, each read and checked (a damaged file is refused in
+    one sentence); and a note for each run left out (unfinished) and each default read."""
     runs, notes, explored_runs = [], [], []
+    defaults: dict[str, int] = {}
     for cfg_path in sorted(Path(root).rglob("config.json")):
         run = cfg_path.parent
-        try:
-            cfg = json.loads(cfg_path.read_text())
-            log = pd.read_csv(run / "episodes.csv")
-        except (OSError, ValueError) as e:
-            notes.append(f"{run}: unreadable ({type(e).__name__})")
-            continue
-        missing = [c for c in REPORTED_COLUMNS if c not in log.columns]
-        if missing:
-            notes.append(f"{run}: its episodes.csv has no column {', '.join(missing)}, left out")
-            continue
+        cfg, filled = read_config(run)
+        log = read_log(run)
+        if (run / "scalars.csv").exists():  # checked here, read where a figure or page needs it
+            read_scalars(run / "scalars.csv")
+        for name in filled:
+            defaults[name] = defaults.get(name, 0) + 1
         explored = (run / EXPLORED).exists() and not (run / DONE).exists()
         if explored:  # phases = explore: its Exp. Length only
             explored_runs.append(run)
@@ -78,6 +169,9 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
                 "episodes), left out"
             )
             continue
+        if not (log.phase == "explore").any():
+            raise SafexError(f"{run / 'episodes.csv'} has no episodes, yet the run is marked "
+                             "finished.")  # fmt: skip
         task = cfg["task"]
         if cfg.get("env_kwargs"):  # another environment: its own task in every table
             task += f"[{env_kwargs_text(cfg['env_kwargs'])}]"
@@ -93,7 +187,13 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
                 cfg.get("rng") == RNG_SCHEME,
                 episode_cap(cfg["env_id"]) if cfg.get("env_id") else EPISODE_CAP,
                 read_provenance(run),
+                int(cfg["warmup_steps"]),
             )
+        )
+    for name, n in defaults.items():
+        notes.append(
+            f"{n} run{'s' if n > 1 else ''} lack {name} in config.json (an older format): read "
+            f"as {DEFAULTS[name]}"
         )
     if explored_runs:
         notes.append(

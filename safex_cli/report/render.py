@@ -12,7 +12,7 @@ import pandas as pd
 from safex_cli import algorithms
 from safex_cli.algorithms import colour, rows
 from safex_cli.errors import SafexError, did_you_mean
-from safex_cli.files import atomic_write, replacing
+from safex_cli.files import atomic_write, replacing, staged
 from safex_cli.report.cells import write_cell_pages
 from safex_cli.report.machines import LOST_FILE, provenance_lines, sitting_lines
 from safex_cli.report.metrics import (
@@ -32,6 +32,7 @@ from safex_cli.report.sequential import (
     decision_lines,
     decision_row,
     look_at,
+    margin_holds_paper,
     over_tasks,
     read_rule,
 )
@@ -485,9 +486,23 @@ def make_report(
                 f"{did_you_mean(tag, scalar_tags(runs))} (tags such as losses/critic, "
                 "losses/alpha, explore/intrinsic_mean)."
             )
-    out = Path(out) if out is not None else results / "report"
-    copies = _run_copies(results, runs, out / "runs", name or str(results)) if keep_runs else {}
-    out.mkdir(parents=True, exist_ok=True)
+    final = Path(out) if out is not None else results / "report"
+    copies = _run_copies(results, runs, final / "runs", name or str(results)) if keep_runs else {}
+    with staged(final) as stage:  # every output, or none: each goes into place once all are whole
+        staged_copies = {src: stage / dst.relative_to(final) for src, dst in copies.items()}
+        report = _render(
+            results, runs, notes, stage, compare_paper, window, scalars, scalar_data, name,
+            keep_runs, figures, staged_copies,
+        )  # fmt: skip
+    report.files = {k: final / Path(p).relative_to(stage) for k, p in report.files.items()}
+    return report
+
+
+def _render(
+    results, runs, notes, out, compare_paper, window, scalars, scalar_data, name, keep_runs,
+    figures, copies,
+) -> Report:  # fmt: skip
+    """make_report's outputs for runs already read and checked, written under ``out``."""
     for source, dest in copies.items():
         dest.mkdir(parents=True, exist_ok=True)
         for file in REPORTED:
@@ -776,6 +791,14 @@ def arm_decisions(
         " change excluded | design |",
         "|---|---|---|---|---|---|---|---|",
     ]
+    paper = paper_change(algo, task)
+    if margin_holds_paper(rule.margin_pct, paper) and not base.safety.any():
+        lines[1:1] = [
+            "",
+            f"The margin +-{rule.margin_pct:g}% holds the paper's {paper:+.1f}% on {task}: an arm "
+            "found equivalent within it is not shown to differ from the paper's change either "
+            "(docs/statistics.md).",
+        ]
     for name, table in arms.items():
         safe = dict(zip(table.seed.astype(int), table.exp_length.astype(float), strict=True))
         own = bool(table.safety.all()) and set(table.algo) == {algo} and not base.safety.any()

@@ -128,6 +128,18 @@ class Look:
     decision: str
     note: str = ""  # what was ignored or is awaited
     paper_pct: float | None = None  # the paper's change for the cell, which the decision used
+    margin_pct: float | None = None  # the rule's equivalence margin
+
+    @property
+    def said(self) -> str:
+        """The decision in words a reader cannot take for a verdict on the paper: an
+        equivalence whose margin holds the paper's change does not exclude that change."""
+        if self.decision == EQUIVALENT and margin_holds_paper(self.margin_pct, self.paper_pct):
+            return (
+                f"equivalent within +-{self.margin_pct:g}%, which holds the paper's "
+                f"{self.paper_pct:+.1f}%: it does not exclude the paper's change"
+            )
+        return self.decision
 
     @property
     def change_pct(self) -> tuple[float, float, float]:
@@ -138,6 +150,12 @@ class Look:
         """The smallest symmetric margin the interval lies inside, in %: max(|low|, |high|)."""
         low, high = 100 * math.expm1(self.low), 100 * math.expm1(self.high)
         return max(abs(low), abs(high))
+
+
+def margin_holds_paper(margin_pct: float | None, paper_pct: float | None) -> bool:
+    """Whether an equivalence margin holds the paper's change (|change| <= margin): there
+    "equivalent" includes the very claim it would test (docs/statistics.md)."""
+    return margin_pct is not None and paper_pct is not None and abs(paper_pct) <= margin_pct
 
 
 def decide(low: float, high: float, margin_pct: float, paper_pct: float | None) -> str:
@@ -196,7 +214,10 @@ def look_at(
     design, est, crit = interval(rule, xs, ys)
     low, high = est.value - crit * est.se, est.value + crit * est.se
     decision = decide(low, high, rule.margin_pct, paper_pct)
-    return Look(cell, n, design, est.value, low, high, decision, "; ".join(notes), paper_pct)
+    return Look(
+        cell, n, design, est.value, low, high, decision, "; ".join(notes), paper_pct,
+        rule.margin_pct,
+    )  # fmt: skip
 
 
 def next_seeds(rule: StoppingRule, look: Look | None) -> int | None:
@@ -283,17 +304,25 @@ def keep_rule(rule: StoppingRule, folder: Path) -> None:
     a later round under another rule (the rule is declared before the data, not after)."""
     from safex_cli.files import atomic_write
 
-    saved = read_rule(folder)
-    if saved is None:
+    if not check_rule(rule, folder):
         Path(folder).mkdir(parents=True, exist_ok=True)
         atomic_write(Path(folder) / RULE_FILE, json.dumps(rule_dict(rule), indent=2) + "\n")
-    elif saved != rule:
+
+
+def check_rule(rule: StoppingRule, folder: Path) -> bool:
+    """Whether the experiment's folder holds its rule already (a damaged one, or another rule
+    than ``rule``, is refused in one sentence); a plan or a price reads it so, writing nothing."""
+    saved = read_rule(folder)
+    if saved is None:
+        return False
+    if saved != rule:
         raise SafexError(
             f"{Path(folder) / RULE_FILE} holds the rule this experiment's rounds began under "
             f"(looks {list(saved.looks)}, {len(saved.cells)} cells, margin {saved.margin_pct}%, "
             f"level {saved.level}); this grid declares another: a rule is not changed once its "
             "rounds have begun (give the grid another experiment)."
         )
+    return True
 
 
 def cell_name(algo: str, task: str) -> str:
@@ -339,7 +368,7 @@ def over_tasks(rule: StoppingRule, looks: dict[str, Look | None]) -> dict[str, L
             f"{algo}/all", min(g.n for g in got), "mean of the cells' intervals",
             float(np.mean([g.estimate for g in got])), low, high,
             decide(low, high, rule.margin_pct, mean_paper),
-            f"{len(cells)} task{'s' if len(cells) > 1 else ''}", mean_paper,
+            f"{len(cells)} task{'s' if len(cells) > 1 else ''}", mean_paper, rule.margin_pct,
         )  # fmt: skip
     return out
 
@@ -352,7 +381,7 @@ def decision_row(name: str, seeds: str, look: Look) -> str:
     excluded = "" if paper is None else ("yes" if high < paper else "no")
     note = f" ({look.note})" if look.note and not name.endswith(look.note) else ""
     return (
-        f"| {name} | {seeds} | {look.decision}{note} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%] | "
+        f"| {name} | {seeds} | {look.said}{note} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%] | "
         f"{look.smallest_margin_pct:.1f}% | {shown} | {excluded} | {look.design} |"
     )
 

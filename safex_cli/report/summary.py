@@ -126,8 +126,9 @@ def rule_lines(
         if cell in rule.cells:
             algo, task = cell.split("/", 1)
             name, paper = cell_title(cell), _paper_arms(algo, task)
-        else:
-            algo, task, name, paper = cell, None, cell, "-"
+        else:  # an algorithm over its tasks
+            algo, task, paper = cell, None, "-"
+            name = f"{label(cell.split('/')[0], False)} over its tasks"
         if look is None:
             lines.append(f"| {name} | - | no complete look yet | | | {paper} | |")
             continue
@@ -140,7 +141,7 @@ def rule_lines(
         )
         paper_pct = "-" if look.paper_pct is None else f"{look.paper_pct:+.1f}%"
         lines.append(
-            f"| {name} | {look.n} | {look.decision} | {change:+.1f}% [{low:+.1f}%, {high:+.1f}%] "
+            f"| {name} | {look.n} | {look.said} | {change:+.1f}% [{low:+.1f}%, {high:+.1f}%] "
             f"| {arms} | {paper} | {paper_pct} |"
         )
     return [*lines, ""]
@@ -150,8 +151,6 @@ def scale_lines(runs: list[Run]) -> list[str]:
     """How far the agents trained, per task over every run of it: the exploration phase's steps,
     its learning updates (the steps after the warm-up) and the share of its episodes that end
     inside the warm-up (random actions, identical in both arms of a seed)."""
-    import json
-
     rows = []
     for task in dict.fromkeys(r.task for r in runs):
         steps, updates, warm = [], [], []
@@ -159,10 +158,9 @@ def scale_lines(runs: list[Run]) -> list[str]:
             log = r.log[r.log.phase == "explore"]
             if "env_steps" not in log or log.empty:
                 return []
-            try:
-                warmup = int(json.loads((r.path / "config.json").read_text())["warmup_steps"])
-            except (OSError, ValueError, KeyError, TypeError):
-                return []  # a run from before the field: no row rather than a guess
+            if r.warmup_steps is None:
+                return []
+            warmup = r.warmup_steps
             total = int(log.env_steps.iloc[-1])
             steps.append(total)
             updates.append(max(total - warmup, 0))
