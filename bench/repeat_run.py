@@ -94,9 +94,18 @@ def main() -> None:
               f"{', '.join(IGNORED)}")
     else:
         first = int(equal.idxmin())
+        a, b = prefix.reset_index(drop=True).iloc[first], here.reset_index(drop=True).iloc[first]
+        columns = [c for c in here.columns if a[c] != b[c]]
         print(f"they differ from episode {first} of {len(here)} (step "
-              f"{int(here.env_steps.astype(int).iloc[first])}): {len(here) - first} of {len(here)} "
-              "differ in some column")
+              f"{int(here.env_steps.astype(int).iloc[first])}), in "
+              + ", ".join(f"{c} ({a[c]} published, {b[c]} here)" for c in columns))  # fmt: skip
+        same_length = prefix.length.reset_index(drop=True).eq(here.length.reset_index(drop=True))
+        if same_length.all():
+            print(f"every episode's length is the same ({len(here)} episodes)")
+        else:
+            k = int(same_length.idxmin())
+            print(f"the first episode of another length is {k} (step "
+                  f"{int(here.env_steps.astype(int).iloc[k])})")
 
 
 if __name__ == "__main__":

@@ -607,13 +607,22 @@ def report_cmd(
         True,
         help="Draw the figures; --no-figures writes the tables alone, in a fraction of the time.",
     ),
+    models: Path = typer.Option(
+        None,
+        help="The experiment's pretrained models (<task>/safety.pt, as pretrain writes them): "
+        "the cell pages of an experiment in rounds give how often the shaping used predictions "
+        "above each model's largest training label.",
+    ),
 ) -> None:
     """Table 1 (md, tex, csv), the exploration-length change, Figures 2-3, and report.md."""
     from safex_cli.report.render import make_report
 
+    if models is not None and not models.is_dir():
+        raise SafexError(f"--models {models} is not a folder of <task>/safety.pt.")
     report = make_report(
-        results, out_dir, compare_paper, window, scalar or [], keep_runs=keep_runs, figures=figures
-    )
+        results, out_dir, compare_paper, window, scalar or [], keep_runs=keep_runs,
+        figures=figures, models=models,
+    )  # fmt: skip
     for note in report.notes:
         Console(stderr=True).print(f"note: {escape(note)}", highlight=False)
     for name, path in report.files.items():

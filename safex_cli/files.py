@@ -43,24 +43,43 @@ def lock_path(target: Path) -> Path:
 
 @contextlib.contextmanager
 def exclusive(target: Path) -> Iterator[None]:
-    """Hold the exclusive lock of ``target`` for the block; refuse at once if another has it."""
+    """Hold the exclusive lock of ``target`` for the block; refuse at once if another has it.
+    The lock file goes with the lock (and the folders made for it, where still empty), on any
+    exit but SIGKILL: a refusal or an interrupt leaves nothing behind."""
     path = lock_path(target)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    try:
+    new_dirs = [p for p in [path.parent, *path.parent.parents] if not p.exists()]
+    while True:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except FileNotFoundError:  # another's release removed the empty folder just now
+            continue
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "another process"
+            os.close(fd)
             raise Busy(
                 f"{target} is in use by process {holder}: wait for it to finish, or stop it, "
                 "before starting another on the same output."
             ) from None
+        try:  # the holder before us may have removed the file we opened: lock the one there
+            if os.fstat(fd).st_ino == os.stat(path).st_ino:
+                break
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+    try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, str(os.getpid()).encode(), 0)
         yield
     finally:
+        with contextlib.suppress(OSError):
+            os.unlink(path)  # while still held: a process that opened it retries on the new one
         os.close(fd)  # releases the lock
+        for folder in new_dirs:  # innermost first; a folder the work filled stays
+            with contextlib.suppress(OSError):
+                folder.rmdir()
 
 
 def failure(path: Path, e: BaseException) -> SafexError:

@@ -1,7 +1,7 @@
 """The two-phase protocol: exploration then task, counted in episodes, logged row by row.
 
-A run directory holds ``config.json``, ``provenance.json`` (the code, CPU and libraries that
-ran it, a segment per resumption that changed them), ``episodes.csv`` (one row per finished
+A run directory holds ``config.json``, ``provenance.json`` (the code, CPU, machine and libraries
+that ran it, a segment per start and where it stopped), ``episodes.csv`` (one row per finished
 episode, flushed), ``checkpoint.pt`` (everything needed to continue exactly: networks,
 optimisers, replay buffer, every random state, counters) and ``done`` once finished.
 Checkpoints are taken at episode boundaries: every ``checkpoint_every`` episodes, at the phase

@@ -162,6 +162,7 @@ def test_a_second_writer_is_refused_and_touches_nothing(tmp_path):
     os.killpg(first.pid, signal.SIGINT)  # Ctrl-C: it stops at a checkpoint, its log whole
     assert first.wait(timeout=120) == 130, first.communicate()
     assert well_formed(run_dir) >= 4 and (run_dir / "checkpoint.pt").exists()
+    assert not (tmp_path / ".run.lock").exists()  # the lock went with the writer
 
 
 def _holding(target: Path, proc: subprocess.Popen, timeout: float = 120) -> None:
@@ -201,6 +202,18 @@ def test_a_second_recorder_or_pretrainer_is_refused(tmp_path, hopper_demos):
     assert pretrainer.returncode == 130 and "Traceback" not in err, err
     assert "stopped pretraining" in err and "nothing written" in err, err
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith("m.pt")) == []
+    assert not (tmp_path / ".m.pt.lock").exists()  # an interrupt leaves no lock behind
+
+
+def test_a_refusal_leaves_no_lock_and_no_folder_behind(tmp_path):
+    """`train --safety` with no model is refused (exit 2): no lock file, no empty run folders;
+    a finished run keeps its folder, and its lock goes with it."""
+    r = run("train", "--task", "hopper", "--profile", "smoke", "--safety", cwd=tmp_path)
+    one_sentence(r, "--safety")
+    assert not (tmp_path / "results").exists(), sorted((tmp_path / "results").rglob("*"))
+    r = run(*TRAIN, "--episodes-per-phase", "2", "--out", "runs/one", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["one"]
 
 
 def test_two_grids_over_one_experiment_share_its_runs(tmp_path):

@@ -13,6 +13,7 @@ import pytest
 
 from safex_cli.errors import SafexError
 from safex_cli.machine import cpu_identity, machine_id
+from safex_cli.report.metrics import find_runs
 from safex_cli.report.render import make_report
 from safex_cli.rounds import COLUMNS, read_rounds
 from tests.test_report import _fake_run
@@ -131,3 +132,27 @@ def test_a_lost_checkpoint_costs_the_runs_own_clock_to_that_episode(tmp_path):
     assert "seed-9: 5 episodes lost (not published), its cost is computed once" in sittings
     assert "hopper/sac+safety/seed-0: lost (found lost today), its episodes not counted" in sittings
     assert "In all 3 runs started again, 2.00 core-hours" in sittings
+
+
+def test_a_cell_page_says_how_often_the_shaping_used_predictions_above_the_labels(tmp_path):
+    """blocks() with the model's largest training label: the share of a block's logged windows
+    whose largest prediction exceeds it; a window that logged none is not counted."""
+    from safex_cli.report.cells import blocks
+
+    root = tmp_path / "exp"
+    _, safe = _pair(root, 0)
+    (safe / "scalars.csv").write_text(
+        "step,safety/pred_max\n100,0.1\n200,0.5\n300,\n400,0.9\n"
+    )  # the fixture's 3 episodes end at step 0: widen them so every window falls in one block
+    log = safe / "episodes.csv"
+    lines = log.read_text().splitlines()
+    head = lines[0].split(",")
+    rows = [ln.split(",") for ln in lines[1:]]
+    for k, row in enumerate(rows):
+        row[head.index("env_steps")] = str(500 * (k + 1))
+        row[head.index("alpha")] = "1.0"
+    log.write_text("\n".join([lines[0], *map(",".join, rows)]) + "\n")
+    (run,) = [r for r in find_runs(root)[0] if r.safety]
+    table = blocks(run, label_max=0.3)
+    assert table.above.iloc[0] == pytest.approx(2 / 3)  # 0.5 and 0.9 of 0.1, 0.5, 0.9
+    assert "above" not in blocks(run)  # no model: no such column

@@ -36,10 +36,12 @@ def in_warmup(run: Run) -> pd.Series:
     return log.env_steps <= warmup_steps(run)
 
 
-def blocks(run: Run) -> pd.DataFrame:
+def blocks(run: Run, label_max: float | None = None) -> pd.DataFrame:
     """Per tenth of the exploration phase: mean episode length, and over the scalar windows
     logged in it, the mean rank correlation, the largest prediction, the largest reward factor
-    ``1 + alpha * prediction`` (alpha as its episodes logged it) and the mean critic loss."""
+    ``1 + alpha * prediction`` (alpha as its episodes logged it), the mean critic loss and, given
+    the model's largest training label, the share of windows whose largest prediction is above
+    it (states the model extrapolates to)."""
     log = explore_log(run)
     size = max(1, math.ceil(run.episodes_per_phase / BLOCKS))
     log = log.assign(block=log.episode // size)
@@ -58,9 +60,13 @@ def blocks(run: Run) -> pd.DataFrame:
     )
     if "safety/pred_max" in windows:
         windows["factor"] = 1 + windows.alpha * windows["safety/pred_max"]
+        if label_max is not None:
+            logged = windows["safety/pred_max"].notna()
+            windows["above"] = (windows["safety/pred_max"] > label_max).where(logged)
     named = {"safety/rank_corr": "rank_corr", "safety/pred_max": "pred_max",
-             "factor": "factor", "losses/critic": "critic"}  # fmt: skip
-    how = {"rank_corr": "mean", "pred_max": "max", "factor": "max", "critic": "mean"}
+             "factor": "factor", "losses/critic": "critic", "above": "above"}  # fmt: skip
+    how = {"rank_corr": "mean", "pred_max": "max", "factor": "max", "critic": "mean",
+           "above": "mean"}  # fmt: skip
     present = {tag: name for tag, name in named.items() if tag in windows}
     per_block = (
         windows.rename(columns=present)
@@ -110,9 +116,11 @@ def _pct(v: float) -> str:
 
 
 def cell_page(
-    algo: str, task: str, plain: list[Run], safe: list[Run], look: Look | None, rule: StoppingRule
-) -> str:
-    """The page of one cell, from its runs by seed (both arms) and its latest look."""
+    algo: str, task: str, plain: list[Run], safe: list[Run], look: Look | None, rule: StoppingRule,
+    label_max: float | None = None,
+) -> str:  # fmt: skip
+    """The page of one cell, from its runs by seed (both arms) and its latest look; given its
+    model's largest training label, how often the shaping used predictions above it."""
     from safex_cli.algorithms import REGISTRY
     from safex_cli.tasks import TASKS
 
@@ -194,7 +202,8 @@ def cell_page(
     over = f"seed {seeds[0]}" if len(seeds) == 1 else f"mean over seeds {seeds[0]}-{seeds[-1]}"
     lines += ["", f"## As the agents learn ({over}, per tenth of the exploration phase)", ""]
     # each run's logs read once, every column taken from its one table
-    plain_blocks, safe_blocks = [blocks(r) for r in plain], [blocks(r) for r in safe]
+    plain_blocks = [blocks(r) for r in plain]
+    safe_blocks = [blocks(r, label_max) for r in safe]
     table = pd.DataFrame(
         {
             "plain": _mean_over(plain_blocks, "length"),
@@ -205,13 +214,16 @@ def cell_page(
             "critic_plain": _mean_over(plain_blocks, "critic"),
             "critic_safe": _mean_over(safe_blocks, "critic"),
             "alpha": _mean_over(safe_blocks, "alpha"),
+            "above": _mean_over(safe_blocks, "above"),
         }
     )
+    above = label_max is not None and table.above.notna().any()
     size = max(1, math.ceil(plain[0].episodes_per_phase / BLOCKS))
     lines += [
         f"| episodes | {label} length | +safety length | change | alpha | rank corr | largest "
-        "prediction | largest reward factor | critic loss, plain | critic loss, +safety |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "prediction | " + ("windows above the labels' largest | " if above else "")
+        + "largest reward factor | critic loss, plain | critic loss, +safety |",
+        "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if above else ""),
     ]
     for block, r in table.iterrows():
         first, last = int(block) * size, int(block) * size + size - 1
@@ -219,7 +231,10 @@ def cell_page(
         lines.append(
             f"| {first}-{last} | {_fmt(r.plain)} | {_fmt(r.safe)} | {change} | "
             f"{_fmt(r.alpha, '.2f')} | "
-            f"{_fmt(r.rank_corr, '.2f')} | {_fmt(r.pred_max, '.3f')} | {_fmt(r.factor, '.3f')} | "
+            f"{_fmt(r.rank_corr, '.2f')} | {_fmt(r.pred_max, '.3f')} | "
+            + (f"{_fmt(100 * r.above, '.0f')}{'%' if np.isfinite(r.above) else ''} | "
+               if above else "")
+            + f"{_fmt(r.factor, '.3f')} | "
             f"{_fmt(r.critic_plain, '.3g')} | {_fmt(r.critic_safe, '.3g')} |"
         )
     lines += [
@@ -228,16 +243,38 @@ def cell_page(
         "0 over the phase). Rank corr: the safety model's rank correlation with the true steps "
         "to the end on the agent's own states (mean over the logged windows); largest "
         "prediction and reward factor `1 + alpha * prediction`: each seed's largest over the "
-        "block's windows, averaged over the seeds; critic loss: the mean over the windows.",
+        "block's windows, averaged over the seeds; critic loss: the mean over the windows."
+        + (f" Windows above the labels' largest: the share of the block's logged windows (over "
+           f"the seeds) whose largest prediction exceeds {label_max:.3f}, the largest label the "
+           "model was pretrained on: states it extrapolates to." if above else ""),
         "",
     ]
     return "\n".join(lines)
 
 
+def model_label_max(path: Path) -> float | None:
+    """The largest training label a pretrained model saved (``label_range``), None where there
+    is no such model; a file that is not one is refused in one sentence."""
+    if not path.is_file():
+        return None
+    import torch
+
+    from safex_cli.errors import SafexError
+
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=False)
+        return float(saved["label_range"][1])
+    except Exception as e:  # torch raises many kinds on a damaged file
+        raise SafexError(f"{path} is not a pretrained safety model ({type(e).__name__}).") from None
+
+
 def write_cell_pages(
-    runs: list[Run], rule: StoppingRule, looks: dict[str, Look | None], out: Path
-) -> list[Path]:
-    """``out/cells/<algo>-<task>.md`` for every declared cell; returns the pages written."""
+    runs: list[Run], rule: StoppingRule, looks: dict[str, Look | None], out: Path,
+    models: Path | None = None,
+) -> list[Path]:  # fmt: skip
+    """``out/cells/<algo>-<task>.md`` for every declared cell; returns the pages written. With
+    ``models`` (pretrain's layout, ``<task>/safety.pt``), each page gives how often the shaping
+    used predictions above its model's largest training label."""
     written = []
     for cell in rule.cells:
         algo, task = cell.split("/", 1)
@@ -248,6 +285,7 @@ def write_cell_pages(
         ]  # fmt: skip
         path = Path(out) / "cells" / f"{algo}-{task}.md"
         path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(path, cell_page(algo, task, *arms, looks.get(cell), rule))
+        label_max = model_label_max(Path(models) / task / "safety.pt") if models else None
+        atomic_write(path, cell_page(algo, task, *arms, looks.get(cell), rule, label_max))
         written.append(path)
     return written

@@ -456,13 +456,15 @@ def make_report(
     name: str | None = None,
     keep_runs: bool = False,
     figures: bool = True,
+    models: Path | None = None,
 ) -> Report:
     """Render everything for the runs under ``results``; plus a figure of each training scalar
     in ``scalars`` (tags of ``scalars.csv``); without ``figures``, the tables alone.
     ``results`` may be a storage URI: its runs' logs are fetched first, and the report goes to
     ``out`` (default ``./report``). With ``keep_runs``, each finished run's files that a report
     reads (``storage.REPORTED``) are copied under ``out/runs/`` in their layout, so that ``out``
-    holds what regenerates its tables and figures."""
+    holds what regenerates its tables and figures. ``models``: the experiment's pretrained models
+    (``<task>/safety.pt``), whose label ranges the cell pages read."""
     from safex_cli.storage import is_uri
 
     if is_uri(str(results)):
@@ -492,7 +494,7 @@ def make_report(
         staged_copies = {src: stage / dst.relative_to(final) for src, dst in copies.items()}
         report = _render(
             results, runs, notes, stage, compare_paper, window, scalars, scalar_data, name,
-            keep_runs, figures, staged_copies,
+            keep_runs, figures, staged_copies, models,
         )  # fmt: skip
     report.files = {k: final / Path(p).relative_to(stage) for k, p in report.files.items()}
     return report
@@ -500,7 +502,7 @@ def make_report(
 
 def _render(
     results, runs, notes, out, compare_paper, window, scalars, scalar_data, name, keep_runs,
-    figures, copies,
+    figures, copies, models,
 ) -> Report:  # fmt: skip
     """make_report's outputs for runs already read and checked, written under ``out``."""
     for source, dest in copies.items():
@@ -578,7 +580,7 @@ def _render(
     pages = []
     if rule is not None:  # an experiment run in rounds: its rule's decisions, its rule kept
         report += decision_lines(rule, looks, paper_change)
-        pages = write_cell_pages(runs, rule, looks, out)
+        pages = write_cell_pages(runs, rule, looks, out, models)
         report += ["Each cell's page: " + ", ".join(
             f"[{p.stem}](cells/{p.name})" for p in pages) + ".", ""]  # fmt: skip
         if keep_runs and copies:
@@ -613,7 +615,8 @@ def _render(
     atomic_write(files["sittings"], "\n".join(sitting_lines(runs, results)))
     report += ["The sitting log, which machine ran what and when: [sittings.md](sittings.md).", ""]
     if notes:
-        report += ["## Runs left out", "", *[f"- {n}" for n in notes], ""]
+        heading = "## Notes on the runs (those left out, and defaults read)"
+        report += [heading, "", *[f"- {n}" for n in notes], ""]
     atomic_write(files["report"], "\n".join(report))
     return Report(files, notes)
 

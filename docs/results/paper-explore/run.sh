@@ -78,11 +78,12 @@ rm -f $HERE/models/*/*.pdf
 # report names the folder it reads
 if PYTHONPATH=$ROOT .venv/bin/safex report results/paper-explore --out $HERE --keep-runs > /dev/null &&
     (cd $ROOT && PYTHONPATH=$ROOT .venv/bin/safex report docs/results/paper-explore/runs \
-        --out docs/results/paper-explore > /dev/null); then
+        --out docs/results/paper-explore --models docs/results/paper-explore/models > /dev/null); then
     {
         echo "# The paper-scale exploration tables from their committed runs, from the repository"
         echo "# root (written by run.sh; the tests run every line into a fresh folder and compare)."
-        echo "safex report docs/results/paper-explore/runs --out docs/results/paper-explore"
+        echo "safex report docs/results/paper-explore/runs --out docs/results/paper-explore" \
+            "--models docs/results/paper-explore/models"
         echo "safex page docs/results/paper-explore/README.md"
     } > $HERE/regenerate.sh
     (cd $ROOT && PYTHONPATH=$ROOT .venv/bin/safex page docs/results/paper-explore/README.md > /dev/null)
