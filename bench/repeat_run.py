@@ -78,8 +78,10 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
         out = repeat(args.run, args.steps, args.safety_model, Path(scratch))
-        published = pd.read_csv(args.run / "episodes.csv", dtype=str).drop(columns=list(IGNORED))
-        here = pd.read_csv(out / "episodes.csv", dtype=str).drop(columns=list(IGNORED))
+        # as text, an empty cell as "": two logs are the same where their files' cells are
+        published = pd.read_csv(args.run / "episodes.csv", dtype=str, keep_default_na=False)
+        here = pd.read_csv(out / "episodes.csv", dtype=str, keep_default_na=False)
+        published, here = (t.drop(columns=list(IGNORED)) for t in (published, here))
         subprocess.run(["git", "-C", str(ROOT), "worktree", "prune"], check=False)
     made = json.loads((args.run / "provenance.json").read_text())["segments"][0]
     now = provenance()

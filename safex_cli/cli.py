@@ -21,8 +21,11 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    rich_markup_mode=None,  # click's help: it wraps the descriptions and never cuts a name
 )
-demos_app = typer.Typer(help="Inspect and check demonstration files.", no_args_is_help=True)
+demos_app = typer.Typer(
+    help="Inspect and check demonstration files.", no_args_is_help=True, rich_markup_mode=None
+)
 app.add_typer(demos_app, name="demos")
 out = Console()
 
@@ -157,6 +160,7 @@ def record_demos_cmd(
         threads=threads, settings=parse_assignments(settings or []),
     )  # fmt: skip
     out.print(f"wrote {path}")
+    _assumption_notes(path)
 
 
 @app.command("import-demos")
@@ -238,7 +242,8 @@ def demos_list_cmd(
 @demos_app.command("show")
 def demos_show_cmd(file: Path = typer.Argument(..., help="A safex demonstration file.")) -> None:
     """Summarise a demonstration file: environment, source, lengths, returns, labels."""
-    from safex_cli.demos.store import read_demos, summarize
+    from safex_cli.demos.store import assumption_notes, read_demos, summarize
+    from safex_cli.progress import note
 
     s = summarize(read_demos(file, require_labels=False))
     table = Table(show_header=False, box=None)
@@ -257,6 +262,17 @@ def demos_show_cmd(file: Path = typer.Argument(..., help="A safex demonstration 
         + f"  (C={s['safety_c']}, eps={s['safety_eps']}, final state: {s['safety_terminal']})",
     )
     out.print(table)
+    for text in assumption_notes(s):
+        note(text)
+
+
+def _assumption_notes(path: Path) -> None:
+    """Say what of the paper's assumptions these demonstrations break (termination, sign)."""
+    from safex_cli.demos.store import assumption_notes, read_demos, summarize
+    from safex_cli.progress import note
+
+    for text in assumption_notes(summarize(read_demos(path, require_labels=False))):
+        note(text)
 
 
 @demos_app.command("validate")

@@ -592,3 +592,18 @@ def _cuda() -> bool:
     import torch
 
     return torch.cuda.is_available()
+
+
+def profile_table() -> str:
+    """The profiles' budgets as docs/usage.md shows them (a test keeps the two the same)."""
+    rows = [
+        "| profile | episodes per phase | phases | warm-up steps | buffer | batch | compiled |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, profile in PROFILES.items():
+        v = {**asdict(RunConfig()), **profile.settings}
+        rows.append(
+            f"| `{name}` | {v['episodes_per_phase']} | {v['phases']} | {v['warmup_steps']} | "
+            f"{v['buffer_size']:,} | {v['batch_size']} | {'yes' if v['compile'] else 'no'} |"
+        )
+    return "\n".join(rows) + "\n"

@@ -190,3 +190,50 @@ def test_wandb_without_the_extra_is_refused_in_one_sentence(tmp_path):
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
         assert "pip install 'safex[wandb]'" in " ".join(r.stderr.split())
         assert not list(tmp_path.iterdir())
+
+
+def _commands() -> list[list[str]]:
+    """Every command line that takes --help: each command, and each of a group's commands."""
+    import click
+    import typer
+
+    from safex_cli.cli import app
+
+    root = typer.main.get_command(app)
+    out = []
+    for name, cmd in root.commands.items():
+        if isinstance(cmd, click.Group):
+            out += [[name, sub] for sub in cmd.commands]
+        out.append([name])
+    return out
+
+
+@pytest.mark.parametrize("command", _commands(), ids=" ".join)
+def test_every_help_is_whole_at_80_columns(command, safex, monkeypatch):
+    """No option name or description is cut at 80 columns: the descriptions wrap, the names
+    stand whole, and no line runs past the width."""
+    import typer
+
+    from safex_cli.cli import app
+
+    monkeypatch.setenv("COLUMNS", "80")
+    result = safex(*command, "--help")
+    assert result.code == 0, result.err
+    lines = result.out.splitlines()
+    assert all(len(line) <= 80 for line in lines), [ln for ln in lines if len(ln) > 80]
+    assert "…" not in result.out
+    cmd = typer.main.get_command(app)
+    for part in command:
+        cmd = cmd.commands[part]
+    for param in cmd.params:
+        for opt in param.opts:
+            if opt.startswith("--") and opt != "--help":
+                assert opt in result.out, (opt, result.out)
+
+
+def test_the_usage_pages_profile_table_is_the_profiles_own():
+    from safex_cli.config import PROFILES, profile_table
+
+    usage = (Path(__file__).parents[1] / "docs" / "usage.md").read_text()
+    assert profile_table() in usage, "docs/usage.md's profile table is not config.profile_table()"
+    assert all(f"| `{name}` |" in profile_table() for name in PROFILES)

@@ -326,3 +326,21 @@ def test_label_with_the_formula_reading_of_the_final_state(safex, hopper_demos, 
     shown = safex("demos", "show", path)
     assert shown.code == 0 and "final state: formula" in " ".join(shown.out.split())
     assert read_demos(hopper_demos).attrs.get("safety_terminal", "zero") == "zero"
+
+
+def test_demonstrations_that_never_end_or_pay_negatively_are_named(safex, tmp_path):
+    """Pendulum-v1 never terminates and pays negative rewards: recording, showing and
+    pretraining each say, once, that the labels then measure time alone and that the paper's
+    transform lowers the reward of safe states; Hopper's random demonstrations fall, paid
+    positively: nothing said."""
+    rec = safex("record-demos", "Pendulum-v1", "--episodes", "3", "--out", "p.h5")
+    assert rec.code == 0, rec.err
+    pretrained = safex("pretrain", "p.h5", "--epochs", "2", "--val-every", "1",
+                       "--val-episodes", "1", "--out", "p.pt")  # fmt: skip
+    assert pretrained.code == 0, pretrained.err
+    for said in (rec.err, safex("demos", "show", "p.h5").err, pretrained.err):
+        text = " ".join(said.split())
+        assert text.count("none of its 3 episodes terminated") == 1, text
+        assert text.count("lowers the reward of the states the model calls safe") == 1, text
+    hopper = safex("record-demos", "hopper", "--episodes", "3", "--out", "h.h5")
+    assert hopper.code == 0 and "terminated" not in hopper.err and "lowers" not in hopper.err

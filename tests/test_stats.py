@@ -539,3 +539,15 @@ def test_a_nan_power_from_scipy_is_never_taken_for_enough():
     assert 0.6 < power(unit, 2, effect) < 0.7
     plain = np.array([20.0, 20.0])
     assert seeds_needed([(plain, plain * np.exp(d))], 50.0, paired_design=True) == 3
+
+
+def test_the_paper_is_credited_only_where_it_ran():
+    """A task or method the paper did not run has no paper's change (its over-task mean is only
+    for the paper's own tasks); the paper's tasks keep theirs."""
+    from safex_cli.report.stats import paper_change
+
+    assert paper_change("sac", "Pendulum-v1") is None
+    assert paper_change("sac", "hopper[healthy_reward=0]") is None
+    assert paper_change("rnd", "hopper") is None
+    assert paper_change("sac", "hopper") == pytest.approx(100 * (386 / 241 - 1))
+    assert paper_change("sac", "all") == pytest.approx(55.4, abs=0.05)

@@ -395,6 +395,9 @@ def summarize(demos: DemoSet) -> dict[str, Any]:
         "truncated": int(
             sum(bool(ep.truncations[-1]) and not ep.terminations[-1] for ep in demos.episodes)
         ),
+        "rewards_negative": bool(
+            np.concatenate([np.asarray(ep.rewards) for ep in demos.episodes]).mean() < 0
+        ),
         "labels": (float(labels.min()), float(labels.max())) if len(labels) else (0.0, 0.0),
         "safety_c": demos.attrs.get("safety_c"),
         "safety_eps": demos.attrs.get("safety_eps"),
@@ -514,3 +517,25 @@ def incomplete(attrs: dict[str, Any], path: Path | str) -> str | None:
             f"(it was stopped): {fix}"
         )
     return None
+
+
+def assumption_notes(summary: dict) -> list[str]:
+    """What the paper's method assumes of a task that these demonstrations break, one sentence
+    each: that episodes end by falling (the labels measure the steps left before an end; where
+    no episode ends before its time limit they measure time alone), and that rewards are
+    positive (the paper's ``r * (1 + alpha * safety)`` then raises the reward of safe states;
+    with negative rewards it lowers it)."""
+    notes = []
+    if summary["terminated"] == 0:
+        notes.append(
+            f"{summary['file']}: none of its {summary['episodes']} episodes terminated (all "
+            "reached the time limit), so its safety labels measure only the time left before "
+            "the limit, not the danger of a state."
+        )
+    if summary.get("rewards_negative"):
+        notes.append(
+            f"{summary['file']}: its rewards are negative on average, so the paper's transform "
+            "r * (1 + alpha * safety) lowers the reward of the states the model calls safe."
+        )
+    return notes
+

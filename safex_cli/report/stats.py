@@ -246,14 +246,16 @@ def iqm(x: np.ndarray) -> float:
 
 
 def paper_change(algo: str, task: str) -> float | None:
-    """The paper's % change in Exp. Length for one task (Table 1), or its mean over tasks."""
+    """The paper's % change in Exp. Length for one of its tasks (Table 1), or (task "all") its
+    mean over its four; None for a method or a task the paper did not run (a task with other
+    environment arguments included): the paper's numbers only where the paper ran."""
     rows = PAPER_ROWS.get(algo)
     if rows is None:
         return None
     if task in PAPER_TABLE1:
         table = PAPER_TABLE1[task]
         return 100.0 * (table[rows[1]][1] / table[rows[0]][1] - 1)
-    return exp_length_gains()[algo]
+    return exp_length_gains()[algo] if task == "all" else None
 
 
 @dataclass

@@ -24,12 +24,20 @@ import numpy as np
 import torch
 
 from safex_cli.config import DEFAULT_THREADS
-from safex_cli.demos.store import DemoSet, incomplete, read_attrs, read_demos, terminal_reading
+from safex_cli.demos.store import (
+    DemoSet,
+    assumption_notes,
+    incomplete,
+    read_attrs,
+    read_demos,
+    summarize,
+    terminal_reading,
+)
 from safex_cli.envs import env_kwargs_said
 from safex_cli.errors import Interrupted, SafexError
 from safex_cli.files import exclusive, replacing
 from safex_cli.interrupts import StopRequest
-from safex_cli.progress import progress_bar
+from safex_cli.progress import note, progress_bar
 from safex_cli.safety.learner import CLIP, SafetyModel
 from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 
@@ -169,6 +177,8 @@ def _pretrain(
     if epochs < 1 or val_every < 1:
         raise SafexError("--epochs and --val-every must be at least 1.")
     demos = read_demos(demo_file)
+    for text in assumption_notes(summarize(demos)):  # what the labels then measure
+        note(text)
     digest = file_sha256(demo_file)
     for name in (out.name + ".tmp", "pretrain.csv.tmp", "pretrain.tmp.png"):  # a SIGKILL's
         (out.parent / name).unlink(missing_ok=True)
