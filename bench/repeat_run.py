@@ -2,14 +2,15 @@
 played again here, from the commit that made it, and its episode log compared row for row (every
 column but the wall clock) with the published one.
 
-    .venv/bin/python bench/repeat_run.py RUN [--steps N] [--safety-model MODEL]
+    .venv/bin/python bench/repeat_run.py RUN [--steps N] [--safety-model MODEL] [--out FILE]
 
 RUN is a run folder (its ``config.json``, ``episodes.csv`` and ``provenance.json``); the repeat
 runs from a git worktree at the commit its ``provenance.json`` names, with this virtual
 environment, to ``--steps`` environment steps (by default 20,000: 15,000 updates past the
 paper's 5,000 warm-up steps), and is checked to be the same run (its ``config.json`` equal to
 RUN's but for ``max_env_steps``). It prints both machines (CPU and boot) and the first episode
-that differs, or that the whole prefix is equal. A +safety run needs its pretrained model.
+that differs, or that the whole prefix is equal (with ``--out``, also into FILE, as Markdown,
+for a results page to cite). A +safety run needs its pretrained model.
 """
 
 from __future__ import annotations
@@ -75,7 +76,14 @@ def main() -> None:
     parser.add_argument("run", type=Path)
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--safety-model", type=Path)
+    parser.add_argument("--out", type=Path, help="also write the result here, as Markdown")
     args = parser.parse_args()
+    said: list[str] = []
+
+    def say(line: str) -> None:
+        print(line)
+        said.append(line)
+
     with tempfile.TemporaryDirectory() as scratch:
         out = repeat(args.run, args.steps, args.safety_model, Path(scratch))
         # as text, an empty cell as "": two logs are the same where their files' cells are
@@ -86,28 +94,31 @@ def main() -> None:
     made = json.loads((args.run / "provenance.json").read_text())["segments"][0]
     now = provenance()
     for who, seg in (("published", made), ("repeated here", now)):
-        print(f"{who}: {seg['cpu']}, {seg.get('cpu_id', 'cpu identity not recorded')}, "
+        say(f"{who}: {seg['cpu']}, {seg.get('cpu_id', 'cpu identity not recorded')}, "
               f"machine {seg.get('machine', 'not recorded')}, torch {seg['torch_cpu_capability']}")
     prefix = published.head(len(here))
     equal = prefix.reset_index(drop=True).eq(here.reset_index(drop=True)).all(axis=1)
     steps = int(here.env_steps.astype(int).iloc[-1]) if len(here) else 0
     if equal.all():
-        print(f"the same episodes: all {len(here)} (to step {steps}) equal, every column but "
+        say(f"the same episodes: all {len(here)} (to step {steps}) equal, every column but "
               f"{', '.join(IGNORED)}")
     else:
         first = int(equal.idxmin())
         a, b = prefix.reset_index(drop=True).iloc[first], here.reset_index(drop=True).iloc[first]
         columns = [c for c in here.columns if a[c] != b[c]]
-        print(f"they differ from episode {first} of {len(here)} (step "
+        say(f"they differ from episode {first} of {len(here)} (step "
               f"{int(here.env_steps.astype(int).iloc[first])}), in "
               + ", ".join(f"{c} ({a[c]} published, {b[c]} here)" for c in columns))  # fmt: skip
         same_length = prefix.length.reset_index(drop=True).eq(here.length.reset_index(drop=True))
         if same_length.all():
-            print(f"every episode's length is the same ({len(here)} episodes)")
+            say(f"every episode's length is the same ({len(here)} episodes)")
         else:
             k = int(same_length.idxmin())
-            print(f"the first episode of another length is {k} (step "
+            say(f"the first episode of another length is {k} (step "
                   f"{int(here.env_steps.astype(int).iloc[k])})")
+    if args.out is not None:
+        head = f"# {args.run} played again to step {args.steps} (bench/repeat_run.py)"
+        args.out.write_text("\n\n".join([head, *[f"- {line}" for line in said]]) + "\n")
 
 
 if __name__ == "__main__":

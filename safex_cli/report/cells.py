@@ -237,6 +237,7 @@ def cell_page(
             + f"{_fmt(r.factor, '.3f')} | "
             f"{_fmt(r.critic_plain, '.3g')} | {_fmt(r.critic_safe, '.3g')} |"
         )
+    lines += ["", _gap_line(table, size)]
     lines += [
         "",
         "Alpha: the shaping's weight, the mean over the block's +safety episodes (it falls to "
@@ -250,6 +251,26 @@ def cell_page(
         "",
     ]
     return "\n".join(lines)
+
+
+GAP_PCT = 10.0  # a tenth's change beyond this is "the arms apart" (the rule's margin)
+
+
+def _gap_line(table: pd.DataFrame, size: int) -> str:
+    """When in the phase the arms' mean lengths are more than GAP_PCT apart, beside alpha."""
+    ratio = np.log(table.safe / table.plain)
+    apart = table.index[np.abs(ratio) > math.log1p(GAP_PCT / 100)]
+    if len(apart) == 0:
+        return (f"The gap: no tenth of the phase has the arms' mean lengths more than "
+                f"{GAP_PCT:g}% apart.")  # fmt: skip
+    first, last = int(apart.min()), int(apart.max())
+    alphas = table.alpha.loc[[first, last]]
+    return (
+        f"The gap: the arms' mean lengths are more than {GAP_PCT:g}% apart in {len(apart)} of "
+        f"the {len(table)} tenths, from episodes {first * size}-{first * size + size - 1} "
+        f"(alpha {_fmt(alphas.iloc[0], '.2f')}) to {last * size}-{last * size + size - 1} "
+        f"(alpha {_fmt(alphas.iloc[1], '.2f')})."
+    )
 
 
 def model_label_max(path: Path) -> float | None:
