@@ -52,7 +52,7 @@ STARTED=$(date -u +%FT%TZ)
 echo "round from $STARTED on $(lscpu | sed -n 's/^Model name: *//p' | head -1), commit $COMMIT"
 # the pinned code's provenance.json names no machine and records no stop: this round's are
 # recorded beside the runs (rounds.csv, by the repository's own safex; report.md reads it)
-ROUNDS="env PYTHONPATH=$ROOT .venv/bin/python -m safex_cli.rounds"
+ROUNDS="env PYTHONPATH=$ROOT .venv/bin/python -P -m safex_cli.rounds"  # -P: not the pin's, in the cwd
 $ROUNDS count results/paper-explore > results/.round-before.json
 if [ -n "${PUBLISH_ONLY:-}" ]; then  # publish what finished, run nothing (after a failed publish)
     echo "PUBLISH_ONLY: no run starts"
