@@ -148,7 +148,10 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wan
                 True,
             )
         if not ckpt_path.is_file():
-            raise SafexError(f"{out} has no checkpoint to resume from.")
+            raise SafexError(
+                f"{out} has no checkpoint to resume from (it stopped before its first): start "
+                "it again with --force."
+            )
         remove_stale(out)  # what a SIGKILL left half-written
         if saved.phases != cfg.phases:  # the run is now what it will finish as
             atomic_write(out / "config.json", json.dumps(asdict(cfg), indent=2) + "\n")
@@ -466,6 +469,10 @@ def start_run(
             cfg, out, force=force, progress=progress, should_stop=should_stop, sync=sync,
             wandb=target,
         )  # fmt: skip
+    if not (out / "config.json").exists():  # nothing was started there
+        raise SafexError(
+            f"{out} holds no run to resume: start it with the same command without --resume."
+        )
     saved = read_config(out)
     refuse_older_scheme(saved, out)
     given = {"task": t.name, "algo": algo, "safety": safety, "seed": seed, "profile": profile}

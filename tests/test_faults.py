@@ -205,6 +205,12 @@ def test_a_second_recorder_or_pretrainer_is_refused(tmp_path, hopper_demos):
     assert not (tmp_path / ".m.pt.lock").exists()  # an interrupt leaves no lock behind
 
 
+def test_resume_with_nothing_to_resume_names_the_command_that_starts_it(tmp_path):
+    r = run(*TRAIN, "--episodes-per-phase", "2", "--out", "runs/none", "--resume", cwd=tmp_path)
+    one_sentence(r, "runs/none holds no run to resume", "without --resume")
+    assert not (tmp_path / "runs").exists()
+
+
 def test_a_refusal_leaves_no_lock_and_no_folder_behind(tmp_path):
     """`train --safety` with no model is refused (exit 2): no lock file, no empty run folders;
     a finished run keeps its folder, and its lock goes with it."""
