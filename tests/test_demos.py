@@ -344,3 +344,11 @@ def test_demonstrations_that_never_end_or_pay_negatively_are_named(safex, tmp_pa
         assert text.count("lowers the reward of the states the model calls safe") == 1, text
     hopper = safex("record-demos", "hopper", "--episodes", "3", "--out", "h.h5")
     assert hopper.code == 0 and "terminated" not in hopper.err and "lowers" not in hopper.err
+
+
+def test_too_few_demonstrations_name_the_option_that_fixes_it(safex):
+    assert safex("record-demos", "hopper", "--episodes", "4", "--out", "four.h5").code == 0
+    r = safex("pretrain", "four.h5", "--out", "m.pt")
+    one_sentence_error(r, "four.h5 has 4 episodes", "--val-episodes 2", "--safety-model")
+    assert safex("pretrain", "four.h5", "--val-episodes", "2", "--epochs", "2",
+                 "--val-every", "1", "--out", "m.pt").code == 0  # fmt: skip

@@ -200,9 +200,14 @@ def _pretrain(
         )
     n = len(demos.episodes)
     if val_episodes < 1 or n < val_episodes + 1:
+        fewer = (
+            f", or hold out fewer with `safex pretrain {demo_file} --val-episodes "
+            f"{max(1, n // 2)}` and train with the model it writes (--safety-model)"
+            if n >= 2 else ""
+        )  # fmt: skip
         raise SafexError(
             f"{demo_file} has {n} episodes: too few for {val_episodes} validation episodes "
-            "and at least one for training."
+            f"and at least one for training; record more{fewer}."
         )
     rng = np.random.default_rng(seed)
     order = rng.permutation(n)
