@@ -468,9 +468,15 @@ def _literal(value: Any, key: str, source: str) -> Any:
     try:
         return tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
+        text = value.strip()
+        hint = (
+            f" (a tuple is written as a list: {key}=[{text[1:-1].replace(',', ', ')}])"
+            if text.startswith("(") and text.endswith(")")
+            else ""
+        )
         raise SafexError(
             f'{key} ({source}) must be a TOML literal (0, 1.5, true, "text", [1, 2]), not '
-            f"{value!r}."
+            f"{value!r}{hint}."
         ) from None
 
 

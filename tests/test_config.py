@@ -167,3 +167,9 @@ def test_safex_threads_is_the_threads_default_and_a_bad_value_is_refused(tmp_pat
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
         assert f"SAFEX_THREADS must be a whole number of at least 1, not '{bad}'" in r.stderr
         assert not (tmp_path / "refused").exists()
+
+
+def test_a_tuple_for_an_environment_argument_is_refused_with_the_list_that_works(safex):
+    r = safex("train", "--task", "hopper", "--profile", "smoke", "--set",
+              "env_kwargs.healthy_z_range=(0.5,100)")  # fmt: skip
+    one_sentence_error(r, "must be a TOML literal", "env_kwargs.healthy_z_range=[0.5, 100]")
