@@ -517,3 +517,21 @@ def test_an_added_task_runs_on_its_own_cap_and_is_reported_on_it(safex, monkeypa
 
     # `safex reproduce` keeps to the paper's tasks: an entry is outside them unless it says so
     assert [name for name, spec in TASKS.items() if spec.paper] == list(PAPER_TASKS)
+
+
+def test_arms_that_both_play_every_episode_to_the_cap_are_said_degenerate(tmp_path):
+    root = tmp_path / "exp"
+    for seed in (0, 1):
+        for safety in (False, True):
+            _fake_run(root, "sac", safety, seed, [500, 500], [500], [1.0], rng="streams")
+    text = make_report(root, tmp_path / "out", figures=False).files["report"].read_text()
+    assert "every exploration episode of both arms reached the step cap of 500" in text
+    plain = make_report(fake_results_root(tmp_path), tmp_path / "o2", figures=False)
+    assert "reached the step cap" not in plain.files["report"].read_text()
+
+
+def fake_results_root(tmp_path: Path) -> Path:
+    root = tmp_path / "lengths"
+    _fake_run(root, "sac", False, 0, [10, 20], [30], [1.0], rng="streams")
+    _fake_run(root, "sac", True, 0, [20, 40], [30], [1.0], rng="streams")
+    return root

@@ -441,6 +441,20 @@ def stats_lines(
     return lines
 
 
+def degenerate_lines(per_run: pd.DataFrame) -> list[str]:
+    """A sentence for each algorithm and task whose arms both played every exploration episode
+    to the step cap: their change is 0 by construction, and says nothing of the shaping."""
+    lines = []
+    for (task, algo), g in per_run.groupby(["task", "algo"], sort=False):
+        if g.safety.nunique() == 2 and (g.exp_length >= g.cap).all():
+            lines.append(
+                f"- {algorithms.label(algo, False)} on {task}: every exploration episode of both "
+                f"arms reached the step cap of {int(g.cap.iloc[0])}, so the change is 0 by "
+                "construction: the task cannot tell the arms apart."
+            )
+    return [*lines, ""] if lines else []
+
+
 @dataclass
 class Report:
     files: dict[str, Path]  # what was written, by name
@@ -558,6 +572,7 @@ def _render(
             stem = "scalar-" + tag.replace("/", "-")
             files[stem] = scalar_figure(data, tag, out / stem)[0]
     gain_lines = stats_lines(gain, compare_paper, findings=rule is None)
+    gain_lines += degenerate_lines(per_run)
     report = [
         f"# safex report: {name or results}",
         "",
