@@ -225,6 +225,23 @@ def write_rows(path: Path, header: list[str], lines: list[str]) -> None:
     atomic_write(path, text.getvalue())
 
 
+def read_rows(path: Path, header: tuple[str, ...]) -> list[dict[str, str]]:
+    """The rows of a small CSV record under ``header`` (none where there is no file); one whose
+    header is another, or with a row of too few fields, is refused in one sentence."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        if tuple(reader.fieldnames or ()) != tuple(header):
+            raise SafexError(f"{path}: its columns are not {', '.join(header)}.")
+        rows = list(reader)
+    for i, row in enumerate(rows, start=2):
+        if None in row or any(v is None for v in row.values()):
+            raise SafexError(f"{path}: line {i} does not have {len(header)} fields.")
+    return rows
+
+
 class RowLog:
     """A CSV file appended one whole row at a time, on disk at once (no buffering): a row that
     cannot be written whole is taken back, so the file only ever holds whole rows.

@@ -21,7 +21,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from safex_cli.errors import SafexError
-from safex_cli.files import atomic_write
+from safex_cli.files import atomic_write, read_rows
 from safex_cli.machine import cpu_identity, cpu_model, machine_id
 
 ROUNDS_FILE = "rounds.csv"
@@ -74,16 +74,8 @@ def read_rounds(folder: Path, name: str = ROUNDS_FILE) -> list[dict[str, str]]:
     """The rows of ``folder/rounds.csv`` (none where there is no such file); a damaged one is
     refused in one sentence."""
     path = Path(folder) / name
-    if not path.is_file():
-        return []
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        if tuple(reader.fieldnames or ()) != COLUMNS:
-            raise SafexError(f"{path}: its columns are not {', '.join(COLUMNS)}.")
-        rows = list(reader)
+    rows = read_rows(path, COLUMNS)
     for i, row in enumerate(rows, start=2):
-        if None in row or any(v is None for v in row.values()):
-            raise SafexError(f"{path}: line {i} does not have {len(COLUMNS)} fields.")
         if not (row["episodes_before"].isdigit() and row["episodes_after"].isdigit()):
             raise SafexError(f"{path}: line {i}'s episode counts are not whole numbers.")
     return rows

@@ -15,11 +15,11 @@ at that episode: the same seed plays the same episodes again).
 
 from __future__ import annotations
 
-import csv
 import re
 from pathlib import Path
 
 from safex_cli.errors import SafexError
+from safex_cli.files import read_rows
 from safex_cli.report.metrics import Run
 from safex_cli.rounds import ROUNDS_FILE, cpu_id_text, read_rounds
 
@@ -124,16 +124,10 @@ def provenance_lines(runs: list[Run], root: Path) -> list[str]:
 def read_lost(root: Path) -> list[dict[str, str]]:
     """The rows of ``root/lost.csv`` (none where there is none); a damaged one is refused."""
     path = Path(root) / LOST_FILE
-    if not path.is_file():
-        return []
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        if tuple(reader.fieldnames or ()) != LOST_COLUMNS:
-            raise SafexError(f"{path}: its columns are not {', '.join(LOST_COLUMNS)}.")
-        rows = list(reader)
+    rows = read_rows(path, LOST_COLUMNS)
     for i, row in enumerate(rows, start=2):
-        if None in row or not re.fullmatch(r"\d*", str(row.get("episodes_lost"))):
-            raise SafexError(f"{path}: line {i} lacks a run or a whole number of episodes.")
+        if not re.fullmatch(r"\d*", row["episodes_lost"]):
+            raise SafexError(f"{path}: line {i} lacks a whole number of episodes lost.")
     return rows
 
 
