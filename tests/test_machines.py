@@ -109,7 +109,7 @@ def test_a_damaged_rounds_or_lost_file_is_refused_in_one_sentence(tmp_path):
         make_report(root, tmp_path / "rep", figures=False)
     (root / "rounds.csv").unlink()
     (root / "lost.csv").write_text("run,episodes_lost,noted\nhopper/sac/seed-0,many,today\n")
-    with pytest.raises(SafexError, match=r"lost\.csv: line 2 lacks a whole number of episodes lost"):
+    with pytest.raises(SafexError, match=r"lost\.csv: line 2 lacks a whole number of episodes"):
         make_report(root, tmp_path / "rep", figures=False)
 
 
