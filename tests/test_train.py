@@ -201,7 +201,8 @@ def test_bad_input(safex, tmp_path):
     one_sentence_error(r, "Unknown algorithm 'protto' (did you mean 'proto'?)")
     assert "did you mean" not in safex("train", "--algo", "ppo", "--task", "hopper").err
     one_sentence_error(safex("train", *SMOKE, "--profile", "huge"), "Unknown profile")
-    one_sentence_error(safex("train", *SMOKE, "--out", "none", "--resume"), "no config.json")
+    nothing = safex("train", *SMOKE, "--out", "none", "--resume")
+    one_sentence_error(nothing, "holds no run to resume", "without --resume")
     assert safex("train", *SMOKE, "--out", "run").code == 0
     before = (Path("run") / "episodes.csv").read_text()
     one_sentence_error(safex("train", *SMOKE, "--out", "run"), "finished run", "--force")
