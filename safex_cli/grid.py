@@ -342,7 +342,7 @@ def _check_committed(demos: Path) -> None:
     made once (the files stay outside git, their digests and models are committed): where the
     file is missing or another, the grid refuses to make a new demonstrator, demonstration set or
     model, which would give the experiment's runs other models than its committed ones."""
-    import hashlib
+    from safex_cli.safety.model import file_sha256
 
     sums = demos.parent / SUMS_FILE
     if not sums.is_file():
@@ -356,7 +356,7 @@ def _check_committed(demos: Path) -> None:
     state = None
     if not demos.is_file():
         state = "missing"
-    elif hashlib.sha256(demos.read_bytes()).hexdigest() != named[demos.name]:
+    elif file_sha256(demos) != named[demos.name]:
         state = "not the file"
     if state is not None:
         raise SafexError(

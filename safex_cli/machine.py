@@ -54,6 +54,14 @@ def cpu_identity() -> dict[str, str]:
     return {name: info.get(key) or "unknown" for name, key in fields.items()}
 
 
+def cpu_id_text(ident: dict[str, str]) -> str:
+    """A ``cpu_identity`` on one line: 'AuthenticAMD family 25 model 1 stepping 1 microcode
+    0x1000065'."""
+    keys = ("family", "model", "stepping", "microcode")
+    fields = [f"{k} {ident.get(k, 'unknown')}" for k in keys]
+    return " ".join([ident.get("vendor", "unknown"), *fields])
+
+
 def machine_id() -> str:
     """This boot's identifier (/proc/sys/kernel/random/boot_id): it differs between two machines
     of one CPU model, and a reboot counts as another machine (what a machine kept, a reboot may

@@ -72,7 +72,8 @@ def provenance(threads: int | None = None) -> dict[str, Any]:
     }
 
 
-def _now() -> str:
+def utc_now() -> str:
+    """Now, as every record of safex writes it: '2026-12-24T23:02:53Z'."""
     from datetime import datetime, timezone
 
     return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
@@ -99,7 +100,7 @@ def record_run(out: Path, threads: int, episode: int) -> None:
 
     path = out / "provenance.json"
     segments = _segments(path) if episode > 0 else []
-    segments.append({"from_episode": episode, "started": _now(), **provenance(threads)})
+    segments.append({"from_episode": episode, "started": utc_now(), **provenance(threads)})
     atomic_write(path, json.dumps({"segments": segments}, indent=2) + "\n")
 
 
@@ -114,5 +115,5 @@ def record_stop(out: Path, episode: int) -> None:
     segments = _segments(path)
     if not segments:
         return
-    segments[-1].update(to_episode=episode, stopped=_now())
+    segments[-1].update(to_episode=episode, stopped=utc_now())
     atomic_write(path, json.dumps({"segments": segments}, indent=2) + "\n")

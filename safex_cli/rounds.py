@@ -17,26 +17,18 @@ import csv
 import io
 import json
 import sys
-from datetime import datetime, timezone
 from pathlib import Path
 
 from safex_cli.errors import SafexError
 from safex_cli.files import atomic_write, read_rows
-from safex_cli.machine import cpu_identity, cpu_model, machine_id
+from safex_cli.machine import cpu_id_text, cpu_identity, cpu_model, machine_id
+from safex_cli.provenance import utc_now
 
 ROUNDS_FILE = "rounds.csv"
 COLUMNS = (
     "run", "started", "stopped", "episodes_before", "episodes_after", "commit", "cpu", "cpu_id",
     "machine",
 )  # fmt: skip
-
-
-def cpu_id_text(ident: dict[str, str]) -> str:
-    """'AuthenticAMD family 25 model 1 stepping 1 microcode 0x1000065'."""
-    return " ".join(
-        [ident.get("vendor", "unknown")]
-        + [f"{k} {ident.get(k, 'unknown')}" for k in ("family", "model", "stepping", "microcode")]
-    )
 
 
 def episode_counts(results: Path) -> dict[str, int]:
@@ -50,9 +42,9 @@ def episode_counts(results: Path) -> dict[str, int]:
 
 def record(results: Path, before: dict[str, int], started: str, commit: str, out: Path) -> int:
     """Append to ``out`` a row for each run of ``results`` the round advanced (or began); returns
-    how many. The file is rewritten whole (atomically): a second driver's rows are never lost
-    to a half-written one."""
-    stopped = datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    how many. The file is rewritten whole and atomically, so it is never half-written (one
+    driver per experiment writes it: run.sh's round)."""
+    stopped = utc_now()
     rows = read_rounds(out.parent, out.name)
     now = episode_counts(results)
     cpu, ident, machine = cpu_model(), cpu_id_text(cpu_identity()), machine_id()

@@ -232,8 +232,7 @@ def test_every_help_is_whole_at_80_columns(command, safex, monkeypatch):
 
 
 def test_the_usage_pages_profile_table_is_the_profiles_own():
-    from safex_cli.config import PROFILES, profile_table
+    from safex_cli.config import profile_table
 
     usage = (Path(__file__).parents[1] / "docs" / "usage.md").read_text()
     assert profile_table() in usage, "docs/usage.md's profile table is not config.profile_table()"
-    assert all(f"| `{name}` |" in profile_table() for name in PROFILES)

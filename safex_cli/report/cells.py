@@ -12,10 +12,9 @@ import pandas as pd
 from scipy import stats
 
 from safex_cli.files import atomic_write
-from safex_cli.report.metrics import Run
+from safex_cli.report.metrics import Run, run_cost
 from safex_cli.report.paper import PAPER_TABLE1
 from safex_cli.report.sequential import Look, StoppingRule
-from safex_cli.tags import read_scalars
 
 BLOCKS = 10  # the exploration phase in tenths: 250 episodes each at the paper's 2500
 SCALARS = ("safety/rank_corr", "safety/pred_max", "losses/critic")
@@ -25,15 +24,10 @@ def explore_log(run: Run) -> pd.DataFrame:
     return run.log[run.log.phase == "explore"].reset_index(drop=True)
 
 
-def warmup_steps(run: Run) -> int:
-    """The run's warm-up steps (config.json's, or its profile's for an older run)."""
-    return int(run.warmup_steps if run.warmup_steps is not None else 0)
-
-
 def in_warmup(run: Run) -> pd.Series:
     """Which exploration episodes end inside the warm-up (random actions, no update yet)."""
     log = explore_log(run)
-    return log.env_steps <= warmup_steps(run)
+    return log.env_steps <= run.warmup_steps
 
 
 def blocks(run: Run, label_max: float | None = None) -> pd.DataFrame:
@@ -48,8 +42,7 @@ def blocks(run: Run, label_max: float | None = None) -> pd.DataFrame:
     out = log.groupby("block").agg(
         length=("length", "mean"), last_step=("env_steps", "max"), alpha=("alpha", "mean")
     )
-    path = run.path / "scalars.csv"
-    scalars = read_scalars(path) if path.is_file() else pd.DataFrame({"step": []})
+    scalars = run.scalars if run.scalars is not None else pd.DataFrame({"step": []})
     scalars = scalars[scalars.step <= log.env_steps.iloc[-1]].sort_values("step")
     if scalars.empty:
         return out
@@ -87,11 +80,11 @@ def _cost_lines(plain: list[Run], safe: list[Run]) -> list[str]:
     pair, on the CPUs that made them."""
     speeds, hours = [], []
     for arm in (plain, safe):
-        logs = [explore_log(r) for r in arm]
-        if not all("wall_s" in g and len(g) and g.wall_s.iloc[-1] > 0 for g in logs):
+        costs = [run_cost(r) for r in arm]
+        if None in costs:
             return []
-        speeds.append(np.mean([g.env_steps.iloc[-1] / g.wall_s.iloc[-1] for g in logs]))
-        hours.append([g.wall_s.iloc[-1] / 3600 for g in logs])
+        speeds.append(np.mean([steps / seconds for steps, seconds in costs]))
+        hours.append([seconds / 3600 for _, seconds in costs])
     pairs = np.array(hours[0]) + np.array(hours[1])
     cpus = sorted({str(seg.get("cpu")) for r in plain + safe for seg in r.provenance or []})
     return [
@@ -175,7 +168,7 @@ def cell_page(
     same = all(a.equals(b) for a, b in zip(*warm, strict=True))
     lines.append(
         f"Warm-up: {100 * share:.1f}% of the exploration episodes end inside the first "
-        f"{warmup_steps(plain[0]):,} steps ("
+        f"{plain[0].warmup_steps:,} steps ("
         + ("identical in both arms on every seed" if same else "not identical in both arms")
         + ")."
     )
@@ -275,18 +268,13 @@ def _gap_line(table: pd.DataFrame, size: int) -> str:
 
 def model_label_max(path: Path) -> float | None:
     """The largest training label a pretrained model saved (``label_range``), None where there
-    is no such model; a file that is not one is refused in one sentence."""
+    is no such model; a file that is not one is refused in one sentence (``load_safety_model``)."""
     if not path.is_file():
         return None
-    import torch
+    from safex_cli.safety.model import load_safety_model
 
-    from safex_cli.errors import SafexError
-
-    try:
-        saved = torch.load(path, map_location="cpu", weights_only=False)
-        return float(saved["label_range"][1])
-    except Exception as e:  # torch raises many kinds on a damaged file
-        raise SafexError(f"{path} is not a pretrained safety model ({type(e).__name__}).") from None
+    _, saved = load_safety_model(path)
+    return float(saved["label_range"][1])
 
 
 def write_cell_pages(

@@ -20,8 +20,9 @@ from pathlib import Path
 
 from safex_cli.errors import SafexError
 from safex_cli.files import read_rows
+from safex_cli.machine import cpu_id_text
 from safex_cli.report.metrics import Run
-from safex_cli.rounds import ROUNDS_FILE, cpu_id_text, read_rounds
+from safex_cli.rounds import ROUNDS_FILE, read_rounds
 
 LOST_FILE = "lost.csv"
 LOST_COLUMNS = ("run", "episodes_lost", "noted")

@@ -41,7 +41,17 @@ class Run:
     crn: bool = False  # shares its seed's random numbers with its other arm (RNG_SCHEME)
     cap: int = EPISODE_CAP  # its task's step cap
     provenance: list[dict] | None = None  # provenance.json's segments; None: an older run's
-    warmup_steps: int | None = None  # config.json's, or its profile's where it lacks the field
+    warmup_steps: int = 0  # config.json's, or its profile's where it lacks the field
+    scalars: pd.DataFrame | None = None  # scalars.csv, checked (None: the run logged none)
+
+
+def run_cost(run: Run) -> tuple[float, float] | None:
+    """(environment steps, seconds by its own clock) of a run, from its log's last row; None
+    where the log keeps no clock."""
+    log = run.log
+    if not {"env_steps", "wall_s"} <= set(log.columns) or log.empty or log.wall_s.iloc[-1] <= 0:
+        return None
+    return float(log.env_steps.iloc[-1]), float(log.wall_s.iloc[-1])
 
 
 # A run folder, read one way by every command that reads runs (report, compare, grid, cost):
@@ -52,8 +62,7 @@ DEFAULTS = {  # config.json's fields added after runs were published, and what a
     "warmup_steps": "its profile's warm-up (every run before the field used its profile's)",
     "env_id": "its task's environment",
     "phases": "both phases",
-    "rng": "one generator for everything (no random numbers shared with its other arm)",
-}
+}  # a config without "rng" drew every number from one generator: its arms share none (crn)
 REPORTED_COLUMNS = ("phase", "length", "return")  # of episodes.csv: what the tables need
 NUMERIC_COLUMNS = ("length", "return", "env_steps", "wall_s")  # finite wherever present
 
@@ -155,8 +164,7 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
         run = cfg_path.parent
         cfg, filled = read_config(run)
         log = read_log(run)
-        if (run / "scalars.csv").exists():  # checked here, read where a figure or page needs it
-            read_scalars(run / "scalars.csv")
+        scalars = read_scalars(run / "scalars.csv") if (run / "scalars.csv").exists() else None
         for name in filled:
             defaults[name] = defaults.get(name, 0) + 1
         explored = (run / EXPLORED).exists() and not (run / DONE).exists()
@@ -188,6 +196,7 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
                 episode_cap(cfg["env_id"]) if cfg.get("env_id") else EPISODE_CAP,
                 read_provenance(run),
                 int(cfg["warmup_steps"]),
+                scalars,
             )
         )
     for name, n in defaults.items():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,7 +49,6 @@ from safex_cli.report.stats import (
 from safex_cli.report.summary import results_lines
 from safex_cli.rounds import ROUNDS_FILE
 from safex_cli.storage import REPORTED
-from safex_cli.tags import RENAMED_TAGS, read_scalars
 from safex_cli.tasks import TASKS
 
 COLUMNS = [
@@ -264,11 +262,8 @@ def scalar_curves(runs: list[Run], tag: str) -> dict:
     steps every seed of the row logged it at."""
     groups: dict = {}
     for r in runs:
-        path = r.path / "scalars.csv"
-        if not path.exists():
-            continue
-        table = read_scalars(path)
-        if tag in table:
+        table = r.scalars
+        if table is not None and tag in table:
             series = table.set_index("step")[tag].dropna()
             groups.setdefault((r.task, r.algo, r.safety), []).append(series)
     out: dict = {}
@@ -290,13 +285,7 @@ def scalar_curves(runs: list[Run], tag: str) -> dict:
 
 def scalar_tags(runs: list[Run]) -> set[str]:
     """The training scalars that the runs' ``scalars.csv`` hold."""
-    tags: set[str] = set()
-    for r in runs:
-        path = r.path / "scalars.csv"
-        if path.exists():
-            with open(path) as f:
-                tags.update(RENAMED_TAGS.get(t, t) for t in next(csv.reader(f), [])[1:])
-    return tags
+    return {t for r in runs if r.scalars is not None for t in r.scalars.columns if t != "step"}
 
 
 def scalar_figure(data: dict, tag: str, path: Path) -> list[Path]:
@@ -598,9 +587,7 @@ def _render(
         pages = write_cell_pages(runs, rule, looks, out, models)
         report += ["Each cell's page: " + ", ".join(
             f"[{p.stem}](cells/{p.name})" for p in pages) + ".", ""]  # fmt: skip
-        if keep_runs and copies:
-            atomic_write(out / "runs" / RULE_FILE, (results / RULE_FILE).read_bytes())
-    for record in (ROUNDS_FILE, LOST_FILE):  # what the sitting log reads beside the runs
+    for record in (RULE_FILE, ROUNDS_FILE, LOST_FILE):  # the experiment's records, with its runs
         if keep_runs and copies and (results / record).is_file():
             atomic_write(out / "runs" / record, (results / record).read_bytes())
     if figures:
@@ -835,12 +822,9 @@ def exploration_means(runs: list[Run], tag: str) -> list[float]:
     left out."""
     means = []
     for r in runs:
-        path = r.path / "scalars.csv"
-        if not path.exists():
-            continue
-        table = read_scalars(path)
+        table = r.scalars
         explore = r.log[r.log.phase == "explore"]
-        if tag not in table or explore.empty:
+        if table is None or tag not in table or explore.empty:
             continue
         values = table[table.step <= explore.env_steps.iloc[-1]][tag].dropna()
         if len(values):

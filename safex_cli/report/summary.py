@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 
 from safex_cli.algorithms import label
-from safex_cli.report.metrics import Run
+from safex_cli.report.metrics import Run, run_cost
 from safex_cli.report.paper import PAPER_TABLE1
 from safex_cli.report.sequential import Look, StoppingRule
 
@@ -48,14 +48,6 @@ def _paper_arms(algo: str, task: str) -> str:
     return f"{table[plain][1]:g} -> {table[safe][1]:g}"
 
 
-def _run_cost(run: Run) -> tuple[float, float] | None:
-    """(environment steps, seconds) of a finished run, from its log's last row."""
-    log = run.log
-    if not {"env_steps", "wall_s"} <= set(log.columns) or log.empty:
-        return None
-    return float(log.env_steps.iloc[-1]), float(log.wall_s.iloc[-1])
-
-
 def price_lines(rule: StoppingRule, looks: dict[str, Look | None], runs: list[Run]) -> list[str]:
     """What each undecided cell's next look costs, priced from its own finished runs."""
     rows = []
@@ -73,7 +65,7 @@ def price_lines(rule: StoppingRule, looks: dict[str, Look | None], runs: list[Ru
         for safety in (False, True):
             mine = [r for r in runs if r.algo == algo and r.task == task and r.safety == safety]
             have = {r.seed for r in mine if r.seed < nxt}
-            costs = [c for r in mine if (c := _run_cost(r)) is not None]
+            costs = [c for r in mine if (c := run_cost(r)) is not None]
             arms[safety] = (nxt - len(have), costs)
         to_go = arms[False][0] + arms[True][0]
         priced = {s: c for s, (_, c) in arms.items() if c}
@@ -157,8 +149,6 @@ def scale_lines(runs: list[Run]) -> list[str]:
         for r in (r for r in runs if r.task == task):
             log = r.log[r.log.phase == "explore"]
             if "env_steps" not in log or log.empty:
-                return []
-            if r.warmup_steps is None:
                 return []
             warmup = r.warmup_steps
             total = int(log.env_steps.iloc[-1])
