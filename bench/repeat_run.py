@@ -28,6 +28,7 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from safex_cli.machine import cpu_id_text  # noqa: E402
 from safex_cli.provenance import provenance  # noqa: E402
 
 IGNORED = ("wall_s",)  # the clock: the one column two machines cannot share
@@ -94,8 +95,17 @@ def main() -> None:
     made = json.loads((args.run / "provenance.json").read_text())["segments"][0]
     now = provenance()
     for who, seg in (("published", made), ("repeated here", now)):
-        say(f"{who}: {seg['cpu']}, {seg.get('cpu_id', 'cpu identity not recorded')}, "
+        ident = seg.get("cpu_id")
+        ident = cpu_id_text(ident) if isinstance(ident, dict) else ident
+        say(f"{who}: {seg['cpu']}, {ident or 'cpu identity not recorded'}, "
               f"machine {seg.get('machine', 'not recorded')}, torch {seg['torch_cpu_capability']}")
+    last = here.iloc[-1] if len(here) else None
+    if last is not None and int(last.env_steps) == args.steps and last.terminated == "0" and (
+        last.truncated == "0"
+    ):  # the repeat's step budget ended it: the published run played it on
+        say(f"the repeat's last episode, {last.episode}, was cut at step {args.steps} by its "
+            "step budget: it is not compared")
+        here = here.iloc[:-1]
     prefix = published.head(len(here))
     equal = prefix.reset_index(drop=True).eq(here.reset_index(drop=True)).all(axis=1)
     steps = int(here.env_steps.astype(int).iloc[-1]) if len(here) else 0

@@ -84,6 +84,58 @@ class ScalarsCallback(Callback):
         self.log.close()
 
 
+class SpeedCallback(Callback):
+    """Times the run's first ``price.TIMED_STEPS`` learning steps of this start (after the
+    warm-up, and after ``price.SKIPPED_STEPS`` more that hold a compiled update's first calls),
+    remembers the speed for the next run's price line (``price.py``) and, with ``say``, says the
+    run's time left."""
+
+    def __init__(self, run: Run, say: Callable[[str], None] | None = None):
+        from safex_cli.price import SKIPPED_STEPS, TIMED_STEPS
+
+        self.say = say
+        self.begin = max(run.cfg.warmup_steps, run.env_steps) + SKIPPED_STEPS
+        self.end = self.begin + TIMED_STEPS
+        self.t0: float | None = None
+
+    def on_step(self, run: Run) -> None:
+        if run.env_steps == self.begin:
+            self.t0 = time.perf_counter()
+        elif run.env_steps == self.end and self.t0 is not None:
+            from safex_cli.price import measured_line, remember_speed, speed_key
+
+            sps = (self.end - self.begin) / max(time.perf_counter() - self.t0, 1e-9)
+            remember_speed(speed_key(run.cfg), sps)
+            if self.say is not None:
+                self.say(measured_line(run.cfg, sps, run.env_steps))
+
+
+class SignCallback(Callback):
+    """Says, once, when a +safety run's first ``EPISODES`` episodes paid negative returns on
+    average under the paper's transform, which then lowers the reward of safe states."""
+
+    EPISODES = 10
+
+    def __init__(self, run: Run, say: Callable[[str], None] | None = None):
+        shaped = run.cfg.safety and run.cfg.shaping.form == "paper"
+        self.say = say if shaped and run.episode == 0 else None  # a new run: all ten seen
+        self.returns: list[float] = []
+
+    def on_episode(self, run: Run, row: dict[str, Any]) -> None:
+        if self.say is None:
+            return
+        self.returns.append(float(row["return"]))
+        if row["episode"] == self.EPISODES - 1:
+            if np.mean(self.returns) < 0:
+                self.say(
+                    f"the run's first {self.EPISODES} episodes returned "
+                    f"{np.mean(self.returns):.1f} on average: with negative rewards the paper's "
+                    "transform r * (1 + alpha * safety) lowers the reward of the states the "
+                    "model calls safe (--set shaping.form=sign_aware raises it instead)."
+                )
+            self.say = None
+
+
 class ProgressCallback(Callback):
     """The progress bar: episodes done (steps, for a run with a step budget, such as a
     demonstrator's, which ends on its steps), and the last 10 episodes' length, return and

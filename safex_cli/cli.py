@@ -124,6 +124,13 @@ def record_demos_cmd(
     ),
     force: bool = FORCE,
     terminal_label: str = TERMINAL_LABEL,
+    termination: str = typer.Option(
+        "failure",
+        help="What the task's termination means: failure (a fall, as in Gymnasium's locomotion "
+        "tasks; known for hopper, walker2d, humanoid, idp), or success (a goal reached, as in "
+        "MountainCarContinuous-v0): refused, as the safety formula would call the goal the "
+        "least safe state. Kept in the file.",
+    ),
     env_kwarg: list[str] = typer.Option(
         None,
         "--env-kwarg",
@@ -157,7 +164,7 @@ def record_demos_cmd(
     path = record_demos(
         task, episodes, policy, seed, out_file, force, demonstrator_steps,
         terminal_label=terminal_label, env_kwargs=env_kwargs_of(env_kwarg or [], "--env-kwarg"),
-        threads=threads, settings=parse_assignments(settings or []),
+        threads=threads, settings=parse_assignments(settings or []), termination=termination,
     )  # fmt: skip
     out.print(f"wrote {path}")
     _assumption_notes(path)
@@ -256,6 +263,7 @@ def demos_show_cmd(file: Path = typer.Argument(..., help="A safex demonstration 
     table.add_row("length", "min {} / mean {:.1f} / max {}".format(*s["length"]))
     table.add_row("return", "min {:.1f} / mean {:.1f} / max {:.1f}".format(*s["return"]))
     table.add_row("ends", f"{s['terminated']} terminated, {s['truncated']} truncated")
+    table.add_row("termination", f"{s['termination']} (what a termination means)")
     table.add_row(
         "safety",
         "[{:.4f}, {:.4f}]".format(*s["labels"])
@@ -292,7 +300,10 @@ def train_cmd(
     task: str = typer.Option(..., help=TASK_HELP),
     seed: int = typer.Option(0, min=0, help="Seed of everything random in the run."),
     safety: bool = typer.Option(
-        False, "--safety", help="Shape the reward with the safety model: r * (1 + alpha * safety)."
+        False,
+        "--safety",
+        help="Shape the reward with the safety model: r * (1 + alpha * safety), or r + alpha * "
+        "safety * |r| with --set shaping.form=sign_aware (for negative rewards).",
     ),
     demos: str = typer.Option(
         None,
@@ -344,6 +355,7 @@ def train_cmd(
 ) -> None:
     """Train an agent with the two-phase protocol (exploration, then task)."""
     from safex_cli.config import parse_assignments
+    from safex_cli.progress import say
     from safex_cli.train import start_run
 
     r = start_run(
@@ -371,6 +383,7 @@ def train_cmd(
         compile=compile_update,
         demos=demos,
         safety_model=safety_model,
+        announce=say,
     )
     if r.finished:
         out.print(f"finished {r.path}: {r.episodes} episodes, {r.env_steps} environment steps")
@@ -574,6 +587,10 @@ def grid_cmd(
     )
     if dry_run:
         return _print_cost(spec)
+    from safex_cli.price import grid_price
+    from safex_cli.progress import say
+
+    say(grid_price(spec))
     sys.exit(_print_grid(run_grid(spec, executor, workers, address, retries=retries)))
 
 

@@ -136,6 +136,13 @@ class ShapingConfig:
         "model's). Under formula the model, learning alongside, also learns those states.",
         choices=("model", "zero", "formula"),
     )
+    form: str = setting(
+        "paper",
+        "How the prediction shapes the reward r: paper, r * (1 + alpha * safety) (with a "
+        "negative r it lowers the reward of safe states), or sign_aware, r + alpha * safety * "
+        "|r| (the same for r >= 0; it raises a negative r in safe states).",
+        choices=("paper", "sign_aware"),
+    )
     clip: bool = setting(
         False,
         "Clip the model's prediction to the range of the labels it was pretrained on before it "
@@ -186,6 +193,9 @@ class RunConfig:
     val_every: int = setting(100, "Pretraining validates every this many epochs.", min=1)
     pretrain_batch_size: int = setting(4096, "Pretraining minibatch of labelled states.", min=1)
     pretrain_lr: float = setting(1e-3, "Pretraining Adam learning rate.", gt=0)
+    val_episodes: int = setting(
+        10, "Demonstration episodes pretraining holds out for validation (with demos).", min=1
+    )
     sac: SACConfig = field(default_factory=SACConfig)
     proto: ProtoConfig = field(default_factory=ProtoConfig)
     l2e: L2EConfig = field(default_factory=L2EConfig)

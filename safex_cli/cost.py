@@ -10,11 +10,13 @@ profile and an upper end for shorter ones (their agents have had less time to le
 a task outside the paper gets half its episode cap. The speed is measured, not assumed: a short
 calibration times real training steps (environment step, buffer, update, exploration module and
 safety model) of each kind of run on one thread, since a grid gives each run ``cores / workers``
-threads and core-hours add up per core.
+threads and core-hours add up per core. Each calibration is remembered (``price.py``), so that
+``safex train`` and ``safex grid`` can say a price on their first line without delaying the start.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,15 +26,13 @@ import torch
 from safex_cli.agents.base import learning_reward, make_module
 from safex_cli.agents.sac import extrinsic
 from safex_cli.agents.sac_fast import FastSAC as SAC
-from safex_cli.algorithms import label
 from safex_cli.buffer import random_buffer
 from safex_cli.config import PROFILES, RunConfig, make_config
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.grid import GridSpec
-from safex_cli.report.paper import PAPER_TABLE1
+from safex_cli.price import remember_speed, run_steps, speed_key
 from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
-from safex_cli.tasks import episode_cap
 
 # While a checkpoint is written a run holds three, each with its buffer file: the new one, the
 # current one and the one before it, kept to fall back on until the new one is whole (train.py).
@@ -55,17 +55,6 @@ class RunCost:
     @property
     def core_hours(self) -> float:
         return self.runs * self.steps_per_run / self.steps_per_second / 3600
-
-
-def expected_length(task: str, algo: str, safety: bool) -> tuple[float, float]:
-    """Mean episode length of the exploration and the task phase, from the paper's Table 1; half
-    the step cap for a task or a method the paper did not run (RND, say)."""
-    row = PAPER_TABLE1.get(task, {}).get(label(algo, safety))
-    if row is None:
-        half = episode_cap(resolve_task(task).env_id) / 2
-        return half, half
-    _, exp_length, task_length = row
-    return float(exp_length), float(task_length)
 
 
 def measured_exp_length(spec: GridSpec, task: str, algo: str) -> float | None:
@@ -132,17 +121,20 @@ def calibrate(cfg: RunConfig, steps: int = 150, seconds: float = 2.0) -> tuple:
         nets = _state_bytes(agent.state_dict())
         nets += _state_bytes(module.state_dict()) if module is not None else 0
         nets += _state_bytes(learner.state_dict()) if learner is not None else 0
+        remember_speed(speed_key(cfg, threads=1, compiled=False), timed / elapsed)
         return timed / elapsed, nets
     finally:
         torch.set_num_threads(threads)
 
 
 def runs_to_go(
-    spec: GridSpec, cells: dict[tuple[str, str], list[int]] | None = None
+    spec: GridSpec,
+    cells: dict[tuple[str, str], list[int]] | None = None,
+    pending: bool = False,
 ) -> dict[tuple[str, str, bool], int]:
     """The runs of each kind the grid's next call starts or resumes: every seed of a plain
-    grid; for a grid in rounds, this round's seeds (``cells``, by default ``round_seeds``')
-    whose runs are not finished."""
+    grid (with ``pending``, those not finished); for a grid in rounds, this round's seeds
+    (``cells``, by default ``round_seeds``') whose runs are not finished."""
     from safex_cli.grid import round_seeds
     from safex_cli.storage import finished
     from safex_cli.train import run_dir
@@ -151,7 +143,7 @@ def runs_to_go(
     root = Path(spec.results)
 
     def to_go(task: str, algo: str, safety: bool, seeds: list[int]) -> int:
-        if spec.rule is None:
+        if spec.rule is None and not pending:
             return len(seeds)
         phases = make_config(task, algo, safety, 0, spec.profile, spec.set).phases  # one per kind
         runs = (run_dir(spec.experiment, task, algo, safety, s, root) for s in seeds)
@@ -182,16 +174,10 @@ def grid_cost(
                 continue
             # the grid's own settings: the profile, then its [set] table
             cfg = make_config(t.name, algo, safety, 0, spec.profile, spec.set)
-            episodes = spec.episodes_per_phase or cfg.episodes_per_phase
-            exp_length, task_length = expected_length(t.name, algo, safety)
-            measured = measured_exp_length(spec, t.name, algo)
-            if measured is not None:  # the plain arm's, for both: never the comparison
-                exp_length = measured
-            if cfg.phases == "explore":
-                task_length = 0.0
-            steps = round(episodes * (exp_length + task_length))
-            if cfg.max_env_steps is not None:
-                steps = min(steps, cfg.max_env_steps)
+            if spec.episodes_per_phase:
+                cfg = dataclasses.replace(cfg, episodes_per_phase=spec.episodes_per_phase)
+            # the plain arm's measured length prices both arms: never the comparison
+            steps = run_steps(cfg, measured_exp_length(spec, t.name, algo))
             sps, nets = calibrate(cfg, calibration_steps)
             kept = min(steps, cfg.buffer_size)
             out.append(

@@ -25,12 +25,13 @@ from typing import Any
 from safex_cli.checkpoints import read_config
 from safex_cli.config import DEFAULT_THREADS, RunConfig, demonstrator_config
 from safex_cli.demos.record import Policy, record_episodes
-from safex_cli.demos.store import refuse_existing
+from safex_cli.demos.store import TERMINATIONS, refuse_existing, success_refusal
 from safex_cli.envs import Task, check_env_kwargs, make_env, resolve_task
 from safex_cli.errors import Interrupted, SafexError, unknown
 from safex_cli.files import exclusive
 from safex_cli.policies import load_policy
 from safex_cli.safety.labels import TERMINAL_LABELS
+from safex_cli.tasks import TASKS
 from safex_cli.train import train
 
 
@@ -141,6 +142,21 @@ def make_policy(
     )
 
 
+def check_termination(task: Task, termination: str) -> None:
+    """Refuse a termination meaning the safety formula cannot serve: ``success`` (its goal
+    would be the least safe state), and any but ``failure`` for a task safex knows falls."""
+    if termination not in TERMINATIONS:
+        raise unknown("termination meaning", termination, TERMINATIONS)
+    if termination == "failure":
+        return
+    if task.name in TASKS:
+        raise SafexError(
+            f"{task.name}'s episodes terminate when it falls: --termination {termination} does "
+            "not apply to it."
+        )
+    raise SafexError(success_refusal(f"--termination {termination} for {task.env_id}"))
+
+
 def record_demos(
     task_name: str,
     episodes: int = 100,
@@ -154,11 +170,14 @@ def record_demos(
     env_kwargs: dict[str, Any] | None = None,
     threads: int = DEFAULT_THREADS,
     settings: dict[str, Any] | None = None,
+    termination: str = "failure",
 ) -> Path:
     """``safex record-demos``: ``episodes`` demonstrations of ``policy`` on a task, in a labelled
     HDF5 file (default ``data/demos/<task>.h5``); returns its path. ``threads``: torch's, for
     the demonstrator's training and the recording; ``settings``: the ``sac`` demonstrator's
-    (``--set``, as ``safex train`` takes them).
+    (``--set``, as ``safex train`` takes them); ``termination``: what the task's termination
+    means (``demos.store.TERMINATIONS``), kept in the file: ``success`` is refused before any
+    work, as is any other reading for the tasks whose termination safex knows is a fall.
 
     The output is locked and checked before a demonstrator is trained, so a busy or existing
     file is refused at once. Episodes are flushed as they finish: an interrupted recording
@@ -177,6 +196,7 @@ def record_demos(
         raise SafexError(f"--threads must be at least 1, not {threads}.")
     if terminal_label not in TERMINAL_LABELS:
         raise unknown("terminal label reading", terminal_label, TERMINAL_LABELS)
+    check_termination(task, termination)
     env_kwargs = env_kwargs or {}
     if env_kwargs:
         check_env_kwargs(task.env_id, env_kwargs, "--env-kwarg")
@@ -192,7 +212,7 @@ def record_demos(
             label = policy if policy in ("random", "sac") else str(Path(policy).resolve())
             recorded = record_episodes(
                 task, made_by.act, episodes, out, label, seed, progress, terminal_label,
-                env_kwargs, extra=made_by.attrs,
+                env_kwargs, extra={**made_by.attrs, "termination": termination},
             )  # fmt: skip
     finally:
         torch.set_num_threads(before)

@@ -61,9 +61,14 @@ def _to_stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+def say(text: str) -> None:
+    """A line the user should see now, as it is: on stderr, never wrapped."""
+    Console(stderr=True, soft_wrap=True).print(text, highlight=False, markup=False)
+
+
 def note(text: str) -> None:
     """One sentence the user should see now (not an error): on stderr, never wrapped."""
-    Console(stderr=True, soft_wrap=True).print(f"note: {text}", highlight=False)
+    say(f"note: {text}")
 
 
 def clock(seconds: float) -> str:

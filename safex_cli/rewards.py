@@ -1,6 +1,7 @@
 """Reward composition: what the agent maximises in each phase, the extrinsic reward, the
 exploration module's (Proto, L2E, RND: ``agents/base.py``) and the safety transform
-``r * (1 + alpha * safety(s))`` on top (``safety/shaping.py``), with their statistics."""
+``r * (1 + alpha * safety(s))`` (or its sign-aware form) on top (``safety/shaping.py``), with
+their statistics."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from safex_cli.agents.sac import extrinsic
 from safex_cli.buffer import Batch, ReplayBuffer
 from safex_cli.config import RunConfig
 from safex_cli.errors import SafexError
+from safex_cli.pretraining import check_model
 from safex_cli.safety.labels import DEFAULT_EPS, default_c
 from safex_cli.safety.learner import SafetyLearner
 from safex_cli.safety.learner_fast import FastSafetyLearner
@@ -78,19 +80,8 @@ class Rewards:
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))
             self.terminal = str(saved.get("safety_terminal", "zero"))
-            wanted = cfg.shaping.terminal_label
-            if wanted not in ("model", self.terminal):
-                raise SafexError(
-                    f"--set shaping.terminal_label={wanted} contradicts {cfg.safety_model}, "
-                    f"pretrained on final observations labelled '{self.terminal}': label the "
-                    f"demonstrations with --terminal-label {wanted} and pretrain again."
-                )
+            check_model(cfg, saved)  # the shaping settings it can serve
             if cfg.shaping.clip:
-                if "label_range" not in saved:
-                    raise SafexError(
-                        f"{cfg.safety_model} keeps no range of its labels (an older safex "
-                        "pretrained it): pretrain it again to use shaping.clip."
-                    )
                 self.clip = tuple(float(v) for v in saved["label_range"])
 
     def _learn(self, batch: Batch) -> torch.Tensor:
@@ -130,6 +121,7 @@ class Rewards:
             self.safety_stats,
             self.clip,
             final_states=self.terminal == "formula",
+            form=self.cfg.shaping.form,
         )
 
     def set_episode(self, episode: int) -> None:

@@ -28,7 +28,14 @@ import torch
 from safex_cli.agents.sac import SAC
 from safex_cli.agents.sac_fast import FastSAC
 from safex_cli.buffer import ReplayBuffer
-from safex_cli.callbacks import Callback, ProgressCallback, ScalarsCallback, SyncCallback
+from safex_cli.callbacks import (
+    Callback,
+    ProgressCallback,
+    ScalarsCallback,
+    SignCallback,
+    SpeedCallback,
+    SyncCallback,
+)
 from safex_cli.checkpoints import (
     read_config,
     refuse_changes,
@@ -50,7 +57,8 @@ from safex_cli.envs import make_env, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.files import RowLog, atomic_write, exclusive, remove_stale
 from safex_cli.interrupts import StopRequest
-from safex_cli.pretraining import prepare_safety
+from safex_cli.pretraining import check_safety, prepare_safety
+from safex_cli.price import run_price
 from safex_cli.progress import note, progress_bar
 from safex_cli.provenance import record_run, record_stop
 from safex_cli.rewards import Rewards
@@ -116,6 +124,7 @@ def train(
     should_stop: Callable[[], bool] | None = None,
     sync: Callable[[], None] | None = None,
     wandb: Wandb | None = None,
+    announce: Callable[[str], None] | None = None,
 ) -> RunResult:
     """Run (or continue) the two-phase protocol of ``cfg`` in the run directory ``out``.
 
@@ -127,13 +136,20 @@ def train(
     ``sync()``, if given, is called after each checkpoint and once ``done`` is written (a run
     with ``--storage`` copies its directory there). The run directory is locked for the whole
     run: a second process on it is refused. ``wandb``, if given, mirrors the run to Weights &
-    Biases (``tracking.py``).
+    Biases (``tracking.py``). ``announce``, if given, gets the run's price (``price.py``) once
+    every refusal is past, before any work, and the notes its safety model's demonstrations give
+    follow it.
     """
     with exclusive(Path(out)):
-        return _train(cfg, Path(out), resume, force, progress, on_episode, should_stop, sync, wandb)
+        return _train(
+            cfg, Path(out), resume, force, progress, on_episode, should_stop, sync, wandb,
+            announce,
+        )  # fmt: skip
 
 
-def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wandb) -> RunResult:
+def _train(
+    cfg, out, resume, force, progress, on_episode, should_stop, sync, wandb, announce
+) -> RunResult:
     ckpt_path = out / "checkpoint.pt"
     if resume:
         saved = read_config(out)
@@ -166,6 +182,11 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wan
             )
         if ckpt_path.exists() and not force:
             raise RunExists(f"{out} holds an unfinished run: pass --resume or --force.", False)
+        said = check_safety(cfg)  # every refusal before the price line
+        if announce is not None:
+            announce(run_price(cfg))
+            for text in said:
+                note(text)
         cfg = prepare_safety(cfg, progress)  # before anything of the old run is removed
     mirror = None
     if wandb is not None and not resume:  # before anything is written: W&B must start first
@@ -186,7 +207,10 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wan
         if mirror is not None:
             mirror.close(finished=False)
         raise
-    result = _learn(cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mirror)
+    result = _learn(
+        cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mirror,
+        announce if resume else None,  # a new run's was said before its pretraining
+    )  # fmt: skip
     if result.finished:
         explored_only = cfg.phases == "explore" and result.episodes == cfg.episodes_per_phase
         (out / (EXPLORED if explored_only else DONE)).touch()
@@ -197,11 +221,15 @@ def _train(cfg, out, resume, force, progress, on_episode, should_stop, sync, wan
     return result
 
 
-def _learn(cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mirror) -> RunResult:
+def _learn(
+    cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mirror, announce
+) -> RunResult:
     """The run's loop, with its signals, progress and callbacks (see :func:`train`)."""
     finished = False
     try:
         run = Run(cfg, out, resume)
+        if announce is not None:  # a resumed run: its checkpoint read, the steps it has
+            announce(run_price(cfg, run.env_steps))
         record_run(out, cfg.threads, run.episode)  # which code and CPU run it, from where
         if run.note:
             note(run.note)
@@ -214,6 +242,8 @@ def _learn(cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mir
         try:
             with signals as stop, progress_bar(progress) as bar:
                 callbacks = [ScalarsCallback(run, mirror), ProgressCallback(run, bar)]
+                tell = _teller(progress, bar)
+                callbacks += [SpeedCallback(run, tell), SignCallback(run, tell)]
                 if sync is not None:
                     callbacks.append(SyncCallback(sync))
                 try:
@@ -229,6 +259,20 @@ def _learn(cfg, out, resume, progress, on_episode, should_stop, sync, wandb, mir
         if mirror is not None:
             mirror.close(finished)
     return RunResult(out, run.episode, run.env_steps, finished)
+
+
+def _teller(progress: bool | Callable, bar) -> Callable[[str], None] | None:
+    """Where a run's notes go while its bar shows: through a rich bar's console (a live bar
+    would draw over a line printed beside it), else as a note; None for a grid's worker (its
+    lines go to its driver, which prints its own)."""
+    if progress is not True:
+        return None
+    console = getattr(bar, "console", None)
+    if console is None:
+        return note
+    return lambda text: console.print(
+        f"note: {text}", highlight=False, markup=False, soft_wrap=True
+    )
 
 
 class Run:
@@ -433,10 +477,11 @@ def start_run(
     settings: dict[str, Any] | None = None,
     storage: str | None = None,
     wandb: str | None = None,
+    announce: Callable[[str], None] | None = None,
     **overrides: Any,
 ) -> RunResult:
     """``safex train``: a new run from a profile, ``settings`` (``--set``) and options, or the
-    resumption of one.
+    resumption of one. ``announce`` is passed to :func:`train`.
 
     On ``resume`` the saved ``config.json`` is authoritative: an option or setting given
     explicitly that contradicts it is refused, naming it; ``threads``, ``device`` and
@@ -467,7 +512,7 @@ def start_run(
         cfg = make_config(task, algo, safety, seed, profile or "paper", settings, **overrides)
         return train(
             cfg, out, force=force, progress=progress, should_stop=should_stop, sync=sync,
-            wandb=target,
+            wandb=target, announce=announce,
         )  # fmt: skip
     if not (out / "config.json").exists():  # nothing was started there
         raise SafexError(
@@ -487,7 +532,7 @@ def start_run(
     check_config(cfg)
     return train(
         cfg, out, resume=True, progress=progress, should_stop=should_stop, sync=sync,
-        wandb=target,
+        wandb=target, announce=announce,
     )  # fmt: skip
 
 

@@ -2,16 +2,18 @@
 
 `make test` runs the suite two tests at a time (pytest-xdist, ``-n auto``: one worker per core),
 each worker and every process it starts on one torch thread (SAFEX_THREADS=1, set here before
-safex is imported): two processes of 2 threads on 2 cores run far slower than twice one. Tests
-that start Ray share the group "ray" (``--dist loadgroup``: one worker runs them in turn), since
-one of them kills a Ray worker it finds among the machine's processes. The slow learning checks
-start first, so that they do not finish alone at the end.
+safex is imported: two processes of 2 threads on 2 cores run far slower than twice one), and with
+a speed cache of its own (SAFEX_CACHE), never the user's. Tests that start Ray share the group
+"ray" (``--dist loadgroup``: one worker runs them in turn), since one of them kills a Ray worker it
+finds among the machine's processes. The slow learning checks start first, so that they do not
+finish alone at the end.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +21,9 @@ import pytest
 
 if os.environ.get("PYTEST_XDIST_WORKER"):
     os.environ.setdefault("SAFEX_THREADS", "1")
+# the speeds runs remember for their price lines (price.py): this session's own, in a scratch
+# folder, never the user's cache
+os.environ["SAFEX_CACHE"] = tempfile.mkdtemp(prefix="safex-cache-")
 
 from safex_cli import cli  # after SAFEX_THREADS: the configuration reads it once, at import
 

@@ -21,6 +21,7 @@ from tests.conftest import one_sentence_error
 from tests.test_report import _fake_run
 
 RUN = Path("hopper") / "sac" / "seed-1"  # the run each damage is done to
+SAFE_RUN = Path("hopper") / "sac+safety" / "seed-1"  # ... or, for its shaping, its twin
 
 
 def _lines(path: Path) -> list[str]:
@@ -76,6 +77,10 @@ DAMAGES = [
      "its seed is 'one', not a int"),
     ("task missing", RUN / "config.json", _config(lambda c: c.pop("task")),
      "its task is missing"),
+    ("shaping of a wrong type", SAFE_RUN / "config.json",
+     _config(lambda c: c.update(shaping="paper")), "its shaping is 'paper', not a table"),
+    ("an unknown shaping form", SAFE_RUN / "config.json",
+     _config(lambda c: c.update(shaping={"form": "cubic"})), "its shaping.form is 'cubic'"),
     ("provenance cut", RUN / "provenance.json", lambda p: p.write_text('{"segm'),
      "provenance.json is damaged"),
     ("scalars 0 bytes", RUN / "scalars.csv", lambda p: p.write_text(""), "scalars.csv is damaged"),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -347,8 +348,54 @@ def test_demonstrations_that_never_end_or_pay_negatively_are_named(safex, tmp_pa
 
 
 def test_too_few_demonstrations_name_the_option_that_fixes_it(safex):
+    """pretrain takes --val-episodes, train takes it as --set val_episodes=: the refusal names
+    both, and train's comes before its price line and any work."""
     assert safex("record-demos", "hopper", "--episodes", "4", "--out", "four.h5").code == 0
     r = safex("pretrain", "four.h5", "--out", "m.pt")
-    one_sentence_error(r, "four.h5 has 4 episodes", "--val-episodes 2", "--safety-model")
+    one_sentence_error(r, "four.h5 has 4 episodes", "--val-episodes 2", "--set val_episodes=2")
     assert safex("pretrain", "four.h5", "--val-episodes", "2", "--epochs", "2",
                  "--val-every", "1", "--out", "m.pt").code == 0  # fmt: skip
+    train = ["train", "--task", "hopper", "--safety", "--demos", "four.h5", "--profile", "smoke",
+             "--episodes-per-phase", "1", "--set", "phases=explore"]  # fmt: skip
+    one_sentence_error(safex(*train, "--out", "run"), "four.h5 has 4 episodes")
+    assert not Path("run").exists()
+    r = safex(*train, "--set", "val_episodes=2", "--out", "run")
+    assert r.code == 0, r.err
+    assert json.loads(Path("run/config.json").read_text())["val_episodes"] == 2
+
+
+def test_a_termination_that_means_success_is_refused_and_failure_is_recorded(safex):
+    """What a termination means is a setting kept in the file: failure by default (the paper's
+    four tasks know no other), success refused wherever the formula would be used, naming the
+    setting; a file of an older safex, without it, reads failure."""
+    one_sentence_error(
+        safex("record-demos", "MountainCarContinuous-v0", "--termination", "success"),
+        "termination=success", "least safe state",
+    )  # fmt: skip
+    one_sentence_error(
+        safex("record-demos", "hopper", "--termination", "success"),
+        "hopper's episodes terminate when it falls",
+    )  # fmt: skip
+    one_sentence_error(safex("record-demos", "hopper", "--termination", "goal"), "'goal'")
+    assert not list(Path().glob("data/demos/*"))  # refused before any work
+    assert safex("record-demos", "hopper", "-n", "3", "--out", "fall.h5").code == 0
+    assert read_attrs("fall.h5")["termination"] == "failure"
+    assert "failure" in safex("demos", "show", "fall.h5").out
+    shutil.copy("fall.h5", "goal.h5")
+    with h5py.File("goal.h5", "r+") as f:  # as another tool might write it
+        f.attrs["termination"] = "success"
+    shown = safex("demos", "show", "goal.h5")
+    assert shown.code == 0 and "termination=success" in " ".join(shown.err.split())
+    pretrain = ["--epochs", "2", "--val-every", "1", "--val-episodes", "1"]
+    one_sentence_error(safex("pretrain", "goal.h5", *pretrain), "goal.h5", "termination=success")
+    one_sentence_error(safex("label", "goal.h5"), "goal.h5", "termination=success")
+    one_sentence_error(
+        safex("train", "--task", "hopper", "--safety", "--demos", "goal.h5", "--profile",
+              "smoke"), "goal.h5", "termination=success",
+    )  # fmt: skip
+    with h5py.File("goal.h5", "r+") as f:
+        f.attrs["termination"] = "goal"
+    one_sentence_error(safex("pretrain", "goal.h5", *pretrain), "goal.h5", "'goal'")
+    with h5py.File("goal.h5", "r+") as f:  # an older safex's file: no attribute
+        del f.attrs["termination"]
+    assert "failure" in safex("demos", "show", "goal.h5").out

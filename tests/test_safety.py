@@ -22,7 +22,7 @@ from safex_cli.safety.model import (
     pretrain,
     rank_corr,
 )
-from safex_cli.safety.shaping import alpha_at, shape
+from safex_cli.safety.shaping import alpha_at, shape, shape_sign_aware
 from safex_cli.scalars import OwnStates
 from tests.conftest import one_sentence_error
 from tests.test_train import kill_and_resume, rows
@@ -534,3 +534,36 @@ def test_a_model_of_an_older_safex_is_refused_in_one_sentence(pretrained, tmp_pa
     torch.save(saved, old)
     r = safex("train", "--task", "hopper", "--profile", "smoke", "--safety", "--safety-model", old)
     one_sentence_error(r, str(old), "older safex", "pretrain it again")
+
+
+def test_the_sign_aware_form_raises_a_negative_reward_where_the_papers_lowers_it(safex):
+    """shaping.form: the paper's r * (1 + alpha * s) and the sign-aware r + alpha * s * |r|
+    agree for r >= 0; for r < 0 the paper's lowers a safe state's reward, the sign-aware raises
+    it. A Hopper whose alive bonus is -5 pays negatively: its model's demonstrations and the
+    run's first 10 episodes say so under the paper's form, nothing is said under the sign-aware
+    one, and the report names the form each run used."""
+    r, a, s = torch.tensor([2.0, -2.0]), torch.tensor(0.5), torch.tensor([1.0, 1.0])
+    assert shape(r, a, s).tolist() == [3.0, -3.0]
+    assert shape_sign_aware(r, a, s).tolist() == [3.0, -1.0]
+    kw = ["--env-kwarg", "healthy_reward=-5"]
+    assert safex("record-demos", "hopper", "-n", "12", *kw, "--out", "neg.h5").code == 0
+    made = safex("pretrain", "neg.h5", "--epochs", "2", "--val-every", "1", "--val-episodes",
+                 "2", "--out", "neg.pt")  # fmt: skip
+    assert made.code == 0, made.err
+    train = ["train", "--task", "hopper", "--safety", "--safety-model", "neg.pt", "--profile",
+             "smoke", "--episodes-per-phase", "10", "--set", "phases=explore", "--set",
+             "env_kwargs.healthy_reward=-5"]  # fmt: skip
+    paper = safex(*train, "--out", "results/e/hopper/sac+safety/seed-0")
+    assert paper.code == 0, paper.err
+    text = " ".join(paper.err.split())
+    assert text.startswith("SAC+Ours on hopper, seed 0, profile smoke:"), text
+    assert "neg.h5: its rewards are negative on average" in text  # the model keeps it
+    assert "the run's first 10 episodes returned -" in text
+    assert text.count("lowers the reward of the states the model calls safe") == 2, text
+    aware = safex(*train, "--set", "shaping.form=sign_aware", "--out",
+                  "results/e/hopper/sac+safety/seed-1")  # fmt: skip
+    assert aware.code == 0 and "lowers" not in aware.err, aware.err
+    assert safex("report", "results/e", "--no-figures").code == 0
+    said = " ".join(Path("results/e/report/report.md").read_text().split())
+    assert "(the paper's form, shaping.form=paper) in 1 run;" in said, said
+    assert "(the sign-aware form, shaping.form=sign_aware) in 1 run." in said, said

@@ -229,6 +229,48 @@ def test_bad_input(safex, tmp_path):
     one_sentence_error(safex("train", *SMOKE, "--device", "tpu"), "Unknown device")
 
 
+def test_train_says_its_profile_and_price_first_and_remembers_its_speed(safex, monkeypatch):
+    """The first line, before any work: the run, its profile, episodes and steps, and its time
+    here where a run of its kind has been timed on this CPU; a run times its first 1,000
+    learning steps and remembers them. A damaged cache is read as empty and written anew."""
+    monkeypatch.setenv("SAFEX_CACHE", str(Path("cache").resolve()))
+    args = ["train", "--task", "hopper", "--profile", "smoke", "--episodes-per-phase", "400",
+            "--set", "warmup_steps=100", "--max-env-steps", "1300"]  # fmt: skip
+    first = safex(*args, "--out", "a")
+    assert first.code == 0, first.err
+    lines = first.err.splitlines()
+    assert lines[0].startswith("SAC on hopper, seed 0, profile smoke: 2 phases of 400 episodes,")
+    assert "about 1,300 environment steps (its step budget)" in lines[0], lines[0]
+    assert "not yet measured on this CPU" in lines[0]
+    assert any("steps/s here" in line for line in lines[1:]), first.err
+    cache = json.loads(Path("cache/speeds.json").read_text())
+    assert [k for k in cache if "hopper SAC; 1 threads; eager" in k], cache
+    again = safex(*args, "--out", "b")
+    head = again.err.splitlines()[0]
+    assert again.code == 0 and "steps/s measured on 20" in head and "not yet" not in head, head
+    Path("cache/speeds.json").write_text('{"cut')
+    damaged = safex(*args, "--out", "c")
+    assert damaged.code == 0 and "not yet measured" in damaged.err.splitlines()[0]
+    assert json.loads(Path("cache/speeds.json").read_text())  # written anew, whole
+    resumed = safex(*args, "--out", "c", "--resume")  # finished: refused, no price said
+    one_sentence_error(resumed, "finished run")
+
+
+def test_grid_says_its_profile_and_price_first(safex, monkeypatch):
+    monkeypatch.setenv("SAFEX_CACHE", str(Path("cache").resolve()))
+    grid = ["grid", "--tasks", "hopper", "--algos", "sac", "--seeds", "0", "--profile", "smoke",
+            "--experiment", "g", "--episodes-per-phase", "1"]  # fmt: skip
+    r = safex(*grid, "--set", "phases=explore")  # plain and +safety: demonstrators included
+    assert r.code == 0, r.err
+    head = r.err.splitlines()[0]
+    assert head.startswith("grid g, profile smoke: 2 runs, about"), head
+    assert "not yet measured on this CPU ('safex grid --dry-run' does)" in head, head
+    assert safex(*grid, "--set", "phases=explore", "--dry-run").code == 0  # calibrates
+    r = safex(*grid, "--set", "phases=both")  # the task phases to go, at the measured speeds
+    head = r.err.splitlines()[0]
+    assert r.code == 0 and "of one core" in head and "at the speeds" in head, head
+
+
 @pytest.mark.slow
 def test_sac_learns_inverted_pendulum(tmp_path):
     """SB3 SAC with these settings reached 1000 at 16k steps on this kind of machine.

@@ -319,6 +319,39 @@ def terminal_reading(attrs: dict[str, Any], path: Path | str) -> str:
     return value
 
 
+# What an episode's termination means (the attribute ``termination``): failure (a fall, as in
+# Gymnasium's locomotion tasks and the paper's four), or success (a goal reached, as in
+# MountainCarContinuous-v0). The labels count the steps left before an end, so the safety
+# formula holds only where an end is a failure.
+TERMINATIONS = ("failure", "success")
+
+
+def termination_meaning(attrs: dict[str, Any], path: Path | str) -> str:
+    """What a file's terminations mean (``termination``); a file without the attribute (an
+    older safex's, an import) reads ``failure``, the paper's and Gymnasium's locomotion tasks'."""
+    value = str(attrs.get("termination", "failure"))
+    if value not in TERMINATIONS:
+        raise SafexError(
+            f"{path} says its episodes terminate on '{value}', not one of "
+            f"{', '.join(TERMINATIONS)}."
+        )
+    return value
+
+
+def success_refusal(what: Path | str) -> str:
+    """The sentence that refuses demonstrations whose termination means success."""
+    return (
+        f"{what}: its episodes terminate on success (termination=success), where the safety "
+        "formula would call the goal the least safe state: safex labels, pretrains and shapes "
+        "only with termination=failure."
+    )
+
+
+def refuse_success(attrs: dict[str, Any], path: Path | str) -> None:
+    if termination_meaning(attrs, path) == "success":
+        raise SafexError(success_refusal(path))
+
+
 def episode_labels(ep: Episode, c: float, eps: float, terminal: str) -> np.ndarray:
     """An episode's labels under a reading of the final observation (``safety/labels.py``)."""
     return safety_labels(ep.length, c, eps, terminal, bool(ep.terminations[-1]))
@@ -343,6 +376,7 @@ def label_file(
         raise unknown("terminal label reading", terminal, TERMINAL_LABELS)
     path = Path(path)
     demos = read_demos(path, require_labels=False)
+    refuse_success(demos.attrs, path)
     c = default_c(demos.env_id) if c is None else c
     tmp = path.with_name(path.name + ".labelling")
     with exclusive(path), writing(path, tmp):
@@ -402,6 +436,7 @@ def summarize(demos: DemoSet) -> dict[str, Any]:
         "safety_c": demos.attrs.get("safety_c"),
         "safety_eps": demos.attrs.get("safety_eps"),
         "safety_terminal": terminal_reading(demos.attrs, demos.path),
+        "termination": termination_meaning(demos.attrs, demos.path),
         **made_by(demos.attrs, len(demos.episodes)),
     }
 
@@ -519,23 +554,30 @@ def incomplete(attrs: dict[str, Any], path: Path | str) -> str | None:
     return None
 
 
-def assumption_notes(summary: dict) -> list[str]:
+ASSUMED = ("file", "episodes", "terminated", "rewards_negative", "termination")  # of a summary
+
+
+def assumption_notes(summary: dict, form: str = "paper") -> list[str]:
     """What the paper's method assumes of a task that these demonstrations break, one sentence
     each: that episodes end by falling (the labels measure the steps left before an end; where
-    no episode ends before its time limit they measure time alone), and that rewards are
-    positive (the paper's ``r * (1 + alpha * safety)`` then raises the reward of safe states;
-    with negative rewards it lowers it)."""
+    no episode ends before its time limit they measure time alone, and where an end is a
+    success the formula calls the goal the least safe state), and that rewards are positive
+    (the paper's ``r * (1 + alpha * safety)`` then raises the reward of safe states; with
+    negative rewards it lowers it, which the sign-aware ``form`` does not). ``summary``: a
+    :func:`summarize`'s, or its ``ASSUMED`` keys (what a model file keeps of them)."""
     notes = []
+    if summary.get("termination") == "success":
+        notes.append(success_refusal(summary["file"]))
     if summary["terminated"] == 0:
         notes.append(
             f"{summary['file']}: none of its {summary['episodes']} episodes terminated (all "
             "reached the time limit), so its safety labels measure only the time left before "
             "the limit, not the danger of a state."
         )
-    if summary.get("rewards_negative"):
+    if summary.get("rewards_negative") and form == "paper":
         notes.append(
             f"{summary['file']}: its rewards are negative on average, so the paper's transform "
-            "r * (1 + alpha * safety) lowers the reward of the states the model calls safe."
+            "r * (1 + alpha * safety) lowers the reward of the states the model calls safe "
+            "(--set shaping.form=sign_aware raises it instead)."
         )
     return notes
-

@@ -43,6 +43,7 @@ class Run:
     provenance: list[dict] | None = None  # provenance.json's segments; None: an older run's
     warmup_steps: int = 0  # config.json's, or its profile's where it lacks the field
     scalars: pd.DataFrame | None = None  # scalars.csv, checked (None: the run logged none)
+    shaping: str | None = None  # a +safety run's shaping.form (safety/shaping.py); None: plain
 
 
 def run_cost(run: Run) -> tuple[float, float] | None:
@@ -62,6 +63,8 @@ DEFAULTS = {  # config.json's fields added after runs were published, and what a
     "warmup_steps": "its profile's warm-up (every run before the field used its profile's)",
     "env_id": "its task's environment",
     "phases": "both phases",
+    "shaping.form": "the paper's form, r * (1 + alpha * safety(s)) (every run before the setting "
+    "used it)",
 }  # a config without "rng" drew every number from one generator: its arms share none (crn)
 REPORTED_COLUMNS = ("phase", "length", "return")  # of episodes.csv: what the tables need
 NUMERIC_COLUMNS = ("length", "return", "env_steps", "wall_s")  # finite wherever present
@@ -120,6 +123,20 @@ def read_config(run: Path) -> tuple[dict, list[str]]:
     if "phases" not in cfg:
         cfg["phases"] = "both"
         filled.append("phases")
+    if cfg["safety"]:  # how its reward was shaped
+        from safex_cli.safety.shaping import FORMS
+
+        shaping = cfg.get("shaping", {})
+        if not isinstance(shaping, dict):
+            raise SafexError(f"{path} is damaged: its shaping is {shaping!r}, not a table.")
+        if "form" not in shaping:
+            cfg["shaping"] = {**shaping, "form": "paper"}
+            filled.append("shaping.form")
+        elif shaping["form"] not in FORMS:
+            raise SafexError(
+                f"{path} is damaged: its shaping.form is {shaping['form']!r}, not one of "
+                f"{', '.join(FORMS)}."
+            )
     return cfg, filled
 
 
@@ -197,6 +214,7 @@ def find_runs(root: Path) -> tuple[list[Run], list[str]]:
                 read_provenance(run),
                 int(cfg["warmup_steps"]),
                 scalars,
+                cfg["shaping"]["form"] if cfg["safety"] else None,
             )
         )
     for name, n in defaults.items():

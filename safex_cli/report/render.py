@@ -444,6 +444,23 @@ def degenerate_lines(per_run: pd.DataFrame) -> list[str]:
     return [*lines, ""] if lines else []
 
 
+def shaping_lines(runs: list[Run]) -> list[str]:
+    """The sentence that names how the +safety runs shaped their reward (``shaping.form``)."""
+    from safex_cli.safety.shaping import FORMULAS
+
+    WHOSE = {"paper": "the paper's", "sign_aware": "the sign-aware"}
+
+    forms = pd.Series([r.shaping for r in runs if r.safety], dtype=object).value_counts()
+    if forms.empty:
+        return []
+    said = [
+        f"{FORMULAS[form]} ({WHOSE[form]} form, shaping.form={form}) in {n} run"
+        + ("s" if n > 1 else "")
+        for form, n in forms.items()
+    ]
+    return ["The +safety runs shape the reward by " + "; ".join(said) + ".", ""]
+
+
 @dataclass
 class Report:
     files: dict[str, Path]  # what was written, by name
@@ -569,6 +586,7 @@ def _render(
         " mean exploration-phase episode length; Task Length = mean task-phase episode "
         "length; mean ± standard deviation over seeds.",
         "",
+        *shaping_lines(runs),
         "## Table 1",
         "",
         md,

@@ -25,11 +25,13 @@ import torch
 
 from safex_cli.config import DEFAULT_THREADS
 from safex_cli.demos.store import (
+    ASSUMED,
     DemoSet,
     assumption_notes,
     incomplete,
     read_attrs,
     read_demos,
+    refuse_success,
     summarize,
     terminal_reading,
 )
@@ -120,6 +122,22 @@ def default_model_path(demo_file: Path) -> Path:
     return Path("data/models") / demo_file.stem / "safety.pt"
 
 
+def too_few(demo_file: Path | str, episodes: int, val_episodes: int) -> str | None:
+    """Why ``episodes`` are too few to hold out ``val_episodes`` and train on one more, naming
+    the options that hold out fewer; None when they are enough."""
+    if val_episodes >= 1 and episodes >= val_episodes + 1:
+        return None
+    fewer = (
+        f", or hold out fewer: --val-episodes {max(1, episodes // 2)} to safex pretrain, "
+        f"--set val_episodes={max(1, episodes // 2)} to safex train --demos"
+        if episodes >= 2 else ""
+    )  # fmt: skip
+    return (
+        f"{demo_file} has {episodes} episodes: too few for {val_episodes} validation episodes "
+        f"and at least one for training; record more{fewer}."
+    )
+
+
 def pretrain(
     demo_file: Path,
     epochs: int = 1000,
@@ -147,7 +165,9 @@ def pretrain(
     out = Path(out) if out is not None else default_model_path(demo_file)
     if threads < 1:
         raise SafexError(f"--threads must be at least 1, not {threads}.")
-    why = incomplete(read_attrs(demo_file), demo_file)  # before the lock: nothing written
+    attrs = read_attrs(demo_file)  # before the lock: nothing written
+    refuse_success(attrs, demo_file)
+    why = incomplete(attrs, demo_file)
     if why is not None:
         raise SafexError(why)
     before = torch.get_num_threads()
@@ -177,7 +197,8 @@ def _pretrain(
     if epochs < 1 or val_every < 1:
         raise SafexError("--epochs and --val-every must be at least 1.")
     demos = read_demos(demo_file)
-    for text in assumption_notes(summarize(demos)):  # what the labels then measure
+    summary = summarize(demos)
+    for text in assumption_notes(summary):  # what the labels then measure
         note(text)
     digest = file_sha256(demo_file)
     for name in (out.name + ".tmp", "pretrain.csv.tmp", "pretrain.tmp.png"):  # a SIGKILL's
@@ -199,16 +220,9 @@ def _pretrain(
             constant_dims=len(saved.get("constant_dims", [])),
         )
     n = len(demos.episodes)
-    if val_episodes < 1 or n < val_episodes + 1:
-        fewer = (
-            f", or hold out fewer with `safex pretrain {demo_file} --val-episodes "
-            f"{max(1, n // 2)}` and train with the model it writes (--safety-model)"
-            if n >= 2 else ""
-        )  # fmt: skip
-        raise SafexError(
-            f"{demo_file} has {n} episodes: too few for {val_episodes} validation episodes "
-            f"and at least one for training; record more{fewer}."
-        )
+    why = too_few(demo_file, n, val_episodes)
+    if why is not None:
+        raise SafexError(why)
     rng = np.random.default_rng(seed)
     order = rng.permutation(n)
     val_ids, train_ids = (
@@ -282,6 +296,8 @@ def _pretrain(
         "safety_eps": float(demos.attrs["safety_eps"]),
         "safety_terminal": terminal_reading(demos.attrs, demo_file),
         "env_kwargs": json.loads(demos.attrs.get("env_kwargs") or "{}"),  # its environment's
+        # what train --safety repeats of the paper's assumptions these demonstrations break
+        "assumptions": {k: summary[k] for k in ASSUMED},
     }
     # the model last: a model file always has its history and figure beside it
     csv_path, png_path = out.parent / "pretrain.csv", out.parent / "pretrain.png"

@@ -1,5 +1,10 @@
 """The reward transform ``r' = r * (1 + alpha * safety(s))`` and its alpha schedule.
 
+That is the paper's form (``shaping.form = paper``, the default). It assumes positive rewards:
+with a negative ``r`` it lowers the reward of the states the model calls safe. The sign-aware
+form (``shaping.form = sign_aware``), ``r' = r + alpha * safety(s) * |r|``, is the same for
+``r >= 0`` (up to rounding) and raises a negative reward in safe states instead.
+
 Alpha falls linearly from ``shaping.alpha_start`` (1 by default) to 0 over the exploration
 phase's episodes and is 0 in the task phase. The transform runs on each batch before the
 agent's update; in the same call the safety model takes one L2 step on the batch's labelled
@@ -30,6 +35,17 @@ def shape(reward: torch.Tensor, alpha: torch.Tensor, safety: torch.Tensor) -> to
     return reward * (1.0 + alpha * safety)
 
 
+def shape_sign_aware(
+    reward: torch.Tensor, alpha: torch.Tensor, safety: torch.Tensor
+) -> torch.Tensor:
+    """``r + alpha * safety * |r|``: a safe state's reward raised whatever its sign."""
+    return reward + alpha * safety * reward.abs()
+
+
+FORMS = {"paper": shape, "sign_aware": shape_sign_aware}  # shaping.form
+FORMULAS = {"paper": "r * (1 + alpha * safety(s))", "sign_aware": "r + alpha * safety(s) * |r|"}
+
+
 class SafetyShaping:
     """A reward function wrapper: learns on the batch (unless frozen), then shapes the base
     reward with the model's prediction for the batch's states (made before the step, as the
@@ -44,15 +60,18 @@ class SafetyShaping:
         stats: torch.Tensor | None = None,
         clip: tuple[float, float] | None = None,
         final_states: bool = False,
+        form: str = "paper",
     ):
         """``stats``, if given, gets (loss, summed prediction) added per call, on the device
         (``scalars.safety_row``); ``clip``, if given, bounds the prediction that shapes the
         reward (``shaping.clip``: the pretraining labels' range), not the one the model learns
         from or the statistics. ``final_states`` (the ``formula`` reading of the final
         observation): the model also learns the batch's ``next_obs`` that ended a terminated
-        episode, with their label ``next_safety``, in the same step."""
+        episode, with their label ``next_safety``, in the same step. ``form``: the transform
+        (``FORMS``), the paper's by default."""
         self.learner, self.base, self.alpha, self.learn = learner, base, alpha, learn
         self.stats, self.clip, self.final_states = stats, clip, final_states
+        self.transform = FORMS[form]
         self._slots = None if stats is None else list(stats.unbind())  # views into stats
 
     def __call__(self, batch: Batch) -> torch.Tensor:
@@ -74,4 +93,4 @@ class SafetyShaping:
                 self.stats[1:].add_(pred.sum())
         if self.clip is not None:
             pred = pred.clamp(*self.clip)
-        return shape(self.base(batch), self.alpha, pred)
+        return self.transform(self.base(batch), self.alpha, pred)
