@@ -587,7 +587,7 @@ def grid_cmd(
     )
     if dry_run:
         return _print_cost(spec)
-    from safex_cli.price import grid_price
+    from safex_cli.cost import grid_price
     from safex_cli.progress import say
 
     say(grid_price(spec))

@@ -17,6 +17,7 @@ threads and core-hours add up per core. Each calibration is remembered (``price.
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,7 +31,7 @@ from safex_cli.buffer import random_buffer
 from safex_cli.config import PROFILES, RunConfig, make_config
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.grid import GridSpec
-from safex_cli.price import remember_speed, run_steps, speed_key
+from safex_cli.price import about, hours, known_speed, remember_speed, run_steps, speed_key
 from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 
@@ -209,3 +210,33 @@ def demo_steps(spec: GridSpec) -> int:
     if spec.models_dir is not None or True not in spec.variants:
         return 0
     return PROFILES[spec.profile].demonstrator_steps * len(spec.tasks)
+
+
+def grid_price(spec: GridSpec, cells: dict | None = None) -> str:
+    """The first line of ``safex grid``: its profile, the runs its call starts or resumes, their
+    steps and their time here at the speeds ``--dry-run`` measured (or that they are not yet
+    measured), as ``--dry-run`` prices them but without its calibration."""
+    runs = steps = 0
+    seconds: float | None = 0.0
+    for (task, algo, safety), n in runs_to_go(spec, cells, pending=True).items():
+        if not n:
+            continue
+        cfg = make_config(task, algo, safety, 0, spec.profile, spec.set)
+        if spec.episodes_per_phase:
+            cfg = dataclasses.replace(cfg, episodes_per_phase=spec.episodes_per_phase)
+        per_run = run_steps(cfg, measured_exp_length(spec, task, algo))
+        runs, steps = runs + n, steps + n * per_run
+        found = known_speed(speed_key(cfg, threads=1, compiled=False))
+        seconds = None if found is None or seconds is None else seconds + n * per_run / found[0]
+    head = f"grid {spec.experiment}, profile {spec.profile}"
+    if not runs:
+        return f"{head}: no run to start or resume"
+    steps += demo_steps(spec)
+    what = f"{head}: {runs} runs, about {steps:,} environment steps (demonstrators included)"
+    if seconds is None:
+        return f"{what}; their time is not yet measured on this CPU ('safex grid --dry-run' does)"
+    cores = os.cpu_count() or 1
+    return (
+        f"{what}, {about(seconds)} of one core: {hours(seconds / cores)} on this "
+        f"machine's {cores} cores, at the speeds 'safex grid --dry-run' measured here"
+    )

@@ -373,7 +373,8 @@ def prepare_tasks(
     one there (``load_spec`` checked it); else record (or reuse) its demonstrations and
     pretrain it once."""
     from safex_cli.demonstrators import record_demos
-    from safex_cli.demos.store import incomplete, read_attrs, terminal_reading
+    from safex_cli.demos.store import read_attrs, terminal_reading
+    from safex_cli.demos.whole import incomplete
     from safex_cli.safety.model import pretrain
 
     models: dict[str, str] = {}

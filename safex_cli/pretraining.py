@@ -10,11 +10,11 @@ from pathlib import Path
 from safex_cli.config import RunConfig
 from safex_cli.demos.store import (
     assumption_notes,
-    incomplete,
     read_attrs,
     refuse_success,
     terminal_reading,
 )
+from safex_cli.demos.whole import incomplete
 from safex_cli.envs import env_kwargs_said, resolve_task
 from safex_cli.errors import SafexError
 from safex_cli.safety.model import load_safety_model, pretrain, too_few

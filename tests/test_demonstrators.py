@@ -18,7 +18,8 @@ import pytest
 
 from safex_cli.config import demonstrator_config
 from safex_cli.demonstrators import demonstrator_dir
-from safex_cli.demos.store import incomplete, read_attrs
+from safex_cli.demos.store import read_attrs
+from safex_cli.demos.whole import incomplete
 from tests.conftest import one_sentence_error
 from tests.test_interrupts import SAFEX, leftovers, terminal_ctrl_c, wait_for
 
@@ -101,7 +102,7 @@ def test_the_command_that_records_a_file_again_gives_its_demonstrator_every_sett
     from dataclasses import asdict
 
     from safex_cli.config import parse_assignments
-    from safex_cli.demos.store import recording_command
+    from safex_cli.demos.whole import recording_command
 
     made = demonstrator_config("hopper", 1000, 3, {"healthy_reward": 0.5}, threads=1,
                                settings={"sac.lr": "1e-3", "sac.gamma": "0.98"})  # fmt: skip

@@ -10,7 +10,10 @@ import sys
 # the buffer and the demonstrations, so it is allowed; the safety model and shaping are not)
 RULES = {
     "safex_cli.demos.record": ["safex_cli.train", "safex_cli.agents"],
-    "safex_cli.demos.store": ["safex_cli.train", "safex_cli.agents", "safex_cli.safety.m"],
+    # the store reads and writes files: no run configuration (demos/whole.py holds that half)
+    "safex_cli.demos.store": [
+        "safex_cli.train", "safex_cli.agents", "safex_cli.safety.m", "safex_cli.config"
+    ],
     "safex_cli.safety.model": ["safex_cli.train", "safex_cli.agents"],
     "safex_cli.agents.sac": ["safex_cli.train", "safex_cli.safety.m", "safex_cli.demos"],
     "safex_cli.report.render": ["safex_cli.train", "torch"],
@@ -85,3 +88,28 @@ def test_no_import_circle():
     for module in graph:
         visit(module, [])
     assert graph["safex_cli.config"] and graph["safex_cli.train"]  # the graph was read
+
+
+# the rules of the data flow, which no import anywhere in the file may break (the command
+# line's and the report's rules are about what starting them loads: they import late on purpose)
+FLOW = ("safex_cli.demos.record", "safex_cli.demos.store", "safex_cli.safety.model",
+        "safex_cli.agents.sac")  # fmt: skip
+
+
+def test_no_banned_import_hides_inside_a_function():
+    """RULES read what importing a module pulls in; a function's own import runs only when it is
+    called, so each module's imports anywhere in its file are read too (the store once imported
+    the run configuration inside a function)."""
+    from pathlib import Path
+
+    root = Path(__file__).parents[1]
+    modules = {
+        ".".join(p.relative_to(root).with_suffix("").parts)
+        for p in (root / "safex_cli").rglob("*.py")
+    }
+    for module in FLOW:
+        banned = RULES[module]
+        path = root / (module.replace(".", "/") + ".py")
+        found = _imports(path, modules | {"torch", "gymnasium"})
+        hits = sorted(m for m in found if m.startswith(tuple(banned)))
+        assert not hits, f"{module} imports {hits} inside a function"

@@ -22,6 +22,7 @@ from safex_cli.demos.store import (
     Episode,
     check_episode,
     episode_names,
+    open_hdf5,
     read_demos,
     refuse_existing,
 )
@@ -68,22 +69,11 @@ def _minari_env_id(data_dir: Path) -> str | None:
         return None
 
 
-def _open_hdf5(path: Path) -> h5py.File:
-    if not path.is_file():
-        raise SafexError(f"{path} does not exist.")
-    if not h5py.is_hdf5(path):
-        raise SafexError(f"{path} is not an HDF5 file.")
-    try:
-        return h5py.File(path, "r")
-    except OSError as e:
-        raise SafexError(f"{path} is a damaged or truncated HDF5 file.") from e
-
-
 def read_minari(data_dir: Path) -> list[Episode]:
     """Episodes of a Minari HDF5 dataset, checked."""
     main = data_dir / "main_data.hdf5"
     episodes = []
-    with _open_hdf5(main) as f:
+    with open_hdf5(main, "Minari dataset file") as f:
         for name in episode_names(f):
             g = f[name]
             where = f"{main}: {name}"
@@ -116,7 +106,7 @@ def read_d4rl(path: Path) -> list[Episode]:
     without it, each episode's last transition is dropped (its final observation is unknown).
     Rows after the last end (an unfinished episode) are dropped.
     """
-    with _open_hdf5(path) as f:
+    with open_hdf5(path, "D4RL file") as f:
         missing = [
             k for k in ("observations", "actions", "rewards", "terminals", "timeouts") if k not in f
         ]

@@ -221,11 +221,14 @@ def episode_names(f: h5py.File) -> list[str]:
     return sorted(names, key=lambda k: int(k[8:]))
 
 
-def _open(path: Path) -> h5py.File:
+def open_hdf5(path: Path, what: str = "demonstration file") -> h5py.File:
+    """``path`` opened to read, every way it can fail refused in one sentence naming it: missing,
+    a directory, not HDF5, damaged or truncated. ``what``: what the file should be, for the
+    sentence (every HDF5 file safex reads is opened here: its own, a Minari's, a D4RL's)."""
     if not path.exists():
         raise SafexError(f"{path} does not exist.")
     if path.is_dir():
-        raise SafexError(f"{path} is a directory, not a demonstration file.")
+        raise SafexError(f"{path} is a directory, not a {what}.")
     if not h5py.is_hdf5(path):
         raise SafexError(f"{path} is not an HDF5 file.")
     try:
@@ -241,7 +244,7 @@ def _reason(e: Exception) -> str:
 def iter_episodes(path: Path | str) -> Iterator[tuple[str, Episode]]:
     """Yield (name, episode) from a demonstration file, raising SafexError on any damage."""
     path = Path(path)
-    with _open(path) as f:
+    with open_hdf5(path) as f:
         for name in episode_names(f):
             where = f"{path}: {name}"
             try:
@@ -269,7 +272,7 @@ def iter_episodes(path: Path | str) -> Iterator[tuple[str, Episode]]:
 
 def read_attrs(path: Path | str) -> dict[str, Any]:
     path = Path(path)
-    with _open(path) as f:
+    with open_hdf5(path) as f:
         attrs = {k: _plain(v) for k, v in f.attrs.items()}
     if "env_id" not in attrs:
         raise SafexError(f"{path} has no env_id attribute: it is not a safex demonstration file.")
@@ -448,16 +451,16 @@ def made_by(attrs: dict[str, Any], episodes: int) -> dict[str, str]:
     (one of an older safex)."""
 
     def say(key: str) -> str:
-        value = _known(attrs, key)
+        value = known(attrs, key)
         return "unknown" if value is None else str(value)
 
     out: dict[str, str] = {}
     if attrs.get("policy") not in (None, "random") or "demonstrator_steps" in attrs:
-        finished = _known(attrs, "demonstrator_finished")
+        finished = known(attrs, "demonstrator_finished")
         trained = say("demonstrator_steps") if "provenance" in attrs else "unknown"
-        asked = _known(attrs, "demonstrator_steps_asked")
+        asked = known(attrs, "demonstrator_steps_asked")
         if asked is None and "provenance" not in attrs:  # an older safex kept the request
-            asked = _known(attrs, "demonstrator_steps")
+            asked = known(attrs, "demonstrator_steps")
         out["demonstrator"] = (
             f"{trained} steps trained"
             + (f" of {asked} asked" if asked is not None else "")
@@ -471,7 +474,7 @@ def made_by(attrs: dict[str, Any], episodes: int) -> dict[str, str]:
                 f"{k}={settings[k]}" for k in ("profile", "seed", "threads", "device", "impl")
                 if k in settings
             )  # fmt: skip
-    asked = _known(attrs, "episodes_asked")
+    asked = known(attrs, "episodes_asked")
     out["recorded"] = (
         f"{episodes} of {asked} episodes asked" if asked is not None
         else f"{episodes} episodes (asked: unknown)"
@@ -487,71 +490,10 @@ def made_by(attrs: dict[str, Any], episodes: int) -> dict[str, str]:
     return out
 
 
-def _known(attrs: dict[str, Any], key: str) -> Any:
+def known(attrs: dict[str, Any], key: str) -> Any:
     """An attribute's value, or None where the file (an older safex's, an import) cannot say."""
     value = attrs.get(key)
     return None if value is None or value == "" else value
-
-
-def recording_command(attrs: dict[str, Any], path: Path | str) -> str:
-    """The ``safex record-demos`` command that records the file at ``path`` again, whole."""
-    words = ["safex record-demos", str(attrs.get("task", attrs["env_id"]))]
-    words += ["--episodes", str(attrs.get("episodes_asked", attrs.get("total_episodes", 1)))]
-    policy = str(attrs.get("policy", "random"))
-    words += ["--policy", policy, "--seed", str(attrs.get("seed", 0))]
-    if policy == "sac" and _known(attrs, "demonstrator_steps_asked") is not None:
-        words += ["--demonstrator-steps", str(attrs["demonstrator_steps_asked"])]
-    settings = json.loads(attrs.get("demonstrator_settings") or "{}")
-    if settings.get("threads"):
-        words += ["--threads", str(settings["threads"])]
-    env_kwargs = json.loads(attrs.get("env_kwargs") or "{}")
-    for key, value in env_kwargs.items():
-        words += ["--env-kwarg", f"{key}={json.dumps(value)}"]
-    if policy == "sac" and settings and _known(attrs, "demonstrator_steps_asked") is not None:
-        words += _demonstrator_sets(attrs, settings, env_kwargs)
-    if terminal_reading(attrs, path) != "zero":
-        words += ["--terminal-label", terminal_reading(attrs, path)]
-    return " ".join([*words, "--out", str(path), "--force"])
-
-
-def _demonstrator_sets(attrs: dict[str, Any], settings: dict, env_kwargs: dict) -> list[str]:
-    """``--set KEY=VALUE`` for each setting the demonstrator was trained with that its recipe
-    (``config.demonstrator_config``) does not give by itself."""
-    from safex_cli.config import changed_settings, config_from_dict, demonstrator_config
-
-    saved = config_from_dict(settings)
-    recipe = demonstrator_config(
-        saved.task, int(attrs["demonstrator_steps_asked"]), saved.seed, env_kwargs, saved.threads
-    )
-    words = []
-    for key, _, value in changed_settings(recipe, saved):
-        if key != "env_kwargs":  # given as --env-kwarg
-            words += ["--set", f"{key}={value if isinstance(value, str) else json.dumps(value)}"]
-    return words
-
-
-def incomplete(attrs: dict[str, Any], path: Path | str) -> str | None:
-    """Why a demonstration file is not whole, as a sentence naming the command that makes it
-    whole; None when it is, or when it cannot say (an older safex's file, an import).
-
-    Not whole: its demonstrator did not finish training, or its recording was stopped before
-    the episodes it asked for."""
-    fix = f"record it whole with '{recording_command(attrs, path)}'."
-    if _known(attrs, "demonstrator_finished") is not None and not bool(
-        attrs["demonstrator_finished"]
-    ):
-        return (
-            f"{path} was recorded with a demonstrator that had not finished training "
-            f"({attrs.get('demonstrator_run', 'its run')}, {attrs.get('demonstrator_steps', '?')} "
-            f"steps): finish that run, or {fix}"
-        )
-    asked, held = _known(attrs, "episodes_asked"), attrs.get("total_episodes")
-    if asked is not None and held is not None and int(held) < int(asked):
-        return (
-            f"{path} holds {int(held)} of the {int(asked)} episodes its recording asked for "
-            f"(it was stopped): {fix}"
-        )
-    return None
 
 
 ASSUMED = ("file", "episodes", "terminated", "rewards_negative", "termination")  # of a summary

@@ -124,36 +124,47 @@ def cell_page(
     seeds = [s for s in range(n) if s in by_seed[0] and s in by_seed[1]]
     plain = [by_seed[0][s] for s in seeds]
     safe = [by_seed[1][s] for s in seeds]
-    lines = [f"# {title} (`{algo}/{task}`)", ""]
-    if look is None:
-        lines += ["No complete look yet: the rule's first look needs seeds "
-                  f"0-{rule.looks[0] - 1} of both arms.", ""]  # fmt: skip
-    else:
-        paper = "" if look.paper_pct is None else f"; the paper's change {look.paper_pct:+.1f}%"
-        low, high = _pct(look.low), _pct(look.high)
-        lines += [
-            f"**{look.said}** at the look of {look.n} seeds per arm: "
-            f"{_pct(look.estimate)} [{low}, {high}] ({look.design}, the rule's sequential "
-            f"interval{paper}; inside +-{look.smallest_margin_pct:.1f}%)."
-            + (f" {look.note[:1].upper()}{look.note[1:]}." if look.note else ""),
-            "",
-        ]
+    lines = [f"# {title} (`{algo}/{task}`)", "", *_look_lines(look, rule)]
     if not seeds:
         return "\n".join(lines)
     lengths = [[explore_log(r).length.mean() for r in arm] for arm in (plain, safe)]
+    lines += _length_tables(label, task, seeds, lengths)
+    lines += _phase_lines(plain, safe, lengths)
+    over = f"seed {seeds[0]}" if len(seeds) == 1 else f"mean over seeds {seeds[0]}-{seeds[-1]}"
+    lines += ["", f"## As the agents learn ({over}, per tenth of the exploration phase)", ""]
+    lines += _learning_lines(label, plain, safe, label_max)
+    return "\n".join(lines)
+
+
+def _look_lines(look: Look | None, rule: StoppingRule) -> list[str]:
+    """What the cell's latest look said, or that it has none yet."""
+    if look is None:
+        return ["No complete look yet: the rule's first look needs seeds "
+                f"0-{rule.looks[0] - 1} of both arms.", ""]  # fmt: skip
+    paper = "" if look.paper_pct is None else f"; the paper's change {look.paper_pct:+.1f}%"
+    low, high = _pct(look.low), _pct(look.high)
+    return [
+        f"**{look.said}** at the look of {look.n} seeds per arm: "
+        f"{_pct(look.estimate)} [{low}, {high}] ({look.design}, the rule's sequential "
+        f"interval{paper}; inside +-{look.smallest_margin_pct:.1f}%)."
+        + (f" {look.note[:1].upper()}{look.note[1:]}." if look.note else ""),
+        "",
+    ]
+
+
+def _length_tables(label: str, task: str, seeds: list[int], lengths: list[list[float]]) -> list:
+    """Exp. Length by arm (beside the paper's), then by seed with each seed's change."""
     # one seed has no spread to print: its length stands alone
     shown = [f"{np.mean(v):.1f}" + (f" +- {np.std(v, ddof=1):.1f}" if len(v) > 1 else " (one seed)")
              for v in lengths]  # fmt: skip
     row = PAPER_TABLE1.get(task, {})
     paper_plain, paper_safe = (row.get(key, (None, None))[1] for key in (label, f"{label}+Ours"))
-    lines += [
+    return [
         "| arm | Exp. Length, mean +- sd over seeds | the paper's |",
         "|---|---|---|",
         f"| {label} | {shown[0]} | {_fmt(paper_plain, 'g')} |",
         f"| {label}+safety | {shown[1]} | {_fmt(paper_safe, 'g')} |",
         "",
-    ]
-    lines += [
         "| seed | " + " | ".join(map(str, seeds)) + " |",
         "|---|" + "---|" * len(seeds),
         f"| {label} | " + " | ".join(f"{v:.1f}" for v in lengths[0]) + " |",
@@ -163,6 +174,12 @@ def cell_page(
         ) + " |",
         "",
     ]  # fmt: skip
+
+
+def _phase_lines(plain: list[Run], safe: list[Run], lengths: list[list[float]]) -> list[str]:
+    """Where the phase's steps went: the warm-up, the step cap, the runs' cost, and the change
+    without the warm-up's episodes."""
+    lines = []
     warm = [[in_warmup(r) for r in arm] for arm in (plain, safe)]
     share = np.mean([w.mean() for w in warm[0]])
     same = all(a.equals(b) for a, b in zip(*warm, strict=True))
@@ -192,8 +209,14 @@ def cell_page(
             f"rule's): {_pct(ratios.mean())} [{_pct(ratios.mean() - half)}, "
             f"{_pct(ratios.mean() + half)}]."
         )
-    over = f"seed {seeds[0]}" if len(seeds) == 1 else f"mean over seeds {seeds[0]}-{seeds[-1]}"
-    lines += ["", f"## As the agents learn ({over}, per tenth of the exploration phase)", ""]
+    return lines
+
+
+def _learning_lines(
+    label: str, plain: list[Run], safe: list[Run], label_max: float | None
+) -> list[str]:
+    """The phase by tenths: both arms' lengths, the shaping's weight, the model's ranking and
+    largest predictions (and how often they pass the labels' largest), the critics' losses."""
     # each run's logs read once, every column taken from its one table
     plain_blocks = [blocks(r) for r in plain]
     safe_blocks = [blocks(r, label_max) for r in safe]
@@ -212,7 +235,7 @@ def cell_page(
     )
     above = label_max is not None and table.above.notna().any()
     size = max(1, math.ceil(plain[0].episodes_per_phase / BLOCKS))
-    lines += [
+    lines = [
         f"| episodes | {label} length | +safety length | change | alpha | rank corr | largest "
         "prediction | " + ("windows above the labels' largest | " if above else "")
         + "largest reward factor | critic loss, plain | critic loss, +safety |",
@@ -243,7 +266,7 @@ def cell_page(
            "model was pretrained on: states it extrapolates to." if above else ""),
         "",
     ]
-    return "\n".join(lines)
+    return lines
 
 
 GAP_PCT = 10.0  # a tenth's change beyond this is "the arms apart" (the rule's margin)

@@ -533,54 +533,51 @@ def _render(
     per_run = per_run_table(runs)
     summary = summary_table(per_run)
     gain = exploration_stats(per_run)
-    for r in per_run[waiting_runs(per_run)].itertuples():
-        twin = algorithms.label(r.algo, not r.safety)
-        notes.append(
-            f"{r.task}: {algorithms.label(r.algo, r.safety)} seed {r.seed} waits for its {twin} "
-            "twin to finish: the comparison pairs the seeds that have both arms (Table 1 counts "
-            "every finished run)"
-        )
     rule = read_rule(results)  # an experiment in rounds misses only its declared cells
-    for task in _tasks(summary):
-        for algo, safety, label in rows(summary.algo):
-            if rule is not None and f"{algo}/{task}" not in rule.cells:
-                continue
-            if summary[
-                (summary.task == task) & (summary.algo == algo) & (summary.safety == safety)
-            ].empty:
-                notes.append(f"{task}: no finished run of {label}")
-    files = {
-        "table_md": out / "table1.md",
-        "table_tex": out / "table1.tex",
-        "table_csv": out / "table1.csv",
-        "runs_csv": out / "runs.csv",
-        "stats_csv": out / "exploration_stats.csv",
-        "report": out / "report.md",
-    }
+    notes += _missing_notes(per_run, summary, rule)
     md = table_markdown(summary, compare_paper)
-    atomic_write(files["table_md"], md)
-    atomic_write(files["table_tex"], table_latex(summary))
-    atomic_write(files["table_csv"], summary.to_csv(index=False, float_format=FLOAT))
-    atomic_write(files["runs_csv"], per_run.to_csv(index=False, float_format=FLOAT))
-    atomic_write(files["stats_csv"], gain.to_csv(index=False, float_format=FLOAT))
+    files = _write_tables(out, md, summary, per_run, gain)
     looks = cell_looks(rule, per_run, paper_change) if rule is not None else {}
     every = {**looks, **(over_tasks(rule, looks) if rule is not None else {})}
     if figures:
-        decided = {cell: (look.decision, look.change_pct) for cell, look in every.items() if look}
-        if not gain.empty:  # a comparison to draw: both arms of some task
-            files["effects"] = effects_figure(gain, decided, out / "effects")[0]
-        for stem, column, label, title in (
-            ("figure2", "return", "accumulated reward", "Figure 2: accumulated reward per episode"),
-            ("figure3", "length", "episode length", "Figure 3: episode length per episode"),
-        ):
-            files[stem] = figure(runs, column, label, title, out / stem, window)[0]
-        for tag, data in scalar_data.items():
-            stem = "scalar-" + tag.replace("/", "-")
-            files[stem] = scalar_figure(data, tag, out / stem)[0]
+        files.update(_draw(out, runs, gain, every, scalar_data, window))
     gain_lines = stats_lines(gain, compare_paper, findings=rule is None)
     gain_lines += degenerate_lines(per_run)
-    report = [
-        f"# safex report: {name or results}",
+    report = _head_lines(name or str(results), runs, md, compare_paper, summary, rule, gain_lines)
+    pages = []
+    if rule is not None:  # an experiment run in rounds: its rule's decisions, its rule kept
+        report += decision_lines(rule, looks, paper_change)
+        pages = write_cell_pages(runs, rule, looks, out, models)
+        report += ["Each cell's page: " + ", ".join(
+            f"[{p.stem}](cells/{p.name})" for p in pages) + ".", ""]  # fmt: skip
+    for record in (RULE_FILE, ROUNDS_FILE, LOST_FILE):  # the experiment's records, with its runs
+        if keep_runs and copies and (results / record).is_file():
+            atomic_write(out / "runs" / record, (results / record).read_bytes())
+    if figures:
+        report += _figure_lines("effects" in files, scalars or [])
+    machine_lines = provenance_lines(runs, results)
+    report += machine_lines
+    drawn = [*(["effects.png"] if not gain.empty else []), "figure2.png", "figure3.png"]
+    files["results"] = out / "results.md"  # the generated part of the experiment's page
+    atomic_write(files["results"], "\n".join(results_lines(
+        rule, looks, every, per_run, runs, md, [ln for ln in gain_lines if ln.startswith("- ")],
+        machine_lines, drawn, [p.stem for p in pages],
+    )))  # fmt: skip
+    files["sittings"] = out / "sittings.md"
+    atomic_write(files["sittings"], "\n".join(sitting_lines(runs, results)))
+    report += ["The sitting log, which machine ran what and when: [sittings.md](sittings.md).", ""]
+    if notes:
+        heading = "## Notes on the runs (those left out, and defaults read)"
+        report += [heading, "", *[f"- {n}" for n in notes], ""]
+    atomic_write(files["report"], "\n".join(report))
+    return Report(files, notes)
+
+
+def _head_lines(title, runs, md, compare_paper, summary, rule, gain_lines) -> list[str]:
+    """The report's opening: what its metrics are, how the +safety runs shaped their reward,
+    Table 1, and the exploration-length comparison (secondary where a rule decides)."""
+    return [
+        f"# safex report: {title}",
         "",
         "Metrics (docs/design.md): Acc Reward = highest task-phase episode return; Exp. Length ="
         " mean exploration-phase episode length; Task Length = mean task-phase episode "
@@ -599,46 +596,84 @@ def _render(
         *gain_lines,
         "",
     ]
-    pages = []
-    if rule is not None:  # an experiment run in rounds: its rule's decisions, its rule kept
-        report += decision_lines(rule, looks, paper_change)
-        pages = write_cell_pages(runs, rule, looks, out, models)
-        report += ["Each cell's page: " + ", ".join(
-            f"[{p.stem}](cells/{p.name})" for p in pages) + ".", ""]  # fmt: skip
-    for record in (RULE_FILE, ROUNDS_FILE, LOST_FILE):  # the experiment's records, with its runs
-        if keep_runs and copies and (results / record).is_file():
-            atomic_write(out / "runs" / record, (results / record).read_bytes())
-    if figures:
-        report += [
-            "## Figures",
-            "",
-            *(
-                ["![The change in exploration length, per algorithm and task](effects.png)", ""]
-                if "effects" in files
-                else []
-            ),
-            "![Figure 2](figure2.png)",
-            "",
-            "![Figure 3](figure3.png)",
-            "",
-            *[f"![{tag}](scalar-{tag.replace('/', '-')}.png)\n" for tag in scalars or []],
-        ]
-    machine_lines = provenance_lines(runs, results)
-    report += machine_lines
-    drawn = [*(["effects.png"] if not gain.empty else []), "figure2.png", "figure3.png"]
-    files["results"] = out / "results.md"  # the generated part of the experiment's page
-    atomic_write(files["results"], "\n".join(results_lines(
-        rule, looks, every, per_run, runs, md, [ln for ln in gain_lines if ln.startswith("- ")],
-        machine_lines, drawn, [p.stem for p in pages],
-    )))  # fmt: skip
-    files["sittings"] = out / "sittings.md"
-    atomic_write(files["sittings"], "\n".join(sitting_lines(runs, results)))
-    report += ["The sitting log, which machine ran what and when: [sittings.md](sittings.md).", ""]
-    if notes:
-        heading = "## Notes on the runs (those left out, and defaults read)"
-        report += [heading, "", *[f"- {n}" for n in notes], ""]
-    atomic_write(files["report"], "\n".join(report))
-    return Report(files, notes)
+
+
+def _figure_lines(effects: bool, scalars: list[str]) -> list[str]:
+    return [
+        "## Figures",
+        "",
+        *(
+            ["![The change in exploration length, per algorithm and task](effects.png)", ""]
+            if effects
+            else []
+        ),
+        "![Figure 2](figure2.png)",
+        "",
+        "![Figure 3](figure3.png)",
+        "",
+        *[f"![{tag}](scalar-{tag.replace('/', '-')}.png)\n" for tag in scalars],
+    ]
+
+
+def _missing_notes(per_run: pd.DataFrame, summary: pd.DataFrame, rule) -> list[str]:
+    """A note for each run waiting for its twin, and each row (of the rule's cells, in an
+    experiment in rounds) with no finished run."""
+    notes = []
+    for r in per_run[waiting_runs(per_run)].itertuples():
+        twin = algorithms.label(r.algo, not r.safety)
+        notes.append(
+            f"{r.task}: {algorithms.label(r.algo, r.safety)} seed {r.seed} waits for its {twin} "
+            "twin to finish: the comparison pairs the seeds that have both arms (Table 1 counts "
+            "every finished run)"
+        )
+    for task in _tasks(summary):
+        for algo, safety, label in rows(summary.algo):
+            if rule is not None and f"{algo}/{task}" not in rule.cells:
+                continue
+            if summary[
+                (summary.task == task) & (summary.algo == algo) & (summary.safety == safety)
+            ].empty:
+                notes.append(f"{task}: no finished run of {label}")
+    return notes
+
+
+def _write_tables(
+    out: Path, md: str, summary: pd.DataFrame, per_run: pd.DataFrame, gain: pd.DataFrame
+) -> dict[str, Path]:
+    """Table 1 (Markdown, LaTeX, CSV), the per-run and the exploration tables; their paths by
+    name, with the report's own."""
+    files = {
+        "table_md": out / "table1.md",
+        "table_tex": out / "table1.tex",
+        "table_csv": out / "table1.csv",
+        "runs_csv": out / "runs.csv",
+        "stats_csv": out / "exploration_stats.csv",
+        "report": out / "report.md",
+    }
+    atomic_write(files["table_md"], md)
+    atomic_write(files["table_tex"], table_latex(summary))
+    atomic_write(files["table_csv"], summary.to_csv(index=False, float_format=FLOAT))
+    atomic_write(files["runs_csv"], per_run.to_csv(index=False, float_format=FLOAT))
+    atomic_write(files["stats_csv"], gain.to_csv(index=False, float_format=FLOAT))
+    return files
+
+
+def _draw(out: Path, runs: list[Run], gain, every: dict, scalar_data: dict, window: int) -> dict:
+    """The figures: the change in exploration length (with the rule's decisions), Figures 2
+    and 3, and one per training scalar asked for; their paths by name."""
+    files = {}
+    decided = {cell: (look.decision, look.change_pct) for cell, look in every.items() if look}
+    if not gain.empty:  # a comparison to draw: both arms of some task
+        files["effects"] = effects_figure(gain, decided, out / "effects")[0]
+    for stem, column, label, title in (
+        ("figure2", "return", "accumulated reward", "Figure 2: accumulated reward per episode"),
+        ("figure3", "length", "episode length", "Figure 3: episode length per episode"),
+    ):
+        files[stem] = figure(runs, column, label, title, out / stem, window)[0]
+    for tag, data in scalar_data.items():
+        stem = "scalar-" + tag.replace("/", "-")
+        files[stem] = scalar_figure(data, tag, out / stem)[0]
+    return files
 
 
 def _run_copies(results: Path, runs: list[Run], dest: Path, source_name: str) -> dict:
@@ -696,31 +731,48 @@ def make_comparison(
     not ``figures``. With ``rule`` (looks, margin in %, level), each arm is also decided by the
     stopping rule, the arms its family."""
     arm_runs: dict[str, list[Run]] = {}
-
-    def load(spec: str) -> tuple[str, pd.DataFrame]:
-        name, _, folder = spec.rpartition("=") if "=" in spec else ("", "", spec)
-        runs, _ = find_runs(Path(folder))
-        arm_runs[name or folder] = runs
-        if not runs:
-            raise SafexError(
-                f"{folder} holds no finished run (config.json, episodes.csv, and done or explored)."
-            )
-        table = per_run_table(runs)
-        tasks = sorted(table.task.unique())
-        if len(tasks) > 1:
-            raise SafexError(f"{folder} holds runs of {', '.join(tasks)}: an arm is one task.")
-        if len(table) < SPREAD_SEEDS:
-            raise SafexError(f"{folder} holds one run: an arm needs at least {SPREAD_SEEDS} seeds.")
-        if table.seed.duplicated().any():
-            raise SafexError(f"{folder} holds two runs of one seed: an arm is one kind of run.")
-        return name or folder, table
-
-    base_name, base = load(baseline)
-    arm_tables = dict(load(a) for a in arms)
+    base_name, base = _load_arm(baseline, arm_runs)
+    arm_tables = dict(_load_arm(a, arm_runs) for a in arms)
     tasks = {t for table in (base, *arm_tables.values()) for t in table.task}
     if len(tasks) > 1:
         raise SafexError(f"The arms are runs of different tasks ({', '.join(sorted(tasks))}).")
     result = compare_arms(base, arm_tables)
+    lines = _comparison_head(base_name, len(arms), tasks.pop(), result)
+    if rule is not None:
+        lines += arm_decisions(base, arm_tables, StoppingRule(tuple(rule[0]), tuple(arm_tables),
+                                                              rule[1], rule[2]))  # fmt: skip
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for tag in scalars or []:
+        lines += _scalar_section(tag, arm_runs, result, out, figures)
+    atomic_write(out / "comparison.csv", result.to_csv(index=False, float_format=FLOAT))
+    atomic_write(out / "comparison.md", "\n".join(lines) + "\n")
+    return out / "comparison.md"
+
+
+def _load_arm(spec: str, arm_runs: dict[str, list[Run]]) -> tuple[str, pd.DataFrame]:
+    """An arm of ``safex compare`` (``[NAME=]FOLDER``), checked: its name and per-run table; its
+    runs go into ``arm_runs``."""
+    name, _, folder = spec.rpartition("=") if "=" in spec else ("", "", spec)
+    runs, _ = find_runs(Path(folder))
+    arm_runs[name or folder] = runs
+    if not runs:
+        raise SafexError(
+            f"{folder} holds no finished run (config.json, episodes.csv, and done or explored)."
+        )
+    table = per_run_table(runs)
+    tasks = sorted(table.task.unique())
+    if len(tasks) > 1:
+        raise SafexError(f"{folder} holds runs of {', '.join(tasks)}: an arm is one task.")
+    if len(table) < SPREAD_SEEDS:
+        raise SafexError(f"{folder} holds one run: an arm needs at least {SPREAD_SEEDS} seeds.")
+    if table.seed.duplicated().any():
+        raise SafexError(f"{folder} holds two runs of one seed: an arm is one kind of run.")
+    return name or folder, table
+
+
+def _comparison_head(base_name: str, n_arms: int, task: str, result: pd.DataFrame) -> list[str]:
+    """The comparison's title, its test in words, and its table of changes."""
     paired_design = bool((result.method != "dunnett").all())
     welch = ", or Welch's t test for an arm whose every seed is in one ratio with the baseline's"
     how = (
@@ -732,9 +784,9 @@ def make_comparison(
         "(scipy.stats.dunnett) and simultaneous 95% intervals"
     )
     lines = [
-        f"# Exploration length: {len(arms)} arm{'s' if len(arms) > 1 else ''} against {base_name}",
+        f"# Exploration length: {n_arms} arm{'s' if n_arms > 1 else ''} against {base_name}",
         "",
-        f"Task {tasks.pop()}; {how}. A change is claimed only where its adjusted p < 0.05.",
+        f"Task {task}; {how}. A change is claimed only where its adjusted p < 0.05.",
         "",
         "| arm | seeds | Exp. Length, baseline -> arm | change | 95% simultaneous | adjusted p |",
         "|---|---|---|---|---|---|",
@@ -746,54 +798,54 @@ def make_comparison(
             f"| {mark}{r.change_pct:+.1f}%{mark} | [{r.low:+.1f}%, {r.high:+.1f}%] "
             f"| {r.p_adjusted:.3f} |"
         )
-    if rule is not None:
-        lines += arm_decisions(base, arm_tables, StoppingRule(tuple(rule[0]), tuple(arm_tables),
-                                                              rule[1], rule[2]))  # fmt: skip
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    for tag in scalars or []:
-        means = {name: exploration_means(runs, tag) for name, runs in arm_runs.items()}
-        result[f"{tag} explore_mean"] = [np.mean(means[a]) if means[a] else np.nan
-                                         for a in result.arm]  # fmt: skip
-        result[f"{tag} explore_min"] = [min(means[a], default=np.nan) for a in result.arm]
-        result[f"{tag} explore_max"] = [max(means[a], default=np.nan) for a in result.arm]
-        lines += [
-            "",
-            f"{tag} over the exploration phase (the mean of each run's rows up to its last "
-            "exploration step): mean over seeds (smallest and largest seed's).",
-            "",
-            "| arm | seeds | mean (range) |",
-            "|---|---|---|",
-            *[
-                f"| {name} | {len(v)} | {np.mean(v):.3f} ({min(v):.3f} to {max(v):.3f}) |"
-                for name, v in means.items()
-                if v
-            ],
-        ]
-        curves = {
-            name: curve
-            for name, runs in arm_runs.items()
-            for by_task in scalar_curves(runs, tag).values()
-            for curve in by_task.values()
-        }
-        if not curves:
-            raise SafexError(f"No arm's runs have the training scalar '{tag}' in scalars.csv.")
-        late = ", ".join(n for n in arm_runs if n in curves and not means[n])
-        if late:  # logged, but the first row came after the exploration phase had ended
-            lines.append(
-                f"\n({late}: no row of {tag} within the exploration phase; scalars.csv is "
-                "written every log_every steps, and the phase ended sooner.)"
-            )
-        stem = "comparison-" + tag.replace("/", "-")
-        if figures:
-            arms_figure(curves, tag, out / stem)
-            lines += ["", f"![{tag} of each arm]({stem}.png)"]
-        if len(curves) < len(arm_runs):
-            missing = ", ".join(n for n in arm_runs if n not in curves)
-            lines.append(f"\n({missing}: no {tag} in their scalars.csv.)")
-    atomic_write(out / "comparison.csv", result.to_csv(index=False, float_format=FLOAT))
-    atomic_write(out / "comparison.md", "\n".join(lines) + "\n")
-    return out / "comparison.md"
+    return lines
+
+
+def _scalar_section(
+    tag: str, arm_runs: dict[str, list[Run]], result: pd.DataFrame, out: Path, figures: bool
+) -> list[str]:
+    """A training scalar over the exploration phase, per arm (its columns added to ``result``),
+    and its figure."""
+    means = {name: exploration_means(runs, tag) for name, runs in arm_runs.items()}
+    result[f"{tag} explore_mean"] = [np.mean(means[a]) if means[a] else np.nan
+                                     for a in result.arm]  # fmt: skip
+    result[f"{tag} explore_min"] = [min(means[a], default=np.nan) for a in result.arm]
+    result[f"{tag} explore_max"] = [max(means[a], default=np.nan) for a in result.arm]
+    lines = [
+        "",
+        f"{tag} over the exploration phase (the mean of each run's rows up to its last "
+        "exploration step): mean over seeds (smallest and largest seed's).",
+        "",
+        "| arm | seeds | mean (range) |",
+        "|---|---|---|",
+        *[
+            f"| {name} | {len(v)} | {np.mean(v):.3f} ({min(v):.3f} to {max(v):.3f}) |"
+            for name, v in means.items()
+            if v
+        ],
+    ]
+    curves = {
+        name: curve
+        for name, runs in arm_runs.items()
+        for by_task in scalar_curves(runs, tag).values()
+        for curve in by_task.values()
+    }
+    if not curves:
+        raise SafexError(f"No arm's runs have the training scalar '{tag}' in scalars.csv.")
+    late = ", ".join(n for n in arm_runs if n in curves and not means[n])
+    if late:  # logged, but the first row came after the exploration phase had ended
+        lines.append(
+            f"\n({late}: no row of {tag} within the exploration phase; scalars.csv is "
+            "written every log_every steps, and the phase ended sooner.)"
+        )
+    stem = "comparison-" + tag.replace("/", "-")
+    if figures:
+        arms_figure(curves, tag, out / stem)
+        lines += ["", f"![{tag} of each arm]({stem}.png)"]
+    if len(curves) < len(arm_runs):
+        missing = ", ".join(n for n in arm_runs if n not in curves)
+        lines.append(f"\n({missing}: no {tag} in their scalars.csv.)")
+    return lines
 
 
 def arm_decisions(

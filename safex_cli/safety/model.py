@@ -28,13 +28,13 @@ from safex_cli.demos.store import (
     ASSUMED,
     DemoSet,
     assumption_notes,
-    incomplete,
     read_attrs,
     read_demos,
     refuse_success,
     summarize,
     terminal_reading,
 )
+from safex_cli.demos.whole import incomplete
 from safex_cli.envs import env_kwargs_said
 from safex_cli.errors import Interrupted, SafexError
 from safex_cli.files import exclusive, replacing
@@ -156,7 +156,7 @@ def pretrain(
     With ``reuse``, a model already at ``out`` made from the same file (by content hash) with the
     same options (``threads`` included: they change the numbers) and this safex's input
     normalisation is kept as it is. A file that is not whole (its demonstrator did not finish,
-    or its recording was stopped: ``demos.store.incomplete``) is refused.
+    or its recording was stopped: ``demos.whole.incomplete``) is refused.
 
     Raises:
         Interrupted: Ctrl-C or SIGTERM stopped it (at the end of an epoch): nothing is written.
@@ -203,22 +203,9 @@ def _pretrain(
     digest = file_sha256(demo_file)
     for name in (out.name + ".tmp", "pretrain.csv.tmp", "pretrain.tmp.png"):  # a SIGKILL's
         (out.parent / name).unlink(missing_ok=True)
-    saved = None
-    if reuse and out.is_file():
-        try:
-            saved = torch.load(out, weights_only=True)
-        except Exception:  # a damaged or foreign file, whatever torch makes of it: train anew
-            saved = None
-    same = isinstance(saved, dict) and "best_epoch" in saved and "best_val_loss" in saved
-    same = same and saved.get("input_norm") == INPUT_NORM  # an older safex's: pretrain again
-    if same and saved.get("demo_sha256") == digest and saved.get("options") == options:
-        return PretrainResult(
-            out,
-            saved["best_epoch"],
-            saved["best_val_loss"],
-            val_rank_corr=saved.get("best_val_rank_corr", float("nan")),
-            constant_dims=len(saved.get("constant_dims", [])),
-        )
+    kept = _reused(out, digest, options) if reuse else None
+    if kept is not None:
+        return kept
     n = len(demos.episodes)
     why = too_few(demo_file, n, val_episodes)
     if why is not None:
@@ -240,40 +227,9 @@ def _pretrain(
     learner = FastSafetyLearner(model, lr=lr)
     xt, yt = torch.from_numpy(x_train), torch.from_numpy(y_train)
     xv, yv = torch.from_numpy(x_val), torch.from_numpy(y_val)
-    gen = torch.Generator().manual_seed(seed)
     val_obs = [demos.episodes[k].observations for k in val_ids]
-    history: list[tuple[int, float, float | None, float | None]] = []
-    best: tuple[float, int, dict, float] | None = None
-    with progress_bar(progress) as bar:
-        job = bar.add_task("pretrain safety", total=epochs, stats="", unit="epoch")
-        for epoch in range(1, epochs + 1):
-            if stop.requested:
-                raise Interrupted(
-                    f"stopped pretraining {out} at epoch {epoch - 1} of {epochs}: nothing "
-                    "written; the same command pretrains it again."
-                )
-            perm = torch.randperm(len(xt), generator=gen)
-            total = torch.zeros(())
-            for i in range(0, len(xt), batch_size):
-                idx = perm[i : i + batch_size]
-                _, loss = learner.step(xt[idx], yt[idx], with_loss=True)
-                total += loss * len(idx)
-            train_loss = float(total) / len(xt)
-            val_loss = val_rank = None
-            if epoch % val_every == 0 or epoch == epochs:
-                with torch.no_grad():
-                    val_loss = float((model(xv) - yv).square().mean())
-                val_rank = mean_rank_corr(model, val_obs)
-                if best is None or val_loss < best[0]:
-                    best = (val_loss, epoch, copy.deepcopy(model.state_dict()), val_rank)
-            history.append((epoch, train_loss, val_loss, val_rank))
-            bar.update(
-                job,
-                advance=1,
-                stats=f"train {train_loss:.2e}  val "
-                + (f"{best[0]:.2e} (best, epoch {best[1]})" if best else "-"),
-            )
-    assert best is not None
+    best, history = _fit(learner, (xt, yt), (xv, yv), val_obs, epochs, val_every, batch_size, seed,
+                         progress, stop, out)  # fmt: skip
     model.load_state_dict(best[2])
     out.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -310,6 +266,72 @@ def _pretrain(
     return PretrainResult(
         out, best[1], best[0], val_rank_corr=best[3], constant_dims=int(constant.sum())
     )
+
+
+def _reused(out: Path, digest: str, options: dict) -> PretrainResult | None:
+    """The model at ``out``, where it was pretrained from the same file (``digest``) with the
+    same ``options`` and this safex's input normalisation; else None (pretrain anew)."""
+    if not out.is_file():
+        return None
+    try:
+        saved = torch.load(out, weights_only=True)
+    except Exception:  # a damaged or foreign file, whatever torch makes of it: train anew
+        return None
+    same = isinstance(saved, dict) and "best_epoch" in saved and "best_val_loss" in saved
+    same = same and saved.get("input_norm") == INPUT_NORM  # an older safex's: pretrain again
+    if not (same and saved.get("demo_sha256") == digest and saved.get("options") == options):
+        return None
+    return PretrainResult(
+        out,
+        saved["best_epoch"],
+        saved["best_val_loss"],
+        val_rank_corr=saved.get("best_val_rank_corr", float("nan")),
+        constant_dims=len(saved.get("constant_dims", [])),
+    )
+
+
+def _fit(
+    learner, train, val, val_obs, epochs, val_every, batch_size, seed, progress, stop, out
+) -> tuple[tuple[float, int, dict, float], list[tuple]]:  # fmt: skip
+    """The epochs of pretraining: minibatch L2 steps on ``train`` (states, labels), validated on
+    ``val`` every ``val_every`` epochs and at the last; returns the best validation (loss, epoch,
+    weights, rank correlation) and a row per epoch (:func:`_write_history`)."""
+    (xt, yt), (xv, yv) = train, val
+    model = learner.model
+    gen = torch.Generator().manual_seed(seed)
+    history: list[tuple[int, float, float | None, float | None]] = []
+    best: tuple[float, int, dict, float] | None = None
+    with progress_bar(progress) as bar:
+        job = bar.add_task("pretrain safety", total=epochs, stats="", unit="epoch")
+        for epoch in range(1, epochs + 1):
+            if stop.requested:
+                raise Interrupted(
+                    f"stopped pretraining {out} at epoch {epoch - 1} of {epochs}: nothing "
+                    "written; the same command pretrains it again."
+                )
+            perm = torch.randperm(len(xt), generator=gen)
+            total = torch.zeros(())
+            for i in range(0, len(xt), batch_size):
+                idx = perm[i : i + batch_size]
+                _, loss = learner.step(xt[idx], yt[idx], with_loss=True)
+                total += loss * len(idx)
+            train_loss = float(total) / len(xt)
+            val_loss = val_rank = None
+            if epoch % val_every == 0 or epoch == epochs:
+                with torch.no_grad():
+                    val_loss = float((model(xv) - yv).square().mean())
+                val_rank = mean_rank_corr(model, val_obs)
+                if best is None or val_loss < best[0]:
+                    best = (val_loss, epoch, copy.deepcopy(model.state_dict()), val_rank)
+            history.append((epoch, train_loss, val_loss, val_rank))
+            bar.update(
+                job,
+                advance=1,
+                stats=f"train {train_loss:.2e}  val "
+                + (f"{best[0]:.2e} (best, epoch {best[1]})" if best else "-"),
+            )
+    assert best is not None  # the last epoch always validates
+    return best, history
 
 
 def _write_history(path: Path, history: list[tuple]) -> None:
