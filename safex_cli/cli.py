@@ -590,8 +590,11 @@ def grid_cmd(
     from safex_cli.cost import grid_price
     from safex_cli.progress import say
 
-    say(grid_price(spec))
-    sys.exit(_print_grid(run_grid(spec, executor, workers, address, retries=retries)))
+    def announce(cells: dict) -> None:
+        say(grid_price(spec, cells))
+
+    results = run_grid(spec, executor, workers, address, retries=retries, announce=announce)
+    sys.exit(_print_grid(results))
 
 
 @app.command("settings")

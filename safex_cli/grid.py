@@ -544,11 +544,14 @@ def run_grid(
     address: str | None = None,
     progress: bool = True,
     retries: int = 2,
+    announce: Callable[[dict], None] | None = None,
 ) -> list[dict[str, Any]]:
     """Prepare the tasks, then run every job of the grid; returns one summary per run.
 
     On Ray, a run whose worker dies (killed, its node lost) is tried again up to ``retries``
-    times, resuming from its last checkpoint (with ``spec.storage``, from storage's copy)."""
+    times, resuming from its last checkpoint (with ``spec.storage``, from storage's copy).
+    ``announce(cells)``, if given, is called once the options are checked and before any work,
+    with this round's seeds of each cell (``safex grid`` prints its price there)."""
     if executor not in ("local", "ray"):
         raise unknown("executor", executor, ["local", "ray"])
     if workers is not None and workers < 1:
@@ -557,6 +560,8 @@ def run_grid(
     if spec.rule is not None:
         keep_rule(spec.rule, spec.folder)  # before any run: the rule is declared first
     cells, lines = round_seeds(spec)
+    if announce is not None:
+        announce(cells)
     for line in lines:
         note(line)
     if spec.rule is not None and not any(cells.values()):

@@ -79,7 +79,8 @@ def test_a_run_without_a_terminal_logs_whole_plain_lines(tmp_path):
     env = {"SAFEX_PROGRESS_SECONDS": "0", "CI": "true", "COLUMNS": "80"}
     r = safex("train", *SMOKE, "--out", "run", cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stderr
-    lines = r.stderr.splitlines()
+    price, *lines = r.stderr.splitlines()  # what the run costs, before any work
+    assert price.startswith("SAC on hopper, seed 0, profile smoke: 2 phases of 12 episodes")
     assert lines and all(LINE.match(line) for line in lines), lines
     assert [int(LINE.match(line).group(2)) for line in lines] == [10, 20, 24]
     assert "\x1b[" not in r.stderr and "…" not in r.stderr
@@ -100,7 +101,8 @@ def test_a_grid_without_a_terminal_logs_which_run_is_where(tmp_path):
     assert all(runs), r.stderr
     for seed in ("0", "1"):
         assert [int(m.group(2)) for m in runs if m.group(1) == seed] == [10, 20, 24], r.stderr
-    grid_lines = [line for line in r.stderr.splitlines() if line.startswith("grid default")]
+    assert r.stderr.startswith("grid default, profile smoke: 2 runs"), r.stderr
+    grid_lines = [line for line in r.stderr.splitlines() if line.startswith("grid default  ")]
     assert [line.split("  ")[1] for line in grid_lines] == ["1/2", "2/2"], r.stderr
 
 
