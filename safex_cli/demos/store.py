@@ -310,16 +310,20 @@ def read_demos(path: Path | str, *, require_labels: bool = True) -> DemoSet:
     return DemoSet(path, attrs, episodes)
 
 
+def _one_of(attrs: dict[str, Any], key: str, choices: tuple, path: Path | str, says: str) -> str:
+    """A file's attribute that takes one of ``choices``, the first where it has none; another
+    value is refused in one sentence: "``path`` ``says`` 'value', not one of ..."."""
+    value = str(attrs.get(key, choices[0]))
+    if value not in choices:
+        raise SafexError(f"{path} {says} '{value}', not one of {', '.join(choices)}.")
+    return value
+
+
 def terminal_reading(attrs: dict[str, Any], path: Path | str) -> str:
     """How a file's final observations are labelled (``safety_terminal``; files made before
     the attribute existed read ``zero``, as they were labelled)."""
-    value = str(attrs.get("safety_terminal", "zero"))
-    if value not in TERMINAL_LABELS:
-        raise SafexError(
-            f"{path} labels its final observations by '{value}', not one of "
-            f"{', '.join(TERMINAL_LABELS)}."
-        )
-    return value
+    said = "labels its final observations by"
+    return _one_of(attrs, "safety_terminal", TERMINAL_LABELS, path, said)
 
 
 # What an episode's termination means (the attribute ``termination``): failure (a fall, as in
@@ -332,13 +336,7 @@ TERMINATIONS = ("failure", "success")
 def termination_meaning(attrs: dict[str, Any], path: Path | str) -> str:
     """What a file's terminations mean (``termination``); a file without the attribute (an
     older safex's, an import) reads ``failure``, the paper's and Gymnasium's locomotion tasks'."""
-    value = str(attrs.get("termination", "failure"))
-    if value not in TERMINATIONS:
-        raise SafexError(
-            f"{path} says its episodes terminate on '{value}', not one of "
-            f"{', '.join(TERMINATIONS)}."
-        )
-    return value
+    return _one_of(attrs, "termination", TERMINATIONS, path, "says its episodes terminate on")
 
 
 def success_refusal(what: Path | str) -> str:
