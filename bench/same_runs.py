@@ -7,9 +7,11 @@ a golden file would fail on another CPU.
 
 Each commit is checked out into a temporary git worktree and run with this virtual environment;
 the runs are smoke-sized (a few hundred steps past warm-up), of every registered algorithm plain
-and of SAC with the safety model (one demonstration file and model, made once by BEFORE, shared),
-on Hopper, one thread each, one after another; and the pretraining itself (both commits pretrain
-on the same file: the same weights and the same loss history).
+(``RUNS``, from the registry: an algorithm BEFORE lacks fails there, in one sentence), of SAC's
+plain module (``impl=reference``) and of SAC with the safety model, eager and compiled (one
+demonstration file and model, made once by BEFORE, shared), on Hopper, one thread each, one after
+another; and the pretraining itself (both commits pretrain on the same file: the same weights and
+the same loss history).
 """
 
 from __future__ import annotations
@@ -23,12 +25,19 @@ from pathlib import Path
 
 import pandas as pd
 
+from safex_cli.algorithms import REGISTRY
 from safex_cli.tags import read_scalars
 
 ROOT = Path(__file__).resolve().parents[1]
-RUNS = [  # (algo, safety)
-    ("sac", False), ("proto", False), ("l2e", False), ("rnd", False), ("sac", True),
-]  # fmt: skip
+# (name, algo, safety, options): every registered algorithm plain, SAC's plain module, and SAC
+# with the safety model eager and compiled (the paper's profiles compile the update with the
+# shaping inside it, which computes otherwise than an eager step)
+RUNS = [
+    *[(name, name, False, []) for name in REGISTRY],
+    ("sac reference", "sac", False, ["--set", "impl=reference"]),
+    ("sac+safety", "sac", True, []),
+    ("sac+safety compiled", "sac", True, ["--compile"]),
+]
 SETTINGS = [
     "--profile",
     "smoke",
@@ -92,21 +101,20 @@ def main() -> None:
             safex(code, "pretrain", demos, "--epochs", "20", "--val-every", "10",
                   "--out", out, "--threads", "1", cwd=work)  # fmt: skip
         unequal = int(not same_model(model_file, work / "after-model" / "safety.pt"))
-        print(f"{'pretrain':12s} 20 epochs: {'DIFFERENT' if unequal else 'the same'}")
-        for algo, safety in RUNS:
+        print(f"{'pretrain':20s} 20 epochs: {'DIFFERENT' if unequal else 'the same'}")
+        for name, algo, safety, options in RUNS:
             logs = []
             for side, code in zip(("before", "after"), codes, strict=True):
-                out = work / side / f"{algo}{'+safety' if safety else ''}"
+                out = work / side / name.replace(" ", "-")
                 extra = ["--safety", "--safety-model", model_file] if safety else []
                 safex(code, "train", "--task", "hopper", "--algo", algo, *SETTINGS, *extra,
-                      "--out", out, cwd=work)  # fmt: skip
+                      *options, "--out", out, cwd=work)  # fmt: skip
                 # a renamed tag is the same scalar (safex_cli/tags.py)
                 scalars = read_scalars(out / "scalars.csv").drop(columns="charts/SPS")
                 logs.append((pd.read_csv(out / "episodes.csv").drop(columns="wall_s"), scalars))
             same = all(a.equals(b) for a, b in zip(*logs, strict=True))
             unequal += not same
-            name = f"{algo}{'+safety' if safety else ''}"
-            print(f"{name:12s} {len(logs[0][0])} episodes, {int(logs[0][0].length.sum())} steps, "
+            print(f"{name:20s} {len(logs[0][0])} episodes, {int(logs[0][0].length.sum())} steps, "
                   f"{len(logs[0][1])} rows of scalars: "
                   f"{'the same' if same else 'DIFFERENT'}")  # fmt: skip
         for code in codes:

@@ -13,9 +13,14 @@ from safex_cli.agents.l2e import Disagreement
 from safex_cli.agents.l2e_fast import FastDisagreement, ForwardModels
 from safex_cli.agents.proto import Proto, sinkhorn_knopp
 from safex_cli.agents.proto_fast import FastProto, kth_largest
+from safex_cli.algorithms import REGISTRY
 from safex_cli.buffer import Batch, ReplayBuffer, random_buffer
+from safex_cli.config import PAPER_ALGOS
 from safex_cli.envs import make_env
 from tests.test_train import kill_and_resume, rows
+
+METHODS = [a.name for a in REGISTRY.values() if a.module is not None]  # every exploration module
+OUTSIDE = [name for name in REGISTRY if name not in PAPER_ALGOS]  # left out of the paper's grids
 
 
 def _batch(obs: torch.Tensor, act_dim: int = 2) -> Batch:
@@ -280,7 +285,7 @@ def test_disagreement_models_learn_the_dynamics():
     assert after < before / 10
 
 
-@pytest.mark.parametrize("algo", ["proto", "l2e", "rnd", "icm"])
+@pytest.mark.parametrize("algo", METHODS)
 def test_smoke_run_has_intrinsic_returns_and_resumes(safex, tmp_path, algo):
     args = [
         "--algo",
@@ -390,7 +395,8 @@ def test_rnd_networks_start_orthogonal_and_rnd_is_left_out_of_the_papers_grids()
     w = net.predictor[0].weight  # (64, 11): orthonormal columns
     torch.testing.assert_close(w.T @ w, torch.eye(11), atol=1e-5, rtol=0)
     assert all(float(layer.bias.abs().sum()) == 0 for layer in net.target if hasattr(layer, "bias"))
-    for algo in ("rnd", "icm"):
+    assert "rnd" in OUTSIDE
+    for algo in OUTSIDE:
         assert algo not in GridSpec(["hopper"]).algos and algo not in reproduce_spec("paper").algos
 
 

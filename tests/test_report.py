@@ -10,7 +10,8 @@ import pandas as pd
 import pytest
 import torch
 
-from safex_cli.config import RNG_SCHEME
+from safex_cli.algorithms import REGISTRY
+from safex_cli.config import PAPER_ALGOS, RNG_SCHEME
 from safex_cli.grid import GridSpec, run_grid
 from safex_cli.report.cells import cell_page
 from safex_cli.report.metrics import find_runs, per_run_table
@@ -294,16 +295,19 @@ def test_grid_bad_input(safex, tmp_path):
 
 def test_dry_run_prices_the_grid_and_runs_nothing(safex, tmp_path):
     # one call, each kind of run calibrated once: the paper's SAC and the methods it did not run
-    r = safex("grid", "--tasks", "hopper", "--algos", "sac,rnd,icm", "--seeds", "0,1,2",
-              "--set", "buffer_size=1000", "--episodes-per-phase", "3", "--dry-run")  # fmt: skip
+    others = [a for a in REGISTRY if a not in PAPER_ALGOS]  # the registry's, whatever is added
+    algos = ",".join(["sac", *others])
+    r = safex("grid", "--tasks", "hopper", "--algos", algos, "--seeds", "0,1,2", "--set",
+              "buffer_size=1000", "--episodes-per-phase", "3", "--dry-run")  # fmt: skip
     assert r.code == 0, r.err
     text = " ".join(r.out.split())
-    assert "18 runs" in text and "core-hours" in text and "of checkpoints and buffers" in text
+    assert f"{(1 + len(others)) * 2 * 3} runs" in text, text
+    assert "core-hours" in text and "of checkpoints and buffers" in text
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no results, no demonstrations
     # SAC at the paper's Hopper lengths (241 + 486 steps an episode), 3 episodes per phase, as
-    # --episodes-per-phase says; RND and ICM, which the paper did not run, at half the step cap
+    # --episodes-per-phase says; the methods the paper did not run at half the step cap
     assert re.search(rf"│ sac +│ 3 +│ {3 * (241 + 486):,} ", r.out), r.out
-    for algo in ("rnd", "icm"):
+    for algo in others:
         assert re.search(rf"│ {algo} +│ 3 +│ {3 * (250 + 250):,} ", r.out), r.out
     # the grid's own settings are priced, --set included: a buffer of 1000 transitions of
     # 4 * (2 * 11 + 3 + 5) + 16 = 136 bytes is 136 kB per running run
