@@ -26,6 +26,7 @@ from pathlib import Path
 import pandas as pd
 
 from safex_cli.algorithms import REGISTRY
+from safex_cli.machine import cpu_id_text, cpu_identity, cpu_model
 from safex_cli.tags import read_scalars
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -84,10 +85,8 @@ def main() -> None:
     parser.add_argument("before")
     parser.add_argument("after", nargs="?")
     args = parser.parse_args()
-    cpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-    model = next((ln.split(":", 1)[1].strip() for ln in cpu.splitlines()
-                  if ln.startswith("Model name")), "unknown CPU")  # fmt: skip
-    print(f"{args.before} against {args.after or 'the working tree'} on {model}")
+    cpu = f"{cpu_model()}, {cpu_id_text(cpu_identity())}"
+    print(f"{args.before} against {args.after or 'the working tree'} on {cpu}")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         codes = [tree(args.before, tmp / "before"), tree(args.after, tmp / "after")]
