@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from safex_cli.price import SKIPPED_STEPS, TIMED_STEPS, measured_line, remember_speed, speed_key
 from safex_cli.scalars import SAC_TAGS, SAFETY_TAGS, ScalarLog, sac_means
 
 if TYPE_CHECKING:
@@ -91,8 +92,6 @@ class SpeedCallback(Callback):
     run's time left."""
 
     def __init__(self, run: Run, say: Callable[[str], None] | None = None):
-        from safex_cli.price import SKIPPED_STEPS, TIMED_STEPS
-
         self.say = say
         self.begin = max(run.cfg.warmup_steps, run.env_steps) + SKIPPED_STEPS
         self.end = self.begin + TIMED_STEPS
@@ -102,8 +101,6 @@ class SpeedCallback(Callback):
         if run.env_steps == self.begin:
             self.t0 = time.perf_counter()
         elif run.env_steps == self.end and self.t0 is not None:
-            from safex_cli.price import measured_line, remember_speed, speed_key
-
             sps = (self.end - self.begin) / max(time.perf_counter() - self.t0, 1e-9)
             remember_speed(speed_key(run.cfg), sps)
             if self.say is not None:

@@ -113,6 +113,14 @@ class ICMConfig:
     scale: float = setting(1.0, "Factor of the forward error inside the reward's log.", gt=0)
 
 
+# shaping.form: how the safety model's prediction shapes a reward r, named and written out for the
+# help texts and the report without loading torch (safety/shaping.py computes each)
+SHAPING_FORMS = {
+    "paper": ("the paper's form", "r * (1 + alpha * safety(s))"),
+    "sign_aware": ("the sign-aware form", "r + alpha * safety(s) * |r|"),
+}
+
+
 @dataclass
 class ShapingConfig:
     """How the safety model shapes a run's reward (``--set shaping.<name>=...``)."""
@@ -141,7 +149,7 @@ class ShapingConfig:
         "How the prediction shapes the reward r: paper, r * (1 + alpha * safety) (with a "
         "negative r it lowers the reward of safe states), or sign_aware, r + alpha * safety * "
         "|r| (the same for r >= 0; it raises a negative r in safe states).",
-        choices=("paper", "sign_aware"),
+        choices=tuple(SHAPING_FORMS),
     )
     clip: bool = setting(
         False,

@@ -31,7 +31,7 @@ from safex_cli.buffer import random_buffer
 from safex_cli.config import PROFILES, RunConfig, make_config
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.grid import GridSpec
-from safex_cli.price import about, hours, known_speed, remember_speed, run_steps, speed_key
+from safex_cli.price import about, calibration_key, hours, known_speed, remember_speed, run_steps
 from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 
@@ -122,10 +122,20 @@ def calibrate(cfg: RunConfig, steps: int = 150, seconds: float = 2.0) -> tuple:
         nets = _state_bytes(agent.state_dict())
         nets += _state_bytes(module.state_dict()) if module is not None else 0
         nets += _state_bytes(learner.state_dict()) if learner is not None else 0
-        remember_speed(speed_key(cfg, threads=1, compiled=False), timed / elapsed)
+        remember_speed(calibration_key(cfg), timed / elapsed)
         return timed / elapsed, nets
     finally:
         torch.set_num_threads(threads)
+
+
+def priced_kind(spec: GridSpec, task: str, algo: str, safety: bool) -> tuple[RunConfig, int]:
+    """A kind of the grid's runs: its configuration (the profile, then the grid's [set] table and
+    episodes) and its steps, the plain arm's measured length pricing both arms (never the
+    comparison)."""
+    cfg = make_config(task, algo, safety, 0, spec.profile, spec.set)
+    if spec.episodes_per_phase:
+        cfg = dataclasses.replace(cfg, episodes_per_phase=spec.episodes_per_phase)
+    return cfg, run_steps(cfg, measured_exp_length(spec, task, algo))
 
 
 def runs_to_go(
@@ -173,12 +183,7 @@ def grid_cost(
         for safety in spec.variants:
             if not to_go[(t.name, algo, safety)]:
                 continue
-            # the grid's own settings: the profile, then its [set] table
-            cfg = make_config(t.name, algo, safety, 0, spec.profile, spec.set)
-            if spec.episodes_per_phase:
-                cfg = dataclasses.replace(cfg, episodes_per_phase=spec.episodes_per_phase)
-            # the plain arm's measured length prices both arms: never the comparison
-            steps = run_steps(cfg, measured_exp_length(spec, t.name, algo))
+            cfg, steps = priced_kind(spec, t.name, algo, safety)
             sps, nets = calibrate(cfg, calibration_steps)
             kept = min(steps, cfg.buffer_size)
             out.append(
@@ -221,12 +226,9 @@ def grid_price(spec: GridSpec, cells: dict | None = None) -> str:
     for (task, algo, safety), n in runs_to_go(spec, cells, pending=True).items():
         if not n:
             continue
-        cfg = make_config(task, algo, safety, 0, spec.profile, spec.set)
-        if spec.episodes_per_phase:
-            cfg = dataclasses.replace(cfg, episodes_per_phase=spec.episodes_per_phase)
-        per_run = run_steps(cfg, measured_exp_length(spec, task, algo))
+        cfg, per_run = priced_kind(spec, task, algo, safety)
         runs, steps = runs + n, steps + n * per_run
-        found = known_speed(speed_key(cfg, threads=1, compiled=False))
+        found = known_speed(calibration_key(cfg))
         seconds = None if found is None or seconds is None else seconds + n * per_run / found[0]
     head = f"grid {spec.experiment}, profile {spec.profile}"
     if not runs:

@@ -91,9 +91,8 @@ def _too_few(attrs: dict, cfg: RunConfig) -> str | None:
 
 
 def prepare_safety(cfg: RunConfig, progress: bool = True) -> RunConfig:
-    """Check the safety options (:func:`check_safety`); pretrain on ``demos`` (or reuse that
-    pretraining) if asked."""
-    check_safety(cfg)
+    """Pretrain on ``demos`` (or reuse that pretraining) where a +safety run names only them;
+    its options are :func:`check_safety`'s to refuse, before."""
     if not cfg.safety or cfg.safety_model:
         return cfg
     result = pretrain(

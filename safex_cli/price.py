@@ -60,18 +60,23 @@ def cache_file() -> Path:
     return Path(root) / "speeds.json"
 
 
-def speed_key(cfg: RunConfig, threads: int | None = None, compiled: bool | None = None) -> str:
-    """The cache's key of a kind of run of ``cfg`` on this CPU (``threads`` and ``compiled``:
-    as the run has them unless given, as a calibration's one eager thread)."""
+def speed_key(cfg: RunConfig) -> str:
+    """The cache's key of a kind of run of ``cfg`` on this CPU."""
     from safex_cli.machine import cpu_id_text, cpu_identity, cpu_model
 
-    compiled = cfg.compile if compiled is None else compiled
     return (
         f"{cpu_model()}; {cpu_id_text(cpu_identity())}; {cfg.task} "
-        f"{label(cfg.algo, cfg.safety)}; {threads or cfg.threads} threads; "
-        f"{'compiled' if compiled else 'eager'}; impl {cfg.impl}; batch {cfg.batch_size}; "
+        f"{label(cfg.algo, cfg.safety)}; {cfg.threads} threads; "
+        f"{'compiled' if cfg.compile else 'eager'}; impl {cfg.impl}; batch {cfg.batch_size}; "
         f"hidden {cfg.sac.hidden}"
     )
+
+
+def calibration_key(cfg: RunConfig) -> str:
+    """The key of what ``cost.calibrate`` times for ``cfg``: one thread, eager, the backend."""
+    import dataclasses
+
+    return speed_key(dataclasses.replace(cfg, threads=1, compile=False, impl="auto"))
 
 
 def _read() -> dict:
@@ -128,8 +133,7 @@ def hours(seconds: float) -> str:
 
 
 def about(seconds: float) -> str:
-    text = hours(seconds)
-    return text if text == "under a minute" else f"about {text}"
+    return hours(seconds) if seconds < 60 else f"about {hours(seconds)}"
 
 
 def run_price(cfg: RunConfig, done_steps: int = 0) -> str:
@@ -147,7 +151,7 @@ def run_price(cfg: RunConfig, done_steps: int = 0) -> str:
     if found is not None:
         sps, day = found
         return f"{what}, {about(left / sps)} here ({sps:.0f} steps/s measured on {day})"
-    found = known_speed(speed_key(cfg, threads=1, compiled=False))
+    found = known_speed(calibration_key(cfg))
     if found is not None:
         sps, day = found
         return (

@@ -61,14 +61,16 @@ def _to_stderr(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def say(text: str) -> None:
-    """A line the user should see now, as it is: on stderr, never wrapped."""
-    Console(stderr=True, soft_wrap=True).print(text, highlight=False, markup=False)
+def say(text: str, console: Console | None = None) -> None:
+    """A line the user should see now, as it is: on stderr (or through ``console``, a live rich
+    bar's, which would otherwise draw over it), never wrapped."""
+    console = console or Console(stderr=True)
+    console.print(text, highlight=False, markup=False, soft_wrap=True)
 
 
-def note(text: str) -> None:
-    """One sentence the user should see now (not an error): on stderr, never wrapped."""
-    say(f"note: {text}")
+def note(text: str, console: Console | None = None) -> None:
+    """One sentence the user should see now (not an error), as :func:`say` prints it."""
+    say(f"note: {text}", console)
 
 
 def clock(seconds: float) -> str:

@@ -267,12 +267,8 @@ def _teller(progress: bool | Callable, bar) -> Callable[[str], None] | None:
     lines go to its driver, which prints its own)."""
     if progress is not True:
         return None
-    console = getattr(bar, "console", None)
-    if console is None:
-        return note
-    return lambda text: console.print(
-        f"note: {text}", highlight=False, markup=False, soft_wrap=True
-    )
+    console = getattr(bar, "console", None)  # PlainProgress has none: stderr, as ever
+    return lambda text: note(text, console)
 
 
 class Run:

@@ -113,3 +113,21 @@ def test_no_banned_import_hides_inside_a_function():
         found = _imports(path, modules | {"torch", "gymnasium"})
         hits = sorted(m for m in found if m.startswith(tuple(banned)))
         assert not hits, f"{module} imports {hits} inside a function"
+
+
+def test_a_report_of_safety_runs_loads_no_torch(tmp_path):
+    """RULES read what importing a module pulls in; reading +safety runs must not pull torch in
+    either (their shaping form is named from the configuration, not from the module that
+    computes it)."""
+    from pathlib import Path
+
+    runs = Path(__file__).parents[1] / "docs" / "results" / "medium" / "runs"
+    code = (
+        "import sys; from pathlib import Path; from safex_cli.report.render import make_report; "
+        f"make_report(Path({str(runs)!r}), Path({str(tmp_path / 'out')!r}), figures=False); "
+        "print('torch' in sys.modules)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "+safety runs shape the reward" in (tmp_path / "out" / "report.md").read_text()
+    assert done.stdout.strip() == "False"

@@ -124,7 +124,7 @@ def read_config(run: Path) -> tuple[dict, list[str]]:
         cfg["phases"] = "both"
         filled.append("phases")
     if cfg["safety"]:  # how its reward was shaped
-        from safex_cli.safety.shaping import FORMS
+        from safex_cli.config import SHAPING_FORMS
 
         shaping = cfg.get("shaping", {})
         if not isinstance(shaping, dict):
@@ -132,10 +132,10 @@ def read_config(run: Path) -> tuple[dict, list[str]]:
         if "form" not in shaping:
             cfg["shaping"] = {**shaping, "form": "paper"}
             filled.append("shaping.form")
-        elif shaping["form"] not in FORMS:
+        elif shaping["form"] not in SHAPING_FORMS:
             raise SafexError(
                 f"{path} is damaged: its shaping.form is {shaping['form']!r}, not one of "
-                f"{', '.join(FORMS)}."
+                f"{', '.join(SHAPING_FORMS)}."
             )
     return cfg, filled
 

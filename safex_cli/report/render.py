@@ -446,15 +446,13 @@ def degenerate_lines(per_run: pd.DataFrame) -> list[str]:
 
 def shaping_lines(runs: list[Run]) -> list[str]:
     """The sentence that names how the +safety runs shaped their reward (``shaping.form``)."""
-    from safex_cli.safety.shaping import FORMULAS
-
-    WHOSE = {"paper": "the paper's", "sign_aware": "the sign-aware"}
+    from safex_cli.config import SHAPING_FORMS
 
     forms = pd.Series([r.shaping for r in runs if r.safety], dtype=object).value_counts()
     if forms.empty:
         return []
     said = [
-        f"{FORMULAS[form]} ({WHOSE[form]} form, shaping.form={form}) in {n} run"
+        f"{SHAPING_FORMS[form][1]} ({SHAPING_FORMS[form][0]}, shaping.form={form}) in {n} run"
         + ("s" if n > 1 else "")
         for form, n in forms.items()
     ]

@@ -19,6 +19,7 @@ from collections.abc import Callable
 import torch
 
 from safex_cli.buffer import Batch
+from safex_cli.config import SHAPING_FORMS
 from safex_cli.safety.learner import SafetyLearner
 
 
@@ -42,8 +43,8 @@ def shape_sign_aware(
     return reward + alpha * safety * reward.abs()
 
 
-FORMS = {"paper": shape, "sign_aware": shape_sign_aware}  # shaping.form
-FORMULAS = {"paper": "r * (1 + alpha * safety(s))", "sign_aware": "r + alpha * safety(s) * |r|"}
+FORMS = {"paper": shape, "sign_aware": shape_sign_aware}  # config.SHAPING_FORMS, computed
+assert FORMS.keys() == SHAPING_FORMS.keys()
 
 
 class SafetyShaping:
