@@ -38,11 +38,11 @@ def updaters(algo: str, compiled: bool, updates: int) -> dict:
     import torch
 
     from safex_cli.agents.sac import SAC
-    from safex_cli.agents.sac_fast import FastSAC
+    from safex_cli.backends import pick
     from safex_cli.buffer import random_buffer
     from safex_cli.config import make_config
     from safex_cli.envs import make_env
-    from safex_cli.rewards import Rewards
+    from safex_cli.rewards import Rewards, training_step
 
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
@@ -57,17 +57,15 @@ def updaters(algo: str, compiled: bool, updates: int) -> dict:
             continue
         torch.manual_seed(0)
         cfg = make_config("hopper", algo, False, 0, "medium", {"impl": impl})
-        agent = (SAC if impl == "reference" else FastSAC)(
-            obs_dim, act_dim, low, high, cfg.sac, batch_size=256
-        )
-        reward_fn = Rewards(cfg, obs_dim, act_dim, "cpu").reward_fn("explore")
-        update = torch.compile(agent.update) if compile_it else agent.update
+        agent = pick(SAC, impl)(obs_dim, act_dim, low, high, cfg.sac, batch_size=256)
+        step = training_step(agent, Rewards(cfg, obs_dim, act_dim, "cpu").step)  # exploring
+        update = torch.compile(step) if compile_it else step
 
-        def block(agent=agent, update=update, reward_fn=reward_fn) -> float:
+        def block(agent=agent, update=update) -> float:
             t0 = time.perf_counter()
             for i in range(updates):
                 noise = agent.update_noise(256)
-                update(batches[i % 8], reward_fn, noise=noise)
+                update(batches[i % 8], noise)
             return (time.perf_counter() - t0) / updates * 1e3
 
         block()  # the compile, the allocator's first sizes: before any round

@@ -36,7 +36,6 @@ def measure(updates: int) -> dict:
     """One process's figures (run in a child)."""
     import torch
 
-    from safex_cli.agents.sac import extrinsic
     from safex_cli.agents.sac_fast import FastSAC as SAC
     from safex_cli.buffer import random_buffer
     from safex_cli.envs import make_env
@@ -56,16 +55,16 @@ def measure(updates: int) -> dict:
 
     def first_call_s(update) -> float:
         t0 = time.perf_counter()
-        update(batches[0], extrinsic, noise=noise[0])
+        update(batches[0], noise=noise[0])
         return time.perf_counter() - t0
 
     eager, compiled = agent(), agent()
     compiled_update = torch.compile(compiled.update)
     out = {"compile_s": first_call_s(compiled_update)}
-    eager.update(batches[0], extrinsic, noise=noise[0])
+    eager.update(batches[0], noise=noise[0])
     for i in range(1, 20):  # the same 20 updates on both: the same weights?
-        eager.update(batches[i % 8], extrinsic, noise=noise[i % 8])
-        compiled_update(batches[i % 8], extrinsic, noise=noise[i % 8])
+        eager.update(batches[i % 8], noise=noise[i % 8])
+        compiled_update(batches[i % 8], noise=noise[i % 8])
     pairs = zip(eager.critic.parameters(), compiled.critic.parameters(), strict=True)
     out["bit_identical"] = all(torch.equal(a, b) for a, b in pairs)
     second = agent()
@@ -76,7 +75,7 @@ def measure(updates: int) -> dict:
         for _ in range(5):  # the least disturbed of five blocks
             t0 = time.perf_counter()
             for i in range(updates // 5):
-                update(batches[i % 8], extrinsic, noise=noise[i % 8])
+                update(batches[i % 8], noise=noise[i % 8])
             best = min(best, (time.perf_counter() - t0) / (updates // 5) * 1e3)
         return best
 

@@ -27,13 +27,12 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from safex_cli.agents.base import learning_reward
-from safex_cli.agents.sac import extrinsic
 from safex_cli.agents.sac_fast import FastSAC as SAC
 from safex_cli.buffer import random_buffer
 from safex_cli.config import RunConfig
 from safex_cli.envs import make_env
 from safex_cli.machine import cpu_model
-from safex_cli.rewards import Rewards
+from safex_cli.rewards import Rewards, learning_rewards, training_step
 from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 
@@ -146,22 +145,21 @@ def main() -> None:
     # per module: the reward function train.py builds (the exploration modules run outside the
     # compiled update, the safety transform inside it), and the module alone, as the SAC update
     # calls it (the floors are recorded from that)
-    reward_fns: dict[str, Callable] = {"sac": extrinsic}
+    reward_fns: dict[str, Callable] = {"sac": learning_rewards}  # the environment's reward
     alone: dict[str, Callable] = {}
     for name in ("proto", "l2e"):
         if name in modules:
             cfg = RunConfig("hopper", "Hopper-v5", algo=name, compile=args.compile)
             rewards = Rewards(cfg, obs_dim, act_dim, cpu)
-            reward_fns[name] = rewards.reward_fn("explore")
+            reward_fns[name] = rewards.step  # exploring
             alone[name] = lambda b, m=rewards.explorer: learning_reward(m, b)[0]
     if "safety" in modules:
         safety = FastSafetyLearner(FastSafetyModel(obs_dim))
-        reward_fns["safety"] = SafetyShaping(safety, extrinsic, torch.tensor(0.5))
+        reward_fns["safety"] = SafetyShaping(safety, torch.tensor(0.5))
         alone["safety"] = lambda b: safety.step(b.obs, b.safety, b.labelled)[0]
     agents = {name: SAC(obs_dim, act_dim, low, high) for name in reward_fns}
-    updates = {
-        name: torch.compile(a.update) if args.compile else a.update for name, a in agents.items()
-    }
+    steps = {name: training_step(a, reward_fns[name]) for name, a in agents.items()}
+    updates = {name: torch.compile(s) if args.compile else s for name, s in steps.items()}
 
     def env_step() -> None:  # the rest of a training step, as train.py does it
         nonlocal obs
@@ -203,8 +201,8 @@ def main() -> None:
         t = least(
             {
                 "env": env_step,
-                "sac": lambda: updates["sac"](next_batch(), extrinsic),
-                name: lambda u=updates[name], fn=reward_fns[name]: u(next_batch(), fn),
+                "sac": lambda: updates["sac"](next_batch()),
+                name: lambda u=updates[name]: u(next_batch()),
                 "fp32": floors[f"{name} {torch.float32}"],
                 "bf16": floors[f"{name} {torch.bfloat16}"],
             }

@@ -25,7 +25,7 @@ from collections.abc import Callable
 
 import torch
 
-from safex_cli.agents.sac import LOG_STD_MAX, LOG_STD_MIN, extrinsic
+from safex_cli.agents.sac import LOG_STD_MAX, LOG_STD_MIN
 from safex_cli.agents.sac_fast import FastSAC as SAC
 from safex_cli.buffer import Batch, random_buffer
 from safex_cli.envs import make_env
@@ -165,7 +165,7 @@ def main() -> None:
     packed = PackedSAC(alone)
     for i in range(args.check):
         for k, agent in enumerate(alone):
-            agent.update(batches[i % 4][k], extrinsic, diagnostics=False, noise=noise[i % 4, k])
+            agent.update(batches[i % 4][k], diagnostics=False, noise=noise[i % 4, k])
         packed.update(_stacked(batches[i % 4]), noise[i % 4])
     same = compared = diff = 0.0
     for k, agent in enumerate(alone):
@@ -206,7 +206,7 @@ def main() -> None:
         def each_alone(agents=agents, step=step) -> None:
             i = next(step) % 4
             for j, agent in enumerate(agents):
-                agent.update(batches[i][j], extrinsic, diagnostics=False, noise=noise[i, j])
+                agent.update(batches[i][j], diagnostics=False, noise=noise[i, j])
 
         def all_packed(pack=pack, stacked=stacked, k=k, step=step) -> None:
             i = next(step) % 4

@@ -3,12 +3,13 @@ side by side on this machine, their episode logs and training scalars compared r
 (every column but the wall clock and the steps per second): a refactor must leave them equal;
 a golden file would fail on another CPU.
 
-    .venv/bin/python bench/same_runs.py BEFORE [AFTER]     (AFTER: the working tree)
+    .venv/bin/python bench/same_runs.py BEFORE [AFTER] [--runs NAME ...]   (AFTER: the working tree)
 
 Each commit is checked out into a temporary git worktree and run with this virtual environment;
 the runs are smoke-sized (a few hundred steps past warm-up), of every registered algorithm plain
-(``RUNS``, from the registry: an algorithm BEFORE lacks fails there, in one sentence), of SAC's
-plain module (``impl=reference``) and of SAC with the safety model, eager and compiled (one
+(``RUNS``, from the registry: an algorithm BEFORE lacks is left out, and said so), of SAC's plain
+module (``impl=reference``), of SAC with the safety model, eager and compiled, and of L2E with
+it compiled, as the paper profile runs it (the module eager between compiled parts; one
 demonstration file and model, made once by BEFORE, shared), on Hopper, one thread each, one after
 another; and the pretraining itself (both commits pretrain on the same file: the same weights and
 the same loss history).
@@ -38,6 +39,7 @@ RUNS = [
     ("sac reference", "sac", False, ["--set", "impl=reference"]),
     ("sac+safety", "sac", True, []),
     ("sac+safety compiled", "sac", True, ["--compile"]),
+    ("l2e+safety compiled", "l2e", True, ["--compile"]),
 ]
 SETTINGS = [
     "--profile",
@@ -80,10 +82,32 @@ def same_model(a: Path, b: Path) -> bool:
     return same and history[0].equals(history[1])
 
 
+def registered(code: Path, algo: str) -> bool:
+    """Whether the commit in ``code`` registers ``algo`` (read, not imported: one interpreter
+    imports one tree)."""
+    return f'Algorithm("{algo}"' in (code / "safex_cli" / "algorithms.py").read_text()
+
+
+def differences(before: pd.DataFrame, after: pd.DataFrame) -> str:
+    """Where two logs of the same shape differ: each column's largest relative difference."""
+    if before.shape != after.shape or list(before) != list(after):
+        return f"shapes {before.shape} and {after.shape}"
+    out = []
+    for col in before:
+        a, b = (pd.to_numeric(log[col], errors="coerce") for log in (before, after))
+        if a.equals(b):
+            continue
+        rel = ((a - b).abs() / a.abs().clip(lower=1e-12)).max()
+        out.append(f"{col} (largest relative difference {rel:.1e})")
+    return ", ".join(out)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("before")
     parser.add_argument("after", nargs="?")
+    parser.add_argument("--runs", nargs="+", metavar="NAME", choices=[r[0] for r in RUNS],
+                        help="only these runs (all by default)")  # fmt: skip
     args = parser.parse_args()
     cpu = f"{cpu_model()}, {cpu_id_text(cpu_identity())}"
     print(f"{args.before} against {args.after or 'the working tree'} on {cpu}")
@@ -102,6 +126,11 @@ def main() -> None:
         unequal = int(not same_model(model_file, work / "after-model" / "safety.pt"))
         print(f"{'pretrain':20s} 20 epochs: {'DIFFERENT' if unequal else 'the same'}")
         for name, algo, safety, options in RUNS:
+            if args.runs and name not in args.runs:
+                continue
+            if not registered(codes[0], algo):
+                print(f"{name:20s} not in {args.before}: nothing to compare")
+                continue
             logs = []
             for side, code in zip(("before", "after"), codes, strict=True):
                 out = work / side / name.replace(" ", "-")
@@ -111,11 +140,15 @@ def main() -> None:
                 # a renamed tag is the same scalar (safex_cli/tags.py)
                 scalars = read_scalars(out / "scalars.csv").drop(columns="charts/SPS")
                 logs.append((pd.read_csv(out / "episodes.csv").drop(columns="wall_s"), scalars))
-            same = all(a.equals(b) for a, b in zip(*logs, strict=True))
-            unequal += not same
+            same = [a.equals(b) for a, b in zip(*logs, strict=True)]
+            unequal += not all(same)
+            verdict = "the same" if all(same) else "DIFFERENT: " + "; ".join(
+                f"{what}: {differences(a, b)}"
+                for what, a, b, ok in zip(("episodes", "scalars"), *logs, same, strict=True)
+                if not ok
+            )
             print(f"{name:20s} {len(logs[0][0])} episodes, {int(logs[0][0].length.sum())} steps, "
-                  f"{len(logs[0][1])} rows of scalars: "
-                  f"{'the same' if same else 'DIFFERENT'}")  # fmt: skip
+                  f"{len(logs[0][1])} rows of scalars: {verdict}")  # fmt: skip
         for code in codes:
             if code != ROOT:
                 subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", code],

@@ -24,16 +24,15 @@ from collections.abc import Callable
 import torch
 
 from safex_cli.agents.base import learning_reward
-from safex_cli.agents.sac import extrinsic
 from safex_cli.agents.sac_fast import FastSAC as SAC
 from safex_cli.buffer import ReplayBuffer, random_buffer
 from safex_cli.config import RunConfig
 from safex_cli.envs import make_env
 from safex_cli.machine import cpu_model
-from safex_cli.rewards import Rewards
+from safex_cli.rewards import Rewards, learning_rewards, training_step
 from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
-from safex_cli.scalars import SAC_SUMS, OwnStates, StepStats
+from safex_cli.scalars import OwnStates, StepStats
 
 TARGET = 0.02
 LOG_EVERY = 1000
@@ -71,16 +70,15 @@ def main() -> None:
     def variant(name: str, on: bool) -> Callable[[], None]:
         """One training step of ``name`` with the diagnostics on or off."""
         agent = SAC(obs_dim, act_dim, low, high)
-        update = torch.compile(agent.update) if args.compile else agent.update
-        stats, count = StepStats(SAC_SUMS), itertools.count(1)
-        reward_fn: Callable = extrinsic
+        stats, count = StepStats(agent.STATS), itertools.count(1)
+        reward_fn: Callable = learning_rewards  # the environment's reward
         read: Callable[[], object] = stats.take
         if name in ("proto", "l2e"):
             rewards = Rewards(RunConfig("hopper", "Hopper-v5", algo=name), obs_dim, act_dim, "cpu")
             rewards.explorer.track_loss = on
             module = rewards.explorer
             off = torch.compiler.disable(lambda b: learning_reward(module, b)[0])
-            reward_fn = rewards.reward_fn("explore") if on else off
+            reward_fn = rewards.step if on else off
 
             def read() -> None:
                 stats.take()
@@ -89,13 +87,13 @@ def main() -> None:
         if name == "safety":
             sums = torch.zeros(2)
             learner = FastSafetyLearner(FastSafetyModel(obs_dim))
-            reward_fn = SafetyShaping(
-                learner, extrinsic, torch.tensor(0.5), True, sums if on else None
-            )
+            reward_fn = SafetyShaping(learner, torch.tensor(0.5), True, sums if on else None)
+        step_of = training_step(agent, reward_fn)
+        update = torch.compile(step_of) if args.compile else step_of
 
         def step() -> None:
             env_step()
-            out = update(next(batches), reward_fn, diagnostics=on)
+            out = update(next(batches), diagnostics=on)
             if on:
                 stats.add(out)
                 if next(count) % LOG_EVERY == 0:

@@ -128,7 +128,8 @@ def measure(task: str, arm: str, rounds: int, scratch: Path) -> dict[str, float]
         train_step()
     out = {"sim_ms": least_ms({"sim": sim_step}, rounds)["sim"]}
     for phase in ("explore", "task"):
-        run.phase, run.reward_fn = phase, run.rewards.reward_fn(phase)
+        run.phase = phase
+        run.rewards.set_phase(phase)
         with RecordProducts() as rec:
             train_step()
         out[f"{phase}_gflop"] = sum(product_shape(call)[1] for call in rec.calls) / 1e9

@@ -1,9 +1,10 @@
 """The algorithm registry: one entry per learner, in the order the report shows them.
 
-An entry names the exploration module (a reward plugged into the SAC update, ``agents/base.py``;
-None for plain SAC), the label of its Table 1 row ("+Ours" is added for the safety variant) and
-its colour in the figures. A new method is one file under ``agents/`` and one entry here (and,
-if it has settings, its section in ``config.RunConfig``).
+An entry names the exploration module's factory in its plain file (a reward that learns before
+the SAC update, ``agents/base.py``; None for plain SAC: a backend beneath a plain module is
+picked by ``backends.pick``), the label of its Table 1 row ("+Ours" is added for the safety
+variant) and its colour in the figures. A new method is one file under ``agents/`` and one entry
+here (and, if it has settings, its section in ``config.RunConfig``).
 """
 
 from __future__ import annotations
@@ -27,11 +28,12 @@ REGISTRY: dict[str, Algorithm] = {
     a.name: a
     for a in (
         Algorithm("sac", "SAC", "C0"),
-        Algorithm("proto", "Proto", "C1", "safex_cli.agents.proto_fast:build"),
-        Algorithm("l2e", "L2E", "C2", "safex_cli.agents.l2e_fast:build"),
+        Algorithm("proto", "Proto", "C1", "safex_cli.agents.proto:build"),
+        Algorithm("l2e", "L2E", "C2", "safex_cli.agents.l2e:build"),
         # not in the paper: reproduce and grids leave it out
         Algorithm("rnd", "RND", "C4", "safex_cli.agents.rnd:build"),
         Algorithm("icm", "ICM", "C5", "safex_cli.agents.icm:build"),
+        Algorithm("apt", "APT", "C6", "safex_cli.agents.apt:build"),
     )
 }
 

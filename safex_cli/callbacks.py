@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from safex_cli.price import SKIPPED_STEPS, TIMED_STEPS, measured_line, remember_speed, speed_key
-from safex_cli.scalars import SAC_TAGS, SAFETY_TAGS, ScalarLog, sac_means
+from safex_cli.scalars import SAC_TAGS, SAFETY_TAGS, ScalarLog
 
 if TYPE_CHECKING:
     from safex_cli.tracking import WandbMirror
@@ -64,7 +64,7 @@ class ScalarsCallback(Callback):
         values: dict[str, float | str] = {}
         sac = run.sac_stats.take()
         if sac is not None:
-            values.update(sac_means(sac, run.cfg.batch_size, run.agent.target_entropy))
+            values.update(run.agent.tags(sac, run.cfg.batch_size))
         values.update(run.rewards.scalars(updates))
         now = time.perf_counter()
         values["charts/SPS"] = (run.env_steps - self.window[1]) / max(now - self.window[0], 1e-9)

@@ -113,6 +113,18 @@ class ICMConfig:
     scale: float = setting(1.0, "Factor of the forward error inside the reward's log.", gt=0)
 
 
+@dataclass
+class APTConfig:
+    """APT's settings (``--set apt.<name>=...``); the defaults are URLB's ``state_apt.yaml``."""
+
+    knn_k: int = setting(12, "Nearest neighbours of a state in the batch.", min=1)
+    knn_clip: float = setting(
+        1e-4, "Subtracted from each normalised distance, floored at 0 (negative: no clip)."
+    )
+    knn_avg: bool = setting(True, "Average the k distances (false: the k-th alone).")
+    knn_rms: bool = setting(True, "Divide the distances by their running mean.")
+
+
 # shaping.form: how the safety model's prediction shapes a reward r, named and written out for the
 # help texts and the report without loading torch (safety/shaping.py computes each)
 SHAPING_FORMS = {
@@ -209,6 +221,7 @@ class RunConfig:
     l2e: L2EConfig = field(default_factory=L2EConfig)
     rnd: RNDConfig = field(default_factory=RNDConfig)
     icm: ICMConfig = field(default_factory=ICMConfig)
+    apt: APTConfig = field(default_factory=APTConfig)
     shaping: ShapingConfig = field(default_factory=ShapingConfig)
     # keyword arguments of gym.make (--set env_kwargs.healthy_reward=0): part of what the run
     # computes, checked against the environment's signature (envs.check_env_kwargs)

@@ -25,13 +25,13 @@ from pathlib import Path
 import torch
 
 from safex_cli.agents.base import learning_reward, make_module
-from safex_cli.agents.sac import extrinsic
 from safex_cli.agents.sac_fast import FastSAC as SAC
 from safex_cli.buffer import random_buffer
 from safex_cli.config import PROFILES, RunConfig, make_config
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.grid import GridSpec
 from safex_cli.price import about, calibration_key, hours, known_speed, remember_speed, run_steps
+from safex_cli.rewards import learning_rewards, training_step
 from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 
@@ -95,11 +95,12 @@ def calibrate(cfg: RunConfig, steps: int = 150, seconds: float = 2.0) -> tuple:
         low, high = env.action_space.low, env.action_space.high
         agent = SAC(obs_dim, act_dim, low, high, cfg.sac, batch_size=batch_size)
         module = make_module(cfg, obs_dim, act_dim, torch.device("cpu"))
-        reward_fn = (lambda b: learning_reward(module, b)[0]) if module is not None else extrinsic
-        learner = None
+        explore = (lambda b: learning_reward(module, b)[0]) if module is not None else None
+        learner, shaping = None, None
         if cfg.safety:
             learner = FastSafetyLearner(FastSafetyModel(obs_dim), lr=cfg.shaping.lr)
-            reward_fn = SafetyShaping(learner, reward_fn, torch.tensor(1.0))
+            shaping = SafetyShaping(learner, torch.tensor(1.0))
+        step = training_step(agent, lambda b: learning_rewards(b, explore, shaping))
         buffer = random_buffer(env, 2 * batch_size, capacity=steps + 2 * batch_size)
         obs, _ = env.reset(seed=1)
         elapsed, timed = 0.0, 0
@@ -112,7 +113,7 @@ def calibrate(cfg: RunConfig, steps: int = 150, seconds: float = 2.0) -> tuple:
             if terminated or truncated:
                 buffer.finish_episode()
                 obs, _ = env.reset()
-            agent.update(buffer.sample(batch_size), reward_fn)
+            step(buffer.sample(batch_size))
             if k >= 10:
                 elapsed += time.perf_counter() - t0
                 timed += 1

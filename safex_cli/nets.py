@@ -143,11 +143,3 @@ class FusedAdam:
             (self.steps, state["steps"]),
         ):
             torch._foreach_copy_(mine, [t.to(m.device) for t, m in zip(saved, mine, strict=True)])
-
-
-def weight_init(m: nn.Module) -> None:
-    """URLB's ``utils.weight_init`` for linear layers: orthogonal weights, zero biases."""
-    if isinstance(m, nn.Linear):
-        nn.init.orthogonal_(m.weight)
-        if m.bias is not None:
-            nn.init.zeros_(m.bias)

@@ -9,22 +9,21 @@ from typing import Any
 import numpy as np
 
 from safex_cli.agents.sac import SAC
-from safex_cli.agents.sac_fast import FastSAC
+from safex_cli.backends import pick
 from safex_cli.checkpoints import load_checkpoint, read_config
 from safex_cli.config import RunConfig
 from safex_cli.envs import env_kwargs_said, make_env
 from safex_cli.errors import SafexError
 
 
-def load_agent(path: Path) -> tuple[SAC | FastSAC, RunConfig]:
+def load_agent(path: Path) -> tuple[SAC, RunConfig]:
     """The agent of a run directory (or of its ``checkpoint.pt``), with the run's config."""
     path = Path(path)
     run = path.parent if path.is_file() else path
     cfg = read_config(run)
     state = load_checkpoint(run / "checkpoint.pt" if path.is_dir() else path)
     env = make_env(cfg.env_id, env_kwargs=cfg.env_kwargs)
-    sac = SAC if cfg.impl == "reference" else FastSAC  # as the run trained it
-    agent = sac(
+    agent = pick(SAC, cfg.impl)(  # as the run trained it
         env.observation_space.shape[0],
         env.action_space.shape[0],
         env.action_space.low,

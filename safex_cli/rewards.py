@@ -1,7 +1,13 @@
 """Reward composition: what the agent maximises in each phase, the extrinsic reward, the
-exploration module's (Proto, L2E, RND: ``agents/base.py``) and the safety transform
+exploration module's (Proto, L2E, RND, ICM: ``agents/base.py``) and the safety transform
 ``r * (1 + alpha * safety(s))`` (or its sign-aware form) on top (``safety/shaping.py``), with
-their statistics."""
+their statistics.
+
+A training step is URLB's, in the open (:func:`training_step`): the reward side learns on the
+batch first (the safety model's step, then the exploration module's ``update`` and its
+``reward``: :meth:`Rewards.step`), then SAC's update learns from the rewards it gave. No learner
+learns inside another's update.
+"""
 
 from __future__ import annotations
 
@@ -12,14 +18,14 @@ import numpy as np
 import torch
 
 from safex_cli.agents.base import learning_reward, make_module
-from safex_cli.agents.sac import extrinsic
+from safex_cli.agents.sac import SAC
+from safex_cli.backends import pick
 from safex_cli.buffer import Batch, ReplayBuffer
 from safex_cli.config import RunConfig
 from safex_cli.errors import SafexError
 from safex_cli.pretraining import check_model
 from safex_cli.safety.labels import DEFAULT_EPS, default_c
-from safex_cli.safety.learner import SafetyLearner
-from safex_cli.safety.learner_fast import FastSafetyLearner
+from safex_cli.safety.learner import SafetyLearner, SafetyModel
 from safex_cli.safety.model import INPUT_NORM, load_safety_model
 from safex_cli.safety.shaping import SafetyShaping, alpha_at
 from safex_cli.scalars import (
@@ -65,24 +71,34 @@ class Rewards:
         self.safety_stats = torch.zeros(2, device=device)  # summed by SafetyShaping
         self.own_states = OwnStates()  # the model on the agent's finished episodes
         self.safety: SafetyLearner | None = None
+        self.shaping: SafetyShaping | None = None
+        self.exploring = True  # the phase: exploration (True) or task
         # the agent's own episodes are labelled on the scale of the safety model's labels
         self.label_c, self.label_eps = default_c(cfg.env_id), DEFAULT_EPS
         self.terminal = "zero"  # the reading of a terminated episode's final observation
         self.clip: tuple[float, float] | None = None  # shaping.clip: the labels' range
         if cfg.safety:
-            backend = cfg.impl != "reference"  # the hand-written model and step
             with streams.building("safety_init"):  # its weights are then loaded
                 model, saved = load_safety_model(
-                    Path(cfg.safety_model), cfg.env_id, obs_dim, backend, cfg.env_kwargs
-                )
-            learner = FastSafetyLearner if backend else SafetyLearner
-            self.safety = learner(model.to(device), lr=cfg.shaping.lr)
+                    Path(cfg.safety_model), cfg.env_id, obs_dim, pick(SafetyModel, cfg.impl),
+                    cfg.env_kwargs,
+                )  # fmt: skip
+            self.safety = pick(SafetyLearner, cfg.impl)(model.to(device), lr=cfg.shaping.lr)
             self.label_c = float(saved.get("safety_c", self.label_c))
             self.label_eps = float(saved.get("safety_eps", self.label_eps))
             self.terminal = str(saved.get("safety_terminal", "zero"))
             check_model(cfg, saved)  # the shaping settings it can serve
             if cfg.shaping.clip:
                 self.clip = tuple(float(v) for v in saved["label_range"])
+            self.shaping = SafetyShaping(
+                self.safety,
+                self.alpha,
+                cfg.shaping.learn,
+                self.safety_stats,
+                self.clip,
+                final_states=self.terminal == "formula",
+                form=cfg.shaping.form,
+            )
 
     def _learn(self, batch: Batch) -> torch.Tensor:
         """The module's training step and intrinsic reward, its statistics kept on the device."""
@@ -107,22 +123,16 @@ class Rewards:
             out.update(zip(SAFETY_TAGS[2:], self.own_states.take(), strict=True))
         return out
 
-    def reward_fn(self, phase: str) -> Callable[[Batch], torch.Tensor]:
-        """Intrinsic (learning) in exploration for Proto and L2E, else extrinsic; then shaped."""
-        base = self._explore if phase == "explore" and self._explore is not None else extrinsic
-        if self.safety is None:
-            return base
-        learn = self.cfg.shaping.learn
-        return SafetyShaping(
-            self.safety,
-            base,
-            self.alpha,
-            learn,
-            self.safety_stats,
-            self.clip,
-            final_states=self.terminal == "formula",
-            form=self.cfg.shaping.form,
-        )
+    def step(self, batch: Batch) -> torch.Tensor:
+        """The reward side's training step on ``batch`` and the rewards (B,) SAC then learns
+        from: the safety model's step and prediction (with the safety model), the exploration
+        module's ``update`` and ``reward`` (Proto, L2E, ..., in the exploration phase) or the
+        environment's reward, then the shaping."""
+        return learning_rewards(batch, self._explore if self.exploring else None, self.shaping)
+
+    def set_phase(self, phase: str) -> None:
+        """``explore``: the module's intrinsic reward is learnt from; ``task``: the extrinsic."""
+        self.exploring = phase == "explore"
 
     def set_episode(self, episode: int) -> None:
         self.alpha.fill_(self.alpha_at(episode))
@@ -174,3 +184,34 @@ class Rewards:
             self.safety_stats.copy_(state["safety_stats"])
         if "own_states" in state:  # checkpoints of an older safex have no such diagnostics
             self.own_states.load_state_dict(state["own_states"])
+
+
+def learning_rewards(
+    batch: Batch,
+    explore: Callable[[Batch], torch.Tensor] | None = None,
+    shaping: SafetyShaping | None = None,
+) -> torch.Tensor:
+    """The rewards (B,) SAC learns from on ``batch``, each learner of the reward side taking its
+    step on the way, in this order: the safety model's (``shaping``), then the exploration
+    module's (``explore``: its ``update`` then its ``reward``), whose reward replaces the
+    environment's; then the shaping."""
+    pred = None if shaping is None else shaping.predict(batch)
+    reward = batch.reward if explore is None else explore(batch)
+    return reward if shaping is None else shaping.shape(reward, pred)
+
+
+def training_step(
+    agent: SAC, reward: Callable[[Batch], torch.Tensor]
+) -> Callable[..., dict[str, torch.Tensor] | None]:
+    """One training step of a run, ``step(batch, noise=None, diagnostics=True)``: the reward
+    side's step on the batch (``reward``: a run's :meth:`Rewards.step`), then SAC's update on the
+    rewards it gave. What ``--compile`` compiles, whole: the shaping traced with the update (the
+    exploration modules stay eager, ``Rewards._explore``)."""
+
+    @torch.no_grad()  # as the rewards always were: each learner opens autograd where it learns
+    def step(
+        batch: Batch, noise: torch.Tensor | None = None, diagnostics: bool = True
+    ) -> dict[str, torch.Tensor] | None:
+        return agent.update(batch, reward(batch), diagnostics, noise)
+
+    return step

@@ -34,17 +34,6 @@ SAC_TAGS = (
     "losses/q_mean",  # mean Q of the batch's actions, over both critics
     "reward/mean",  # mean reward the agent learns from (intrinsic and/or shaped)
 )
-# the per-step sums SAC.update returns, by name (sac_means turns them into SAC_TAGS' values)
-SAC_SUMS = (
-    "critic_d_q_sq",  # |d_q|^2 = (4/n^2) sum (q - target)^2
-    "actor_neg_min_q",  # -(1/n) sum_b min_k Q_k(s, pi(s))
-    "alpha",
-    "alpha_grad_product",  # alpha * g
-    "alpha_loss",  # log(alpha) * g
-    "alpha_grad",  # g = -(mean log pi + H)
-    "q_sum",  # sum of Q over both critics and the batch
-    "reward_sum",  # sum of the rewards the update learnt from
-)
 SAFETY_TAGS = (
     "safety/loss",  # the safety model's L2 loss on the batches it learns from
     "safety/mean_prediction",  # its mean prediction on those batches
@@ -83,29 +72,6 @@ class StepStats:
     def load_state_dict(self, state: dict) -> None:
         self.sums.copy_(state["sums"])
         self.count = int(state["count"])
-
-
-def sac_means(m: dict[str, float], batch: int, target_entropy: float) -> dict[str, float]:
-    """``SAC.update``'s per-step sums (``SAC_SUMS``), averaged over the steps, -> the values of
-    ``SAC_TAGS``, by tag.
-
-    The update keeps one kernel per value and leaves the linear parts to this: with ``n`` the
-    batch, H the target entropy and ``g = -(mean log pi + H)`` (alpha's gradient), the sums are
-    ``|d_q|^2 = (4/n^2) sum (q - target)^2``, ``-(1/n) sum min_k Q``, alpha, ``alpha g``,
-    ``log(alpha) g`` (alpha's loss), ``g``, ``sum Q`` over both critics and the batch's reward sum.
-    """
-    n, alpha = batch, m["alpha"]
-    return {
-        # the sum over the twin critics of the mean squared error
-        "losses/critic": m["critic_d_q_sq"] * n / 4,
-        # mean(alpha log pi - min_k Q)
-        "losses/actor": -m["alpha_grad_product"] - target_entropy * alpha + m["actor_neg_min_q"],
-        "losses/alpha": alpha,
-        "losses/alpha_loss": m["alpha_loss"],
-        "losses/entropy": m["alpha_grad"] + target_entropy,
-        "losses/q_mean": m["q_sum"] / (2 * n),
-        "reward/mean": m["reward_sum"] / n,
-    }
 
 
 def explore_tags(module: object | None) -> tuple[str, ...]:

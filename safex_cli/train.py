@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from safex_cli.agents.sac import SAC
-from safex_cli.agents.sac_fast import FastSAC
+from safex_cli.backends import pick
 from safex_cli.buffer import ReplayBuffer
 from safex_cli.callbacks import (
     Callback,
@@ -61,11 +61,8 @@ from safex_cli.pretraining import check_safety, prepare_safety
 from safex_cli.price import run_price
 from safex_cli.progress import note, progress_bar
 from safex_cli.provenance import record_run, record_stop
-from safex_cli.rewards import Rewards
-from safex_cli.scalars import (
-    SAC_SUMS,
-    StepStats,
-)
+from safex_cli.rewards import Rewards, training_step
+from safex_cli.scalars import StepStats
 from safex_cli.storage import DONE, EXPLORED
 from safex_cli.streams import Streams, stream_seed
 
@@ -292,15 +289,16 @@ class Run:
         self.env = env = make_env(cfg.env_id, env_kwargs=cfg.env_kwargs)
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
         with streams.building("agent_init"):
-            sac = SAC if cfg.impl == "reference" else FastSAC  # the plain module or its backend
-            self.agent = sac(
+            self.agent = pick(SAC, cfg.impl)(
                 obs_dim, act_dim, env.action_space.low, env.action_space.high, cfg.sac,
                 cfg.device, cfg.batch_size,
             )  # fmt: skip
         self.agent.policy_generator = streams.torch["policy"]
         self.agent.update_generator = streams.torch["update"]
-        self.update = torch.compile(self.agent.update) if cfg.compile else self.agent.update
         self.rewards = Rewards(cfg, obs_dim, act_dim, self.device, streams)
+        # the reward side's step, then SAC's update: compiled whole with --compile
+        step = training_step(self.agent, self.rewards.step)
+        self.train_step = torch.compile(step) if cfg.compile else step
         self.buffer = ReplayBuffer(
             cfg.buffer_size,
             obs_dim,
@@ -310,7 +308,7 @@ class Run:
             self.rewards.label_eps,
             self.rewards.terminal,
         )
-        self.sac_stats = StepStats(SAC_SUMS, self.device)  # summed per update, for scalars
+        self.sac_stats = StepStats(self.agent.STATS, self.device)  # per update, for scalars
         # the last episode this call plays: the exploration phase's with phases = explore
         self.total_episodes = cfg.episodes_per_phase * (1 if cfg.phases == "explore" else 2)
         self.episode, self.env_steps, self.wall_offset = 0, 0, 0.0
@@ -324,7 +322,7 @@ class Run:
         self.start = time.perf_counter()
         self.ep_len, self.ep_ret = 0, 0.0
         self.phase = "explore" if self.episode < cfg.episodes_per_phase else "task"
-        self.reward_fn = self.rewards.reward_fn(self.phase)
+        self.rewards.set_phase(self.phase)
         self.rewards.set_episode(self.episode)
 
     # --- the parts of a step ---------------------------------------------------------------
@@ -351,7 +349,7 @@ class Run:
             if self.device.type != "cpu":
                 batch = batch.to(self.device)
             noise = self.agent.update_noise(len(batch.obs))  # outside a compiled update
-            self.sac_stats.add(self.update(batch, self.reward_fn, noise=noise))
+            self.sac_stats.add(self.train_step(batch, noise))
         return terminated, truncated
 
     def end_episode(self, terminated: bool, truncated: bool) -> dict[str, Any]:
@@ -378,7 +376,8 @@ class Run:
         self.episode += 1
         self.ep_len, self.ep_ret = 0, 0.0
         if self.episode == cfg.episodes_per_phase:
-            self.phase, self.reward_fn = "task", self.rewards.reward_fn("task")
+            self.phase = "task"
+            self.rewards.set_phase(self.phase)
         self.rewards.set_episode(self.episode)
         return row
 

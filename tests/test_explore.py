@@ -465,3 +465,112 @@ def test_a_run_on_the_reference_twins_of_the_modules(safex, tmp_path, algo):
     assert r.code == 0, r.err
     log = rows(tmp_path / "ref")
     assert len(log) == 8 and all(float(r["intrinsic_return"]) > 0 for r in log)
+
+
+@pytest.mark.parametrize(
+    ("plain", "backend", "older"),
+    [(Proto, FastProto, "nets"), (Disagreement, FastDisagreement, "models")],
+    ids=["proto", "l2e"],
+)
+def test_a_backend_subclasses_its_plain_module_and_keeps_its_checkpoint_layout(
+    tmp_path, plain, backend, older
+):
+    """The registry's factory is in the plain file and picks the backend by ``impl``; the
+    backend saves the plain module's layout, and a checkpoint an older safex wrote in the
+    backend's own layout (``older``) loads into the same weights and optimiser."""
+    import importlib
+
+    from safex_cli.backends import pick
+    from safex_cli.config import make_config
+
+    entry = REGISTRY[{Proto: "proto", Disagreement: "l2e"}[plain]]
+    assert entry.module.split(":")[0] == plain.__module__
+    factory = importlib.import_module(plain.__module__).build
+    for impl, kind in (("reference", plain), ("auto", backend)):
+        cfg = make_config(algo=entry.name, task="hopper", profile="smoke", impl=impl)
+        assert type(factory(cfg, 11, 3)) is kind is pick(plain, impl)
+    assert issubclass(backend, plain)
+    args = (6,) if plain is Proto else (6, 2)
+    kw = {"num_protos": 16, "queue_size": 64} if plain is Proto else {"hidden": 32}
+    module = backend(*args, **kw)
+    for _ in range(2):
+        module.update(_batch(torch.randn(32, 6)))
+    state = module.state_dict()
+    assert state["format"] == 1 and "module" in state and "opt" in state
+    weights = state["module"]
+    if plain is Proto:  # FastProto's own layout: the same keys, under "nets"
+        saved_then = {**state, "nets": weights}
+    else:  # FastDisagreement's: the ForwardModels' own state dict, under "models"
+        saved_then = {**state, "models": {k.removeprefix("models."): v for k, v in weights.items()}}
+    del saved_then["module"], saved_then["format"]
+    torch.save(saved_then, tmp_path / "older.pt")
+    again = backend(*args, **kw)
+    again.load_state_dict(torch.load(tmp_path / "older.pt", weights_only=True))
+    batch = _batch(torch.randn(32, 6))
+    torch.testing.assert_close(again.reward(batch), module.reward(batch), rtol=0, atol=0)
+    assert older in saved_then
+    mine, theirs = again.optimiser().state_dict(), module.optimiser().state_dict()
+    assert mine.keys() == theirs.keys()
+    for key in mine:  # the fused Adam's moments and step counts, one tensor per parameter
+        assert all(torch.equal(a, b) for a, b in zip(mine[key], theirs[key], strict=True)), key
+
+
+class _UrlbRMS:
+    """URLB's ``utils.RMS``, as it is written there."""
+
+    def __init__(self, epsilon: float = 1e-4, shape: tuple = (1,)):
+        self.M, self.S, self.n = torch.zeros(shape), torch.ones(shape), epsilon
+
+    def __call__(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        bs = x.size(0)
+        delta = torch.mean(x, dim=0) - self.M
+        new_m = self.M + delta * bs / (self.n + bs)
+        new_s = (self.S * self.n + torch.var(x, dim=0) * bs
+                 + torch.square(delta) * self.n * bs / (self.n + bs)) / (self.n + bs)  # fmt: skip
+        self.M, self.S, self.n = new_m, new_s, self.n + bs
+        return self.M, self.S
+
+
+def _urlb_pbe(rms: _UrlbRMS, rep: torch.Tensor, k: int, clip: float, avg: bool) -> torch.Tensor:
+    """URLB's ``utils.PBE.__call__`` with ``knn_rms``, on the next states (``state_flag``)."""
+    b1 = b2 = rep.size(0)
+    sim_matrix = torch.norm(rep[:, None, :].view(b1, 1, -1) - rep[None, :, :].view(1, b2, -1),
+                            dim=-1, p=2)  # fmt: skip
+    reward, _ = sim_matrix.topk(k, dim=1, largest=False, sorted=True)
+    if not avg:
+        reward = reward[:, -1].reshape(-1, 1)
+        reward /= rms(reward)[0]
+        reward = torch.maximum(reward - clip, torch.zeros_like(reward))
+    else:
+        reward = reward.reshape(-1, 1)
+        reward /= rms(reward)[0]
+        reward = torch.maximum(reward - clip, torch.zeros_like(reward))
+        reward = reward.reshape((b1, k)).mean(dim=1, keepdim=True)
+    return torch.log(reward + 1.0)
+
+
+@pytest.mark.parametrize("avg", [True, False], ids=["knn_avg", "kth"])
+def test_apt_reward_is_urlbs_particle_based_entropy(avg):
+    """APT's step against URLB's ``PBE`` and ``RMS`` over three batches (its rewards and its
+    running statistics); a score outside a step moves nothing, is finite before the first step
+    (where URLB's running mean is 0) and takes a batch shorter than k."""
+    from safex_cli.agents.apt import APT
+
+    torch.manual_seed(0)
+    apt, rms = APT(obs_dim=5, knn_avg=avg), _UrlbRMS()
+    first = apt.reward(_batch(torch.randn(64, 5)))
+    assert torch.isfinite(first).all() and (first > 0).all()
+    assert float(apt.dist_mean) == 0 and float(apt.dist_count) == 1e-4  # nothing moved
+    for _ in range(3):
+        states = torch.randn(256, 5) * torch.rand(1) * 3
+        reward, metrics = learning_reward(apt, _batch(states))
+        assert metrics == {}
+        torch.testing.assert_close(reward, _urlb_pbe(rms, states, 12, 1e-4, avg).squeeze(1))
+    torch.testing.assert_close(apt.dist_mean, rms.M)
+    torch.testing.assert_close(apt.dist_var, rms.S)
+    assert float(apt.dist_count) == pytest.approx(rms.n)
+    before = copy.deepcopy(apt.state_dict())
+    short = apt.reward(_batch(torch.randn(5, 5)))  # fewer states than k = 12
+    assert short.shape == (5,) and torch.isfinite(short).all()
+    for key, value in apt.state_dict()["module"].items():
+        assert torch.equal(value, before["module"][key]), key

@@ -75,8 +75,9 @@ def load_fast_weights(plain: PlainSAC, fast: SAC) -> None:
 def test_the_backend_update_matches_the_plain_module():
     """The hand-written update (the backend) and the plain module (autograd, torch.optim.Adam:
     CleanRL's textbook update, its names) take two whole steps from the same weights with the
-    same noise: the same weights after each, the same actions, and the same training scalars."""
-    from safex_cli.scalars import SAC_TAGS, sac_means
+    same noise: the same weights after each, the same actions, and the same training scalars
+    (the plain module's, CleanRL's quantities by tag; the backend's, from its sums)."""
+    from safex_cli.scalars import SAC_TAGS
 
     torch.manual_seed(1)
     obs_dim, act_dim, n = 5, 2, 32
@@ -91,10 +92,11 @@ def test_the_backend_update_matches_the_plain_module():
     fast_stats = agent.update(batch, noise=noise.clone())
     plain_stats = plain.update(batch, noise=noise.clone())
     means = [
-        sac_means({k: float(v) for k, v in s.items()}, n, agent.target_entropy)
-        for s in (fast_stats, plain_stats)
+        sac.tags({k: float(v) for k, v in s.items()}, n)
+        for sac, s in ((agent, fast_stats), (plain, plain_stats))
     ]
     assert list(means[0]) == list(SAC_TAGS) and list(means[1]) == list(SAC_TAGS)
+    assert list(plain_stats) == list(SAC_TAGS)  # the plain module returns the tags themselves
     np.testing.assert_allclose(list(means[0].values()), list(means[1].values()), rtol=1e-4,
                                atol=1e-6)  # fmt: skip
     assert not torch.equal(agent.log_alpha, torch.tensor(math.log(1.0)))  # it did learn
@@ -130,6 +132,26 @@ def test_state_dict_round_trip_gives_same_actions_and_steps(tmp_path, sac):
             assert torch.equal(value, theirs[name][key]), key
 
 
+def test_the_backend_is_picked_beneath_its_plain_module_and_shares_its_checkpoint_layout(tmp_path):
+    """``backends.pick`` gives the plain module with ``impl=reference`` and the backend, its
+    subclass, otherwise; both save one layout with its format, and a newer format is refused in
+    one sentence, where a checkpoint of the layout before it was numbered still loads."""
+    from safex_cli.backends import pick
+    from safex_cli.errors import SafexError
+
+    assert pick(PlainSAC, "reference") is PlainSAC
+    assert pick(PlainSAC, "auto") is SAC and issubclass(SAC, PlainSAC)
+    for sac in (SAC, PlainSAC):
+        agent = sac(4, 2, -np.ones(2), np.ones(2), SACConfig(hidden=16), batch_size=8)
+        state = agent.state_dict()
+        assert state["format"] == 1 and set(state) == {*sac.NETS, *sac.OPTIMIZERS, "log_alpha",
+                                                       "format"}  # fmt: skip
+        older = {k: v for k, v in state.items() if k != "format"}
+        sac(4, 2, -np.ones(2), np.ones(2), SACConfig(hidden=16)).load_state_dict(older)
+        with pytest.raises(SafexError, match="layout 2, of a newer safex"):
+            agent.load_state_dict({**state, "format": 2})
+
+
 def test_fused_adam_matches_torch_adam():
     torch.manual_seed(0)
     p1 = torch.randn(10, requires_grad=True)
@@ -151,3 +173,30 @@ def test_actions_respect_bounds(sac):
     agent = sac(3, 2, low, high, SACConfig(hidden=8), batch_size=4)
     acts = np.stack([agent.act(np.random.default_rng(i).normal(size=3)) for i in range(200)])
     assert np.all(acts >= low - 1e-6) and np.all(acts <= high + 1e-6)
+
+
+def test_every_learner_is_a_learner_and_its_backend_is_beneath_it():
+    """SAC, every registered reward module and the safety learner, plain and backend, satisfy
+    the one learner protocol; each backend subclasses the plain module that names it."""
+    import importlib
+
+    from safex_cli.algorithms import REGISTRY
+    from safex_cli.backends import Learner, pick
+    from safex_cli.config import make_config
+    from safex_cli.safety.learner import SafetyLearner, SafetyModel
+
+    made = []
+    for impl in ("reference", "auto"):
+        made.append(pick(PlainSAC, impl)(4, 2, -np.ones(2), np.ones(2), SACConfig(hidden=16)))
+        for entry in REGISTRY.values():
+            if entry.module is not None:
+                where, _, name = entry.module.partition(":")
+                cfg = make_config("hopper", entry.name, profile="smoke", settings={"impl": impl})
+                made.append(getattr(importlib.import_module(where), name)(cfg, 11, 3))
+        model = pick(SafetyModel, impl)(11)
+        made.append(pick(SafetyLearner, impl)(model))
+    assert all(isinstance(learner, Learner) for learner in made)
+    for plain in {type(m) for m in made[: len(made) // 2]}:
+        backend = pick(plain, "auto")
+        assert backend is plain or (issubclass(backend, plain) and backend.BACKEND is None)
+    assert len({type(m) for m in made}) > len(made) // 2  # some have a backend

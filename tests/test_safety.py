@@ -88,7 +88,7 @@ def test_pretrained_model_ranks_early_states_above_late(pretrained, demos):
     # the level is a machine's (0.73 on an AMD EPYC with the suite's one torch thread, 0.96 with
     # two, above 0.8 on the Intel Xeons); what pretraining must add is measured against the same
     # model, its normaliser kept, with the layers it started from.
-    untrained, _ = load_safety_model(pretrained.model_path, "Hopper-v5", 11, backend=False)
+    untrained, _ = load_safety_model(pretrained.model_path, "Hopper-v5", 11, SafetyModel)
     torch.manual_seed(0)
     for layer in untrained.net:
         if isinstance(layer, torch.nn.Linear):
@@ -382,9 +382,7 @@ def test_clip_bounds_the_prediction_that_shapes_the_reward(safex, pretrained, de
     assert (pred < low).any() and (pred > high).any()  # far from the demonstrations
     stats = torch.zeros(2)
     alpha = torch.tensor(0.5)
-    frozen = SafetyShaping(
-        FastSafetyLearner(model), lambda b: b.reward, alpha, False, stats, (low, high)
-    )
+    frozen = SafetyShaping(FastSafetyLearner(model), alpha, False, stats, (low, high))
     torch.testing.assert_close(frozen(batch), 1 + 0.5 * pred.clamp(low, high))
     assert float(stats[1]) == pytest.approx(float(pred.sum()), rel=1e-5)  # unclipped
     # a run with it; a model without the range (an older safex's) is refused in one sentence
@@ -415,7 +413,7 @@ def test_under_the_formula_reading_the_model_also_learns_the_states_that_ended_a
         return FastSafetyLearner(FastSafetyModel(11))
 
     shaped, manual = learner(), learner()
-    reward = SafetyShaping(shaped, lambda b: b.reward, torch.tensor(1.0), final_states=True)(batch)
+    reward = SafetyShaping(shaped, torch.tensor(1.0), final_states=True)(batch)
     pred, _ = manual.step(
         torch.cat([obs, nxt]), torch.cat([safety, final]), torch.cat([labelled, terminated])
     )
@@ -423,7 +421,7 @@ def test_under_the_formula_reading_the_model_also_learns_the_states_that_ended_a
     for a, b in zip(shaped.model.parameters(), manual.model.parameters(), strict=True):
         torch.testing.assert_close(a, b)
     plain, manual = learner(), learner()
-    SafetyShaping(plain, lambda b: b.reward, torch.tensor(1.0))(batch)
+    SafetyShaping(plain, torch.tensor(1.0))(batch)
     manual.step(obs, safety, labelled)
     for a, b in zip(plain.model.parameters(), manual.model.parameters(), strict=True):
         torch.testing.assert_close(a, b)  # the zero reading learns the batch's states alone

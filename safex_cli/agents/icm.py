@@ -22,8 +22,8 @@ import torch
 from torch import nn
 
 from safex_cli.agents.base import PlainModule
+from safex_cli.agents.shared import weight_init
 from safex_cli.buffer import Batch
-from safex_cli.nets import weight_init
 
 if TYPE_CHECKING:
     from safex_cli.config import RunConfig

@@ -8,8 +8,8 @@ agent's batch by the mean L2 norm of their errors; the intrinsic reward, taken a
 the (unbiased) variance of their predictions, averaged over the state dimensions: large where the
 models have not yet seen enough to agree. URLB's ``nn.Linear`` initialisation is kept (its
 ``Disagreement`` applies no ``weight_init``). ``agents/l2e_fast.py`` is the same step with the
-five models as one batched network and a hand-written backward (``impl=auto``, the default);
-``tests/test_explore.py`` checks both against URLB's step.
+five models as one batched network and a hand-written backward (``impl=auto``, the default), a
+subclass of this one; ``tests/test_explore.py`` checks both against URLB's step.
 
 Departure from URLB, for safex's interface: the reward is scored on the batch of the SAC update
 (URLB's DDPG updates every second step at batch 1024).
@@ -17,32 +17,42 @@ Departure from URLB, for safex's interface: the reward is scored on the batch of
 
 from __future__ import annotations
 
+from dataclasses import asdict
+from typing import TYPE_CHECKING
+
 import torch
 from torch import nn
 
 from safex_cli.agents.base import PlainModule
+from safex_cli.backends import pick
 from safex_cli.buffer import Batch
+
+if TYPE_CHECKING:
+    from safex_cli.config import RunConfig
 
 
 class Disagreement(PlainModule):
     """URLB's ``Disagreement`` module and the agent's ``update_disagreement`` and
     ``compute_intr_reward``; the keyword arguments are :class:`config.L2EConfig`'s fields."""
 
+    BACKEND = "safex_cli.agents.l2e_fast:FastDisagreement"
     metrics = ("disagreement_loss",)  # the mean L2 error of the step, as URLB logs it
 
     def __init__(
         self, obs_dim: int, act_dim: int, n_models: int = 5, hidden: int = 1024, lr: float = 1e-4
     ):
         super().__init__()
+        self.build(obs_dim + act_dim, obs_dim, n_models, hidden)  # its weights: the first draws
+        self.lr = lr
+
+    def build(self, in_dim: int, out_dim: int, n_models: int, hidden: int) -> None:
+        """The forward models (state, action) -> next state."""
         self.ensemble = nn.ModuleList(
             [
-                nn.Sequential(
-                    nn.Linear(obs_dim + act_dim, hidden), nn.ReLU(), nn.Linear(hidden, obs_dim)
-                )
+                nn.Sequential(nn.Linear(in_dim, hidden), nn.ReLU(), nn.Linear(hidden, out_dim))
                 for _ in range(n_models)
             ]
         )
-        self.lr = lr
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor, next_obs: torch.Tensor):
         """Each model's L2 error on each transition, (B, models)."""
@@ -71,3 +81,9 @@ class Disagreement(PlainModule):
     def reward(self, batch: Batch) -> torch.Tensor:
         """URLB's ``compute_intr_reward``: the disagreement of the models."""
         return self.get_disagreement(batch.obs, batch.action)
+
+
+def build(cfg: RunConfig, obs_dim: int, act_dim: int) -> Disagreement:
+    """L2E from a run's config (its registry entry names this factory): the plain module with
+    ``impl=reference``, else its backend."""
+    return pick(Disagreement, cfg.impl)(obs_dim, act_dim, **asdict(cfg.l2e))

@@ -1,16 +1,14 @@
-"""L2E's hand-written backend (``impl=auto``): the step of ``agents/l2e.py`` with its five
-forward models as one batched network and a hand-written backward pass, built for the CPU hot
-path. The same loss, reward and Adam; its own initial draw (``ForwardModels``, initialised as
-``nn.Linear``), so a run of it and of the plain module start from different weights.
-:meth:`FastDisagreement.copy_from` takes the plain module's weights, for the parity test in
-``tests/test_explore.py``.
+"""L2E's hand-written backend (``impl=auto``): a subclass of the plain module ``agents/l2e.py``
+that takes its step with the five forward models as one batched network and a hand-written
+backward pass, built for the CPU hot path. The same loss, reward and Adam; its own initial draw
+(``ForwardModels``, initialised as ``nn.Linear``), so a run of it and of the plain module start
+from different weights. :meth:`FastDisagreement.copy_from` takes the plain module's weights, for
+the parity test in ``tests/test_explore.py``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict
-from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
@@ -18,9 +16,6 @@ from torch import nn
 from safex_cli.agents.l2e import Disagreement
 from safex_cli.buffer import Batch
 from safex_cli.nets import FusedAdam
-
-if TYPE_CHECKING:
-    from safex_cli.config import RunConfig
 
 
 class ForwardModels(nn.Module):
@@ -64,19 +59,18 @@ class ForwardModels(nn.Module):
         torch.mm(x1.T, g, out=self.w1.grad)
 
 
-class FastDisagreement(nn.Module):
-    """:class:`l2e.Disagreement` on :class:`ForwardModels`; the same keyword arguments."""
+class FastDisagreement(Disagreement):
+    """:class:`l2e.Disagreement` on :class:`ForwardModels`; the same keyword arguments and the
+    plain module's checkpoint layout."""
 
-    metrics = ("disagreement_loss",)  # the mean L2 error of the step, as URLB logs it
+    BACKEND = None
 
-    def __init__(
-        self, obs_dim: int, act_dim: int, n_models: int = 5, hidden: int = 1024, lr: float = 1e-4
-    ):
-        super().__init__()
-        self.models = ForwardModels(n_models, obs_dim + act_dim, hidden, obs_dim)
-        self._lr = lr
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
         self.track_loss = True  # off only to measure what computing it costs (bench/)
-        self._opt: FusedAdam | None = None
+
+    def build(self, in_dim: int, out_dim: int, n_models: int, hidden: int) -> None:
+        self.models = ForwardModels(n_models, in_dim, hidden, out_dim)
 
     @torch.no_grad()
     def copy_from(self, plain: Disagreement) -> None:
@@ -91,8 +85,8 @@ class FastDisagreement(nn.Module):
             self.models.b2[k, 0] = second.bias
 
     def optimiser(self) -> FusedAdam:
-        if self._opt is None:  # made after .to(device), on the parameters where they live
-            self._opt = FusedAdam(list(self.models.parameters()), lr=self._lr)
+        if getattr(self, "_opt", None) is None:  # after .to(device), where the parameters live
+            self._opt = FusedAdam(self.learned(), lr=self.lr)
         return self._opt
 
     @torch.no_grad()
@@ -120,20 +114,6 @@ class FastDisagreement(nn.Module):
         # torch.var(pred, 0) by hand: torch.var over a leading axis of 5 is slow on the CPU
         return (pred - pred.mean(0)).square_().sum(0).mean(-1).div_(len(pred) - 1)
 
-    def state_dict(self, *args, **kwargs) -> dict:
-        state = {"models": self.models.state_dict()}
-        if self._opt is not None:
-            state["opt"] = self._opt.state_dict()
-        return state
-
-    def load_state_dict(self, state: dict, strict: bool = True) -> None:
-        self.models.load_state_dict(state["models"])
-        if "opt" in state:
-            self.optimiser().load_state_dict(state["opt"])
-
-
-def build(cfg: RunConfig, obs_dim: int, act_dim: int) -> Disagreement | FastDisagreement:
-    """L2E from a run's config (its registry entry names this factory): the plain module with
-    ``impl=reference``, else this backend."""
-    kind = Disagreement if cfg.impl == "reference" else FastDisagreement
-    return kind(obs_dim, act_dim, **asdict(cfg.l2e))
+    def older_layout(self, state: dict) -> dict:
+        # its weights were saved as "models", the ForwardModels' own state dict
+        return {**state, "module": {f"models.{k}": v for k, v in state["models"].items()}}

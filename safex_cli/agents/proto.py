@@ -11,8 +11,8 @@ states are embedded with the *online* predictor, each prototype sends one of the
 queue of 2048 embeddings, and the intrinsic reward of a state is the distance from its embedding
 to the 3rd nearest queue entry: a k-NN estimate of state-visitation entropy. Last, the target
 predictor moves towards the online one. ``agents/proto_fast.py`` is the same step written by
-hand for the CPU (``impl=auto``, the default); ``tests/test_explore.py`` checks both against
-URLB's step.
+hand for the CPU (``impl=auto``, the default), a subclass of this one; ``tests/test_explore.py``
+checks both against URLB's step.
 
 Departures from URLB:
 - a state is never scored against the copies of itself that its own batch just queued
@@ -32,14 +32,20 @@ Departures from URLB:
 from __future__ import annotations
 
 import copy
+from dataclasses import asdict
+from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from safex_cli.agents.base import PlainModule
+from safex_cli.agents.shared import distances, nearest, weight_init
+from safex_cli.backends import pick
 from safex_cli.buffer import Batch
-from safex_cli.nets import weight_init
+
+if TYPE_CHECKING:
+    from safex_cli.config import RunConfig
 
 
 def sinkhorn_knopp(scores: torch.Tensor, iterations: int = 3) -> torch.Tensor:
@@ -56,6 +62,7 @@ def sinkhorn_knopp(scores: torch.Tensor, iterations: int = 3) -> torch.Tensor:
 class Proto(PlainModule):
     """URLB's Proto; the keyword arguments are :class:`config.ProtoConfig`'s fields."""
 
+    BACKEND = "safex_cli.agents.proto_fast:FastProto"
     metrics = ("repr_loss",)  # the swapped-prediction loss of the step, as URLB logs it
 
     def __init__(
@@ -165,10 +172,10 @@ class Proto(PlainModule):
     ) -> torch.Tensor:
         """Each row's distance to its k-th nearest queue entry; ``own``: (rows, queue slots) of
         the batch's own copies, which are no neighbours of theirs."""
-        z_to_q = torch.cdist(z, self.queue)  # URLB: norm(z[:, None] - queue[None], dim=2)
+        z_to_q = distances(z, self.queue)  # URLB's norm(z[:, None] - queue[None], dim=2)
         if own is not None:
             z_to_q[own] = float("inf")
-        return torch.topk(z_to_q, self.topk, dim=1, largest=False).values[:, -1]
+        return nearest(z_to_q, self.topk)[:, -1]
 
     def state_dict(self, *args, **kwargs) -> dict:
         return {**super().state_dict(), "queue_ptr": self.queue_ptr}
@@ -176,3 +183,9 @@ class Proto(PlainModule):
     def load_state_dict(self, state: dict, strict: bool = True) -> None:
         super().load_state_dict(state, strict=strict)
         self.queue_ptr = int(state["queue_ptr"])
+
+
+def build(cfg: RunConfig, obs_dim: int, act_dim: int) -> Proto:
+    """Proto from a run's config (its registry entry names this factory): the plain module
+    with ``impl=reference``, else its backend."""
+    return pick(Proto, cfg.impl)(obs_dim, **asdict(cfg.proto))

@@ -10,18 +10,11 @@ nearest of them by :func:`kth_largest` rather than ``topk`` over all 2048 column
 
 from __future__ import annotations
 
-from dataclasses import asdict
-from typing import TYPE_CHECKING
-
 import torch
 import torch.nn.functional as F
-from torch import nn
 
 from safex_cli.agents.proto import Proto, sinkhorn_knopp
 from safex_cli.nets import FusedAdam
-
-if TYPE_CHECKING:
-    from safex_cli.config import RunConfig
 
 
 def kth_largest(x: torch.Tensor, k: int, chunk: int = 64) -> torch.Tensor:
@@ -42,7 +35,9 @@ def kth_largest(x: torch.Tensor, k: int, chunk: int = 64) -> torch.Tensor:
 
 
 class FastProto(Proto):
-    """:class:`Proto` with the hand-written step; its checkpoints keep their layout."""
+    """:class:`Proto` with the hand-written step; the plain module's checkpoint layout."""
+
+    BACKEND = None
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
@@ -111,21 +106,5 @@ class FastProto(Proto):
         kth = kth_largest(closeness, self.topk)
         return (1.0 - kth).clamp_(min=0.0).sqrt_()
 
-    def state_dict(self, *args, **kwargs) -> dict:
-        state = {"nets": nn.Module.state_dict(self), "queue_ptr": self.queue_ptr}
-        if getattr(self, "_opt", None) is not None:
-            state["opt"] = self._opt.state_dict()
-        return state
-
-    def load_state_dict(self, state: dict, strict: bool = True) -> None:
-        nn.Module.load_state_dict(self, state["nets"])
-        self.queue_ptr = int(state["queue_ptr"])
-        if "opt" in state:
-            self.optimiser().load_state_dict(state["opt"])
-
-
-def build(cfg: RunConfig, obs_dim: int, act_dim: int) -> Proto:
-    """Proto from a run's config (its registry entry names this factory): the plain module
-    with ``impl=reference``, else this backend."""
-    kind = Proto if cfg.impl == "reference" else FastProto
-    return kind(obs_dim, **asdict(cfg.proto))
+    def older_layout(self, state: dict) -> dict:
+        return {**state, "module": state["nets"]}  # its weights were saved as "nets"

@@ -26,8 +26,8 @@ import torch
 from torch import nn
 
 from safex_cli.agents.base import PlainModule
+from safex_cli.agents.shared import track_mean_var, weight_init
 from safex_cli.buffer import Batch
-from safex_cli.nets import weight_init
 
 if TYPE_CHECKING:
     from safex_cli.config import RunConfig
@@ -84,17 +84,6 @@ class RND(PlainModule):
         x = ((obs - self.obs_mean) / (self.obs_var + BN_EPS).sqrt()).clamp(-self.clip, self.clip)
         return (self.target(x).detach() - self.predictor(x)).square().mean(-1)
 
-    def _track(self, err: torch.Tensor) -> None:
-        """URLB's ``RMS.__call__`` on a batch of errors."""
-        n, bs = self.err_count, len(err)
-        delta = err.mean() - self.err_mean
-        total = n + bs
-        self.err_var.copy_(
-            (self.err_var * n + err.var() * bs + delta.square() * n * bs / total) / total
-        )
-        self.err_mean.add_(delta * bs / total)
-        self.err_count.add_(bs)
-
     def update(self, batch: Batch) -> dict[str, torch.Tensor]:
         """URLB's ``update_rnd`` (one Adam step of the predictor on its mean error), then its
         ``compute_intr_reward`` on the same batch, which moves the running statistics."""
@@ -105,7 +94,7 @@ class RND(PlainModule):
         opt.step()
         with torch.no_grad():
             err = self.prediction_error(batch.obs, learning=True)
-            self._track(err)
+            track_mean_var(err, self.err_mean, self.err_var, self.err_count)
             return {"rnd_loss": loss.detach(), "reward": self._scaled(err)}
 
     @torch.no_grad()

@@ -2,25 +2,27 @@
 torch.optim, written to be read beside CleanRL's ``sac_continuous_action.py`` (its names:
 ``SoftQNetwork``, ``fc_mean``, ``fc_logstd``, ``qf1``, ``q_optimizer``, ``a_optimizer``).
 
-The update takes a batch and a *reward function*, so intrinsic rewards (Proto, L2E, RND, ICM)
-and the safety transform plug in without touching it. The textbook order: the critics regress
-on the soft Bellman target, then the actor and the entropy coefficient step with the updated
-critics, then Polyak averaging. ``agents/sac_fast.py`` is the same update written by hand for
-the CPU (``impl=auto``, the default); ``tests/test_sac.py`` checks one against the other.
+The update takes a batch and its rewards, so intrinsic rewards (Proto, L2E, RND, ICM) and the
+safety transform, computed before it, plug in without touching it. The textbook order: the
+critics regress on the soft Bellman target, then the actor and the entropy coefficient step with
+the updated critics, then Polyak averaging. ``agents/sac_fast.py`` is the same update written by
+hand for the CPU (``impl=auto``, the default), a subclass of this one (``backends.py`` picks
+it); ``tests/test_sac.py`` checks one against the other.
 
 Departures from CleanRL, each the SAC paper's or safex's interface: an update every step with
 the actor and alpha stepped every time (CleanRL's ``policy_frequency`` delays them) and no
 delayed target (``target_network_frequency`` 1); alpha's loss is ``-log(alpha) (log pi + H)`` on
 the log-probabilities of the actor's own step (the SAC paper's J(alpha) and Stable-Baselines3's,
-not CleanRL's ``-alpha (...)`` on a fresh sample); the action noise comes in from outside (the
-run's random streams, drawn where ``torch.compile`` does not take them), and the update returns
-its sums for the training scalars (``scalars.SAC_SUMS``).
+not CleanRL's ``-alpha (...)`` on a fresh sample); the rewards and the action noise come in from
+outside (the reward side of the run, ``rewards.py``, takes its own step first, as URLB's agents
+call ``update_proto`` before the actor-critic; the noise is drawn from the run's streams, where
+``torch.compile`` does not take it), and the update returns what CleanRL logs, by the names of
+``scalars.SAC_TAGS``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -29,14 +31,13 @@ from torch import nn
 
 from safex_cli.buffer import Batch
 from safex_cli.config import SACConfig
+from safex_cli.errors import SafexError
+from safex_cli.scalars import SAC_TAGS
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
-RewardFn = Callable[[Batch], torch.Tensor]
-
-
-def extrinsic(batch: Batch) -> torch.Tensor:
-    """The environment's reward: the reward function of plain SAC and of every task phase."""
-    return batch.reward
+# the layout of an agent's checkpoint: its NETS' and OPTIMIZERS' state dicts by name, log_alpha;
+# 0 (no "format"), the layout before it was numbered, is the same
+CHECKPOINT_FORMAT = 1
 
 
 class SoftQNetwork(nn.Module):
@@ -87,7 +88,16 @@ class Actor(nn.Module):
 
 
 class SAC:
-    """The agent: actor, twin Q-networks and their targets, learned entropy coefficient."""
+    """The agent: actor, twin Q-networks and their targets, learned entropy coefficient; the
+    root of its backend (``BACKEND``), which builds its own networks (:meth:`build`) and takes
+    the same step with them."""
+
+    BACKEND = "safex_cli.agents.sac_fast:FastSAC"
+    #: what :meth:`update` returns, by name, summed per update for the scalars (``tags``)
+    STATS: tuple[str, ...] = SAC_TAGS
+    #: the checkpoint's parts, by attribute name
+    NETS: tuple[str, ...] = ("actor", "qf1", "qf2", "qf1_target", "qf2_target")
+    OPTIMIZERS: tuple[str, ...] = ("q_optimizer", "actor_optimizer", "a_optimizer")
 
     def __init__(
         self,
@@ -100,9 +110,22 @@ class SAC:
         batch_size: int = 256,
     ):
         """``batch_size``: the largest batch :meth:`update` will get (its noise is preallocated)."""
-        self.cfg = cfg = cfg or SACConfig()
+        self.cfg = cfg or SACConfig()
         self.device = torch.device(device)
         self.obs_dim, self.act_dim = obs_dim, act_dim
+        self.target_entropy = -float(act_dim)
+        self.log_alpha = torch.full(
+            (), math.log(self.cfg.init_alpha), device=self.device, requires_grad=True
+        )
+        self.build(low, high)  # its initial weights are the agent's first draws
+        self._noise = torch.empty(2 * batch_size, act_dim, device=self.device)
+        # where the policy's and the update's noise come from (streams.py); None: the global
+        self.policy_generator: torch.Generator | None = None
+        self.update_generator: torch.Generator | None = None
+
+    def build(self, low: np.ndarray, high: np.ndarray) -> None:
+        """The networks and their optimisers, CleanRL's."""
+        obs_dim, act_dim, cfg = self.obs_dim, self.act_dim, self.cfg
         self.actor = Actor(obs_dim, act_dim, cfg.hidden, low, high).to(self.device)
         self.qf1 = SoftQNetwork(obs_dim, act_dim, cfg.hidden).to(self.device)
         self.qf2 = SoftQNetwork(obs_dim, act_dim, cfg.hidden).to(self.device)
@@ -114,29 +137,29 @@ class SAC:
             [*self.qf1.parameters(), *self.qf2.parameters()], lr=cfg.lr
         )
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=cfg.lr)
-        self.target_entropy = -float(act_dim)
-        self.log_alpha = torch.full(
-            (), math.log(cfg.init_alpha), device=self.device, requires_grad=True
-        )
         self.a_optimizer = torch.optim.Adam([self.log_alpha], lr=cfg.lr)
-        self._noise = torch.empty(2 * batch_size, act_dim, device=self.device)
-        # where the policy's and the update's noise come from (streams.py); None: the global
-        self.policy_generator: torch.Generator | None = None
-        self.update_generator: torch.Generator | None = None
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
         """An action for one observation (stochastic unless ``deterministic``)."""
         o = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
         if deterministic:  # no draw: the policy's stream moves only when it samples
-            mean, _ = self.actor(o)
-            a = torch.tanh(mean) * self.actor.action_scale + self.actor.action_bias
+            a = self.mode(o)
         else:
             noise = torch.randn(
                 1, self.act_dim, device=self.device, generator=self.policy_generator
             )
-            a, _, _ = self.actor.get_action(o, noise)
+            a = self.sample(o, noise)
         return a.squeeze(0).cpu().numpy()
+
+    def mode(self, obs: torch.Tensor) -> torch.Tensor:
+        """The deterministic actions of a batch of observations."""
+        mean, _ = self.actor(obs)
+        return torch.tanh(mean) * self.actor.action_scale + self.actor.action_bias
+
+    def sample(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """The policy's actions for a batch of observations, with the standard normal ``noise``."""
+        return self.actor.get_action(obs, noise)[0]
 
     @torch.no_grad()
     def update_noise(self, n: int) -> torch.Tensor:
@@ -147,16 +170,18 @@ class SAC:
     def update(
         self,
         batch: Batch,
-        reward_fn: RewardFn = extrinsic,
+        reward: torch.Tensor | None = None,
         diagnostics: bool = True,
         noise: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor] | None:
         """One gradient step of the critics, the actor and alpha on ``batch`` with rewards
-        ``reward_fn``; with ``diagnostics``, the sums named by ``scalars.SAC_SUMS``."""
+        ``reward`` (B,) (the environment's, ``batch.reward``, if not given); ``noise``:
+        :meth:`update_noise`'s (drawn here if not given). With ``diagnostics``, what CleanRL
+        logs, by the names of ``STATS``, as 0-d tensors on the device."""
         n, gamma = batch.obs.shape[0], self.cfg.gamma
         noise = self.update_noise(n) if noise is None else noise
+        reward = batch.reward if reward is None else reward
         with torch.no_grad():
-            reward = reward_fn(batch)  # a module or the safety model learns inside, by itself
             alpha = self.log_alpha.exp()
             next_actions, next_log_pi, _ = self.actor.get_action(batch.next_obs, noise[:n])
             qf1_next = self.qf1_target(batch.next_obs, next_actions)
@@ -193,29 +218,37 @@ class SAC:
                     target_param.lerp_(param, tau)
             if not diagnostics:
                 return None
-            grad = -(log_pi.detach().mean() + self.target_entropy)  # alpha's gradient
-            return {
-                "critic_d_q_sq": qf_loss.detach() * 4 / n,
-                "actor_neg_min_q": -min_qf_pi.detach().mean(),
-                "alpha": alpha,
-                "alpha_grad_product": alpha * grad,
-                "alpha_loss": alpha_loss.detach(),  # log(alpha) g, alpha before its step
-                "alpha_grad": grad,
-                "q_sum": qf1_a_values.detach().sum() + qf2_a_values.detach().sum(),
-                "reward_sum": reward.sum(),
-            }
+            q_sum = qf1_a_values.detach().sum() + qf2_a_values.detach().sum()
+            return dict(zip(self.STATS, (
+                qf_loss.detach(),
+                actor_loss.detach(),
+                alpha,
+                alpha_loss.detach(),  # alpha before its step
+                -log_pi.detach().mean(),
+                q_sum / (2 * n),
+                reward.sum() / n,
+            ), strict=True))  # fmt: skip
+
+    def tags(self, means: dict[str, float], batch: int) -> dict[str, float]:
+        """The values of ``scalars.SAC_TAGS`` from the means over updates of ``STATS``."""
+        return means
 
     # --- checkpoints --------------------------------------------------------------------------
 
-    NETS = ("actor", "qf1", "qf2", "qf1_target", "qf2_target")
-    OPTIMIZERS = ("q_optimizer", "actor_optimizer", "a_optimizer")
-
     def state_dict(self) -> dict:
+        """The one layout of every backend: its ``NETS``' and ``OPTIMIZERS``' state dicts by
+        name, ``log_alpha`` and the layout's ``format``."""
         state = {name: getattr(self, name).state_dict() for name in (*self.NETS, *self.OPTIMIZERS)}
         state["log_alpha"] = self.log_alpha.detach().clone()
+        state["format"] = CHECKPOINT_FORMAT
         return state
 
     def load_state_dict(self, state: dict) -> None:
+        if int(state.get("format", 0)) > CHECKPOINT_FORMAT:
+            raise SafexError(
+                f"the agent's checkpoint has layout {state['format']}, of a newer safex (this "
+                f"one reads up to {CHECKPOINT_FORMAT}): resume it with that safex."
+            )
         for name in (*self.NETS, *self.OPTIMIZERS):
             getattr(self, name).load_state_dict(state[name])
         with torch.no_grad():

@@ -1,11 +1,13 @@
-"""SAC's hand-written backend (``impl=auto``): the update of ``agents/sac.py``, in the same
-order, built for the CPU hot path.
+"""SAC's hand-written backend (``impl=auto``): a subclass of the plain module ``agents/sac.py``,
+whose update it takes in the same order, built for the CPU hot path.
 
 It is fast because each step is done with few kernels: the twin critics are one batched network,
 the backward passes are written by hand (``nets.py``) into preallocated gradients, the actor's
 pass through the critic skips the critic's weight gradients (which the textbook computes and
 throws away), one fused Adam serves the actor and alpha, and the target update is one foreach
-lerp. Nothing in :meth:`FastSAC.update` synchronises with the host. ``tests/test_sac.py`` takes
+lerp. Nothing in :meth:`FastSAC.update` synchronises with the host: it returns the per-update
+sums of ``SUMS``, one kernel each over tensors the step has anyway, which :meth:`FastSAC.tags`
+turns into the plain module's values. ``tests/test_sac.py`` takes
 one whole step of it and of the plain module from the same weights and compares.
 """
 
@@ -16,10 +18,10 @@ import math
 import numpy as np
 import torch
 
-from safex_cli.agents.sac import LOG_STD_MAX, LOG_STD_MIN, RewardFn, extrinsic
+from safex_cli.agents.sac import LOG_STD_MAX, LOG_STD_MIN, SAC
 from safex_cli.buffer import Batch
-from safex_cli.config import SACConfig
 from safex_cli.nets import BatchedMLP, FusedAdam
+from safex_cli.scalars import SAC_TAGS
 
 
 class FastActor(torch.nn.Module):
@@ -74,81 +76,59 @@ class FastActor(torch.nn.Module):
         return torch.tanh(out[0, :, : self.act_dim]) * self.scale + self.center
 
 
-class FastSAC:
-    """The agent on the hand-written path: actor, twin critic and its target, learned entropy
-    coefficient; the interface of the plain :class:`agents.sac.SAC`."""
+# the per-update sums FastSAC.update returns, by name (FastSAC.tags turns them into SAC_TAGS')
+SUMS = (
+    "critic_d_q_sq",  # |d_q|^2 = (4/n^2) sum (q - target)^2
+    "actor_neg_min_q",  # -(1/n) sum_b min_k Q_k(s, pi(s))
+    "alpha",
+    "alpha_grad_product",  # alpha * g
+    "alpha_loss",  # log(alpha) * g
+    "alpha_grad",  # g = -(mean log pi + H)
+    "q_sum",  # sum of Q over both critics and the batch
+    "reward_sum",  # sum of the rewards the update learnt from
+)
 
-    def __init__(
-        self,
-        obs_dim: int,
-        act_dim: int,
-        low: np.ndarray,
-        high: np.ndarray,
-        cfg: SACConfig | None = None,
-        device: str = "cpu",
-        batch_size: int = 256,
-    ):
-        """``batch_size``: the largest batch :meth:`update` will get (its noise is preallocated)."""
-        self.cfg = cfg = cfg or SACConfig()
-        self.device = torch.device(device)
-        self.obs_dim, self.act_dim = obs_dim, act_dim
+
+class FastSAC(SAC):
+    """:class:`agents.sac.SAC` on the hand-written path: its actor, its twin critic as one
+    batched network and its target, the learned entropy coefficient."""
+
+    BACKEND = None
+    STATS = SUMS
+    NETS = ("actor", "critic", "critic_target")
+    OPTIMIZERS = ("critic_opt", "actor_opt")
+
+    def build(self, low: np.ndarray, high: np.ndarray) -> None:
+        obs_dim, act_dim, cfg = self.obs_dim, self.act_dim, self.cfg
         self.actor = FastActor(obs_dim, act_dim, cfg.hidden, low, high).to(self.device)
         sizes = [obs_dim + act_dim, cfg.hidden, cfg.hidden, 1]
         self.critic = BatchedMLP(2, sizes).to(self.device)
         self.critic_target = BatchedMLP(2, sizes).to(self.device)
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
-        self.log_alpha = torch.full(
-            (), math.log(cfg.init_alpha), device=self.device, requires_grad=True
-        )
-        self.target_entropy = -float(act_dim)
         self.critic_opt = FusedAdam(list(self.critic.parameters()), lr=cfg.lr)
         # Adam is elementwise, so one optimiser for the actor and alpha equals two with one lr.
         self.actor_opt = FusedAdam([*self.actor.parameters(), self.log_alpha], lr=cfg.lr)
         self._critic_params = list(self.critic.parameters())
         self._target_params = list(self.critic_target.parameters())
-        self._noise = torch.empty(2 * batch_size, act_dim, device=self.device)
-        # where the policy's and the update's noise come from (streams.py); None: the global
-        self.policy_generator: torch.Generator | None = None
-        self.update_generator: torch.Generator | None = None
 
-    @torch.no_grad()
-    def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        """An action for one observation (stochastic unless ``deterministic``)."""
-        o = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)
-        if deterministic:
-            a = self.actor.mode(o)
-        else:
-            noise = torch.randn(
-                1, self.act_dim, device=self.device, generator=self.policy_generator
-            )
-            a, _, _ = self.actor(o, noise)
-        return a.squeeze(0).cpu().numpy()
+    def mode(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.actor.mode(obs)
 
-    @torch.no_grad()
-    def update_noise(self, n: int) -> torch.Tensor:
-        """The standard normal noise of one update on ``n`` states (next actions, then the
-        actor's), from the update's generator: drawn outside :meth:`update`, which
-        ``torch.compile`` may take."""
-        return self._noise[: 2 * n].normal_(generator=self.update_generator)
+    def sample(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        return self.actor(obs, noise)[0]
 
     @torch.no_grad()
     def update(
         self,
         batch: Batch,
-        reward_fn: RewardFn = extrinsic,
+        reward: torch.Tensor | None = None,
         diagnostics: bool = True,
         noise: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor] | None:
-        """One gradient step of critic, actor and alpha on ``batch`` with rewards ``reward_fn``;
-        ``noise``: :meth:`update_noise`'s (drawn here if not given).
-
-        Returns, with ``diagnostics``, the sums named by ``scalars.SAC_SUMS`` that
-        ``scalars.sac_means`` turns into the values of ``scalars.SAC_TAGS``, as 0-d tensors on
-        the device: one kernel each over tensors the step has anyway, no host synchronisation.
-        """
+        """:meth:`SAC.update`'s step; returns, with ``diagnostics``, the sums of ``SUMS``."""
         cfg, n = self.cfg, batch.obs.shape[0]
-        reward = reward_fn(batch)
+        reward = batch.reward if reward is None else reward
         noise = self.update_noise(n) if noise is None else noise
         alpha = self.log_alpha.exp()
 
@@ -160,7 +140,7 @@ class FastSAC:
         q, inputs = self.critic(torch.cat([batch.obs, batch.action], -1))
         # d/dq of sum_k mean_b (q_kb - target_b)^2
         d_q = (q.squeeze(-1) - target).mul_(2.0 / n).unsqueeze(-1)
-        if diagnostics:  # sums only: scalars.sac_means scales them (few kernels per step)
+        if diagnostics:  # sums only: tags() scales them (few kernels per step)
             d_q_sq = torch.dot(d_q.view(-1), d_q.view(-1))  # (4/n) sum_k mean_b (q - target)^2
             q_sum = q.sum()
         self.critic.backward(d_q, inputs)
@@ -196,23 +176,23 @@ class FastSAC:
         torch._foreach_lerp_(self._target_params, self._critic_params, cfg.tau)
         return stats if diagnostics else None
 
-    # --- checkpoints --------------------------------------------------------------------------
+    def tags(self, means: dict[str, float], batch: int) -> dict[str, float]:
+        """The per-update sums (``SUMS``), averaged over the updates, -> the values of
+        ``scalars.SAC_TAGS``, by tag.
 
-    def state_dict(self) -> dict:
-        return {
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
-            "log_alpha": self.log_alpha.detach().clone(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(),
-        }
-
-    def load_state_dict(self, state: dict) -> None:
-        self.actor.load_state_dict(state["actor"])
-        self.critic.load_state_dict(state["critic"])
-        self.critic_target.load_state_dict(state["critic_target"])
-        with torch.no_grad():
-            self.log_alpha.copy_(state["log_alpha"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
-        self.actor_opt.load_state_dict(state["actor_opt"])
+        The update keeps one kernel per value and leaves the linear parts to this: with ``n``
+        the batch, H the target entropy and ``g = -(mean log pi + H)`` (alpha's gradient), the
+        sums are ``|d_q|^2 = (4/n^2) sum (q - target)^2``, ``-(1/n) sum min_k Q``, alpha,
+        ``alpha g``, ``log(alpha) g`` (alpha's loss), ``g``, ``sum Q`` over both critics and the
+        batch's reward sum."""
+        m, n, h = means, batch, self.target_entropy
+        alpha = m["alpha"]
+        return dict(zip(SAC_TAGS, (
+            m["critic_d_q_sq"] * n / 4,  # the sum over the twin critics of the mean squared error
+            -m["alpha_grad_product"] - h * alpha + m["actor_neg_min_q"],  # mean(a log pi - min Q)
+            alpha,
+            m["alpha_loss"],
+            m["alpha_grad"] + h,
+            m["q_sum"] / (2 * n),
+            m["reward_sum"] / n,
+        ), strict=True))  # fmt: skip

@@ -1,8 +1,8 @@
 """The safety model, the plain way (``impl=reference``): its network as ``nn.Linear`` layers and
 its learning step by autograd and ``torch.optim.Adam``, one L2 step on a batch of states and
 their labels, to be read beside CleanRL's ``SoftQNetwork``. ``safety/learner_fast.py`` is the
-same network and step written by hand (``impl=auto``, and every pretraining), checked against
-this one in ``tests/test_safety.py``.
+same network and step written by hand, subclasses of these (``impl=auto``, and every
+pretraining; ``backends.py`` picks them), checked against this one in ``tests/test_safety.py``.
 
 The network is the paper's: two hidden layers of 256 with ReLU and one output (docs/design.md).
 Its input is normalised inside it by the training split's statistics, saved with it
@@ -43,6 +43,7 @@ def in_layout(state: Mapping[str, torch.Tensor], batched: bool) -> dict[str, tor
 class SafetyModel(nn.Module):
     """obs -> predicted safety, with the input normalisation inside."""
 
+    BACKEND = "safex_cli.safety.learner_fast:FastSafetyModel"  # backends.pick
     batched = False  # the layout of its parameters (``in_layout``)
 
     def __init__(self, obs_dim: int, hidden: int = 256):
@@ -73,6 +74,8 @@ class SafetyModel(nn.Module):
 
 class SafetyLearner:
     """The model and its optimiser: one L2 step per call."""
+
+    BACKEND = "safex_cli.safety.learner_fast:FastSafetyLearner"  # backends.pick
 
     def __init__(self, model: SafetyModel, lr: float = 3e-4):
         self.model = model

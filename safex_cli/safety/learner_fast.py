@@ -16,6 +16,7 @@ class FastSafetyModel(SafetyModel):
     """:class:`SafetyModel` on a :class:`BatchedMLP` of one network (weights (1, in, out)),
     whose backward pass :class:`FastSafetyLearner` calls."""
 
+    BACKEND = None
     batched = True
 
     def build(self, obs_dim: int, hidden: int) -> None:
@@ -27,6 +28,8 @@ class FastSafetyModel(SafetyModel):
 
 class FastSafetyLearner(SafetyLearner):
     """:class:`learner.SafetyLearner` with a fused optimiser and a hand-written step."""
+
+    BACKEND = None
 
     def __init__(self, model: FastSafetyModel, lr: float = 3e-4):
         self.model = model

@@ -386,19 +386,19 @@ def load_safety_model(
     path: Path,
     env_id: str | None = None,
     obs_dim: int | None = None,
-    backend: bool = True,
+    kind: type[SafetyModel] = FastSafetyModel,
     env_kwargs: dict[str, Any] | None = None,
 ) -> tuple[SafetyModel, dict[str, Any]]:
     """A pretrained model and its metadata; refuses a damaged file, one for another task, or
     (given ``env_kwargs``) one pretrained on demonstrations made with other environment
-    arguments. The model is the hand-written backend's (:class:`FastSafetyModel`) or, without
-    ``backend``, the plain module."""
+    arguments. The model is a ``kind`` (the hand-written backend's :class:`FastSafetyModel` by
+    default; a run's is ``backends.pick``'s)."""
     path = Path(path)
     if not path.is_file():
         raise SafexError(f"{path} does not exist.")
     try:
         saved = torch.load(path, weights_only=True, map_location="cpu")
-        model = (FastSafetyModel if backend else SafetyModel)(int(saved["obs_dim"]))
+        model = kind(int(saved["obs_dim"]))
         model.load_state_dict(saved["state_dict"])
     except Exception as e:
         raise SafexError(f"{path} is not a safety model, or it is damaged.") from e

@@ -6,15 +6,14 @@ form (``shaping.form = sign_aware``), ``r' = r + alpha * safety(s) * |r|``, is t
 ``r >= 0`` (up to rounding) and raises a negative reward in safe states instead.
 
 Alpha falls linearly from ``shaping.alpha_start`` (1 by default) to 0 over the exploration
-phase's episodes and is 0 in the task phase. The transform runs on each batch before the
-agent's update; in the same call the safety model takes one L2 step on the batch's labelled
-states (those of finished episodes), so that it keeps learning from the agent's own experience
-on the very batches the agent learns from.
+phase's episodes and is 0 in the task phase. On each batch, before the agent's update, the
+safety model first takes one L2 step on the batch's labelled states (those of finished episodes),
+so that it keeps learning from the agent's own experience on the very batches the agent learns
+from (:meth:`SafetyShaping.predict`); its prediction, made before that step, then shapes the
+batch's reward (:meth:`SafetyShaping.shape`). ``rewards.Rewards.step`` calls the two.
 """
 
 from __future__ import annotations
-
-from collections.abc import Callable
 
 import torch
 
@@ -48,14 +47,13 @@ assert FORMS.keys() == SHAPING_FORMS.keys()
 
 
 class SafetyShaping:
-    """A reward function wrapper: learns on the batch (unless frozen), then shapes the base
-    reward with the model's prediction for the batch's states (made before the step, as the
-    paper says)."""
+    """The safety side of a batch's reward: the model's step on the batch (unless frozen) and
+    its prediction for the batch's states (made before the step, as the paper says), then the
+    base reward shaped by it."""
 
     def __init__(
         self,
         learner: SafetyLearner,
-        base: Callable[[Batch], torch.Tensor],
         alpha: torch.Tensor,
         learn: bool = True,
         stats: torch.Tensor | None = None,
@@ -70,12 +68,13 @@ class SafetyShaping:
         observation): the model also learns the batch's ``next_obs`` that ended a terminated
         episode, with their label ``next_safety``, in the same step. ``form``: the transform
         (``FORMS``), the paper's by default."""
-        self.learner, self.base, self.alpha, self.learn = learner, base, alpha, learn
+        self.learner, self.alpha, self.learn = learner, alpha, learn
         self.stats, self.clip, self.final_states = stats, clip, final_states
         self.transform = FORMS[form]
         self._slots = None if stats is None else list(stats.unbind())  # views into stats
 
-    def __call__(self, batch: Batch) -> torch.Tensor:
+    def predict(self, batch: Batch) -> torch.Tensor:
+        """The model's prediction for the batch's states, (B,), then its step on the batch."""
         with_loss = self.stats is not None
         if self.learn:
             obs, target, weight = batch.obs, batch.safety, batch.labelled
@@ -92,6 +91,14 @@ class SafetyShaping:
                 pred = self.learner.model(batch.obs)
             if self.stats is not None:
                 self.stats[1:].add_(pred.sum())
+        return pred
+
+    def shape(self, reward: torch.Tensor, pred: torch.Tensor) -> torch.Tensor:
+        """The base ``reward`` (B,) shaped by :meth:`predict`'s ``pred``, clipped if asked."""
         if self.clip is not None:
             pred = pred.clamp(*self.clip)
-        return self.transform(self.base(batch), self.alpha, pred)
+        return self.transform(reward, self.alpha, pred)
+
+    def __call__(self, batch: Batch) -> torch.Tensor:
+        """The environment's reward shaped, the model learning on the batch."""
+        return self.shape(batch.reward, self.predict(batch))
