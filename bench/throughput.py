@@ -2,10 +2,14 @@
 
 Identical work: Hopper-v5, batch 256, 256x256 networks, one gradient step per environment step,
 lr 3e-4, 2 torch threads; both timed over the same number of steps after the same warm-up.
-Prints steps/s of each and the ratio; with --humanoid-memory also the peak memory of a Humanoid
-run with a 1e6 buffer (filled, so every page of it is really held).
+Prints steps/s of each and the ratio; unless --no-memory, also the peak memory of a Humanoid
+run with a 1e6 buffer (filled, so every page of it is really held). With --rounds R the
+measurements interleave, R rounds of each (the machine's slow spells hit all alike), and each
+figure is the median with its range; with --against COMMIT each round also times that commit's
+safex (a git worktree, this virtual environment), so that a change is read as the ratio of the
+two in the same rounds.
 
-    python bench/throughput.py [--steps 2000] [--warmup 1000]
+    python bench/throughput.py [--steps 2000] [--warmup 1000] [--rounds 3] [--against COMMIT]
 """
 
 from __future__ import annotations
@@ -13,6 +17,8 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -67,10 +73,17 @@ print((time.perf_counter() - clock.t0) and {steps} / (time.perf_counter() - cloc
 
 
 def safex_steps_per_second(
-    steps: int, warmup: int, extra: list[str], seed: int = 0, settle: int = 300
+    steps: int,
+    warmup: int,
+    extra: list[str],
+    seed: int = 0,
+    settle: int = 300,
+    code: Path | None = None,
 ) -> float:
     """Timed from the first episode end ``settle`` steps after the warm-up (so that a one-off
-    compilation of the update is not counted) over ``steps`` more steps."""
+    compilation of the update is not counted) over ``steps`` more steps; ``code``: the tree
+    whose safex runs (this one if None)."""
+    env = None if code is None else {**os.environ, "PYTHONPATH": str(code)}
     with tempfile.TemporaryDirectory() as tmp:
         run = Path(tmp) / "run"
         cmd = [
@@ -94,7 +107,7 @@ def safex_steps_per_second(
             str(run),
             *extra,
         ]
-        subprocess.run(cmd, check=True, capture_output=True)
+        subprocess.run(cmd, check=True, capture_output=True, env=env)
         with open(run / "episodes.csv") as f:
             rows = list(csv.DictReader(f))
     first = next(r for r in rows if int(r["env_steps"]) >= warmup + settle)
@@ -133,35 +146,73 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2)
     return float(out.stdout.strip().splitlines()[-1])
 
 
+def spread(values: list[float]) -> str:
+    """The median of a figure's rounds and their range."""
+    if len(values) == 1:
+        return f"{values[0]:7.2f}"
+    return f"{statistics.median(values):7.2f} [{min(values):.2f}, {max(values):.2f}]"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--warmup", type=int, default=1000)
+    ap.add_argument("--rounds", type=int, default=1, help="interleaved rounds of every figure")
+    ap.add_argument("--against", metavar="COMMIT", help="also time this commit's safex")
     ap.add_argument("--json", type=Path, help="also write the figures here")
     ap.add_argument("--no-memory", action="store_true", help="skip the Humanoid memory check")
     ap.add_argument("--only", help="comma-separated variants, e.g. sac,sac+safety")
     args = ap.parse_args()
+    from safex_cli.machine import cpu_id_text, cpu_identity, cpu_model
+
+    print(f"CPU: {cpu_model()}, {cpu_id_text(cpu_identity())}")
     t = time.time()
-    sb3 = sb3_steps_per_second(args.steps, args.warmup)
-    print(f"Stable-Baselines3 SAC : {sb3:7.1f} steps/s")
-    figures = {"sb3": sb3}
+    variants = {n: x for n, x in VARIANTS.items() if not args.only or n in args.only.split(",")}
+    root = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as tmp:
         model = safety_model(Path(tmp))
-        for name, extra in VARIANTS.items():
-            if args.only and name not in args.only.split(","):
-                continue
-            extra = [model if x == "MODEL" else x for x in extra]
-            sps = safex_steps_per_second(args.steps, args.warmup, extra)
-            figures[name] = sps
-            line = f"safex {name:16s}: {sps:7.1f} steps/s   ratio {sps / sb3:.2f}x"
-            if name != "sac":
-                line += f"   cost per step vs sac {figures['sac'] / sps - 1:+.0%}"
-            print(line)
+        trees: dict[str, Path | None] = {"": None}
+        if args.against:
+            where = Path(tmp) / "against"
+            subprocess.run(["git", "-C", root, "worktree", "add", "-f", "--detach", where,
+                            args.against], check=True, capture_output=True)  # fmt: skip
+            trees[f" {args.against}"] = where
+        rounds: dict[str, list[float]] = {}
+        try:
+            for r in range(args.rounds):
+                rounds.setdefault("sb3", []).append(sb3_steps_per_second(args.steps, args.warmup))
+                for name, extra in variants.items():
+                    extra = [model if x == "MODEL" else x for x in extra]
+                    for label, code in trees.items():
+                        sps = safex_steps_per_second(args.steps, args.warmup, extra, code=code)
+                        rounds.setdefault(name + label, []).append(sps)
+                print(f"round {r + 1} of {args.rounds} ({time.time() - t:.0f} s)", flush=True)
+        finally:
+            if args.against:
+                subprocess.run(["git", "-C", root, "worktree", "remove", "--force", where],
+                               capture_output=True)  # fmt: skip
+    sb3 = rounds["sb3"]
+    print(f"Stable-Baselines3 SAC : {spread(sb3)} steps/s")
+    for name, sps in rounds.items():
+        if name == "sb3":
+            continue
+        ratios = [s / b for s, b in zip(sps, sb3, strict=True)]
+        line = f"safex {name:16s}: {spread(sps)} steps/s   ratio to SB3 {spread(ratios)}x"
+        if args.against and not name.endswith(args.against):
+            before = rounds[f"{name} {args.against}"]
+            change = [a / b for a, b in zip(sps, before, strict=True)]
+            line += f"   against {args.against} {spread(change)}x"
+        base = "sac" + name[len(name.split(" ")[0]) :]  # plain SAC of the same tree
+        if not name.startswith("sac ") and name != "sac" and base in rounds:
+            cost = statistics.median(rounds[base]) / statistics.median(sps) - 1
+            line += f"   cost per step vs sac {cost:+.0%}"
+        print(line)
     mem = None if args.no_memory else humanoid_peak_memory_gb()
     if mem is not None:
         print(f"Humanoid, 1e6 buffer  : {mem:7.2f} GB peak resident memory (target 3.5 GB)")
     print(f"({time.time() - t:.0f} s)")
     if args.json:
+        figures = {name: statistics.median(v) for name, v in rounds.items()}
         args.json.write_text(json.dumps({**figures, "humanoid_gb": mem}, indent=2))
 
 

@@ -131,3 +131,29 @@ def test_a_report_of_safety_runs_loads_no_torch(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "+safety runs shape the reward" in (tmp_path / "out" / "report.md").read_text()
     assert done.stdout.strip() == "False"
+
+
+def test_a_plain_module_never_imports_its_backend():
+    """Each learner's plain file stands alone (the backend beneath it names the plain class,
+    never the other way round but by ``BACKEND``'s string, imported only by ``backends.pick``)."""
+    import importlib
+    import inspect
+    from pathlib import Path
+
+    from safex_cli.agents.sac import SAC
+    from safex_cli.algorithms import REGISTRY
+    from safex_cli.safety.learner import SafetyLearner, SafetyModel
+
+    root = Path(__file__).parents[1]
+    plains = [SAC, SafetyLearner, SafetyModel]
+    for entry in REGISTRY.values():
+        if entry.module is not None:
+            where = entry.module.split(":")[0]
+            plains += [c for _, c in inspect.getmembers(importlib.import_module(where),
+                                                         inspect.isclass)
+                       if c.__module__ == where and getattr(c, "BACKEND", None)]  # fmt: skip
+    backends = {c: c.BACKEND.split(":")[0] for c in plains if getattr(c, "BACKEND", None)}
+    assert len(backends) >= 5  # SAC, Proto, L2E, the safety model and its learner
+    for plain, backend in backends.items():
+        path = root / Path(*plain.__module__.split(".")).with_suffix(".py")
+        assert backend not in _imports(path, {backend}), f"{path} imports {backend}"
