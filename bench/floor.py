@@ -32,7 +32,7 @@ from safex_cli.buffer import random_buffer
 from safex_cli.config import RunConfig
 from safex_cli.envs import make_env
 from safex_cli.machine import cpu_model
-from safex_cli.rewards import Rewards, learning_rewards, training_step
+from safex_cli.rewards import Rewards, reward_step, training_step
 from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 
@@ -145,7 +145,7 @@ def main() -> None:
     # per module: the reward function train.py builds (the exploration modules run outside the
     # compiled update, the safety transform inside it), and the module alone, as the SAC update
     # calls it (the floors are recorded from that)
-    reward_fns: dict[str, Callable] = {"sac": learning_rewards}  # the environment's reward
+    reward_fns: dict[str, Callable] = {"sac": reward_step}  # the environment's reward
     alone: dict[str, Callable] = {}
     for name in ("proto", "l2e"):
         if name in modules:

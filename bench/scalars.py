@@ -29,7 +29,7 @@ from safex_cli.buffer import ReplayBuffer, random_buffer
 from safex_cli.config import RunConfig
 from safex_cli.envs import make_env
 from safex_cli.machine import cpu_model
-from safex_cli.rewards import Rewards, learning_rewards, training_step
+from safex_cli.rewards import Rewards, reward_step, training_step
 from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 from safex_cli.scalars import OwnStates, StepStats
@@ -71,7 +71,7 @@ def main() -> None:
         """One training step of ``name`` with the diagnostics on or off."""
         agent = SAC(obs_dim, act_dim, low, high)
         stats, count = StepStats(agent.STATS), itertools.count(1)
-        reward_fn: Callable = learning_rewards  # the environment's reward
+        reward_fn: Callable = reward_step  # the environment's reward
         read: Callable[[], object] = stats.take
         if name in ("proto", "l2e"):
             rewards = Rewards(RunConfig("hopper", "Hopper-v5", algo=name), obs_dim, act_dim, "cpu")

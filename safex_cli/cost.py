@@ -31,7 +31,7 @@ from safex_cli.config import PROFILES, RunConfig, make_config
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.grid import GridSpec
 from safex_cli.price import about, calibration_key, hours, known_speed, remember_speed, run_steps
-from safex_cli.rewards import learning_rewards, training_step
+from safex_cli.rewards import reward_step, training_step
 from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 
@@ -100,7 +100,7 @@ def calibrate(cfg: RunConfig, steps: int = 150, seconds: float = 2.0) -> tuple:
         if cfg.safety:
             learner = FastSafetyLearner(FastSafetyModel(obs_dim), lr=cfg.shaping.lr)
             shaping = SafetyShaping(learner, torch.tensor(1.0))
-        step = training_step(agent, lambda b: learning_rewards(b, explore, shaping))
+        step = training_step(agent, lambda b: reward_step(b, explore, shaping))
         buffer = random_buffer(env, 2 * batch_size, capacity=steps + 2 * batch_size)
         obs, _ = env.reset(seed=1)
         elapsed, timed = 0.0, 0

@@ -128,7 +128,7 @@ class Rewards:
         from: the safety model's step and prediction (with the safety model), the exploration
         module's ``update`` and ``reward`` (Proto, L2E, ..., in the exploration phase) or the
         environment's reward, then the shaping."""
-        return learning_rewards(batch, self._explore if self.exploring else None, self.shaping)
+        return reward_step(batch, self._explore if self.exploring else None, self.shaping)
 
     def set_phase(self, phase: str) -> None:
         """``explore``: the module's intrinsic reward is learnt from; ``task``: the extrinsic."""
@@ -186,7 +186,7 @@ class Rewards:
             self.own_states.load_state_dict(state["own_states"])
 
 
-def learning_rewards(
+def reward_step(
     batch: Batch,
     explore: Callable[[Batch], torch.Tensor] | None = None,
     shaping: SafetyShaping | None = None,
