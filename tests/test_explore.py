@@ -498,17 +498,15 @@ def test_a_backend_subclasses_its_plain_module_and_keeps_its_checkpoint_layout(
     state = module.state_dict()
     assert state["format"] == 1 and "module" in state and "opt" in state
     weights = state["module"]
-    if plain is Proto:  # FastProto's own layout: the same keys, under "nets"
-        saved_then = {**state, "nets": weights}
-    else:  # FastDisagreement's: the ForwardModels' own state dict, under "models"
-        saved_then = {**state, "models": {k.removeprefix("models."): v for k, v in weights.items()}}
-    del saved_then["module"], saved_then["format"]
+    # FastProto's own layout: the same keys under "nets"; FastDisagreement's: the ForwardModels'
+    # own state dict under "models"
+    old = weights if plain is Proto else {k.removeprefix("models."): v for k, v in weights.items()}
+    saved_then = {**{k: v for k, v in state.items() if k not in ("module", "format")}, older: old}
     torch.save(saved_then, tmp_path / "older.pt")
     again = backend(*args, **kw)
     again.load_state_dict(torch.load(tmp_path / "older.pt", weights_only=True))
     batch = _batch(torch.randn(32, 6))
     torch.testing.assert_close(again.reward(batch), module.reward(batch), rtol=0, atol=0)
-    assert older in saved_then
     mine, theirs = again.optimiser().state_dict(), module.optimiser().state_dict()
     assert mine.keys() == theirs.keys()
     for key in mine:  # the fused Adam's moments and step counts, one tensor per parameter
