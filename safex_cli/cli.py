@@ -527,8 +527,9 @@ def grid_cmd(
     rounds: str = typer.Option(
         None,
         help="Run in rounds under the stopping rule (docs/statistics.md): the looks, seeds per "
-        "arm, e.g. 3,5,8 (or 'looks' in --config; with 'margin_pct', default 10, and 'level', "
-        "0.95). Each call runs the next round: the first look's seeds, then only the undecided "
+        "arm, e.g. 3,5,8 (or 'looks' in --config; with 'margin_pct', default 10, 'level', 0.95, "
+        "and 'metric', exp_length, or acc_reward for the question of a cost). Each call runs "
+        "the next round: the first look's seeds, then only the undecided "
         "cells' next seeds; called when every cell is decided, it runs nothing. The family is "
         "the grid's tasks x algorithms, or the 'cells' its --config declares.",
     ),

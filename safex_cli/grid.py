@@ -71,6 +71,8 @@ class GridSpec:
     looks: list[int] | None = None
     margin_pct: float = 10.0
     level: float = 0.95
+    # the per-run metric the rule decides on: exp_length (a change?) or acc_reward (a cost?)
+    metric: str = "exp_length"
 
     @property
     def rule(self) -> StoppingRule | None:
@@ -78,7 +80,7 @@ class GridSpec:
         if self.looks is None:
             return None
         cells = tuple(cell_name(a, t) for t, a in self.pairs)
-        return StoppingRule(tuple(self.looks), cells, self.margin_pct, self.level)
+        return StoppingRule(tuple(self.looks), cells, self.margin_pct, self.level, self.metric)
 
     @property
     def pairs(self) -> list[tuple[str, str]]:
@@ -169,7 +171,7 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
     if spec.models_dir is not None and True in spec.variants:
         _check_models(spec)
     # the settings every run shares, checked before any work starts
-    make_config(
+    shared = make_config(
         spec.tasks[0],
         "sac",
         False,
@@ -179,6 +181,12 @@ def load_spec(config: Path | None, **flags: Any) -> GridSpec:
         f"--set or {config}'s [set]" if config is not None else "--set",
         episodes_per_phase=spec.episodes_per_phase,
     )
+    rule = spec.rule
+    if rule is not None and rule.asks_cost and shared.phases != "both":
+        raise SafexError(
+            f"A rule on acc_reward decides on the task phase, which these runs do not play "
+            f"(phases = {shared.phases}): set phases=both, or decide on exp_length."
+        )
     return spec
 
 
@@ -278,6 +286,7 @@ def _round_seeds(spec: GridSpec) -> tuple[dict[tuple[str, str], list[int]], list
         seeds[(task, algo)] = list(range(n)) if n is not None else []
         now = "no complete look yet" if look is None else (
             f"at {look.n} seeds: {look.decision}, "
+            + ("Acc Reward " if rule.asks_cost else "")
             + "{:+.1f}% [{:+.1f}%, {:+.1f}%]".format(*look.change_pct)
         )  # fmt: skip
         then = f"runs seeds 0-{n - 1}" if n is not None else "runs nothing more"

@@ -355,6 +355,8 @@ def test_an_algorithm_over_its_tasks_takes_the_mean_of_its_cells_intervals():
     assert (mean.estimate, mean.low, mean.high) == pytest.approx((0.03, -0.03, 0.09))
     assert mean.decision == EQUIVALENT and mean.n == 3  # inside +-10%
     assert mean.paper_pct == pytest.approx(82.0)  # the mean of the cells' paper changes
+    alone = StoppingRule((3, 5), ("sac/hopper", "l2e/hopper"))  # one cell each: no mean row
+    assert over_tasks(alone, {**looks, "l2e/hopper": looks["sac/hopper"]}) == {}
 
 
 def test_compare_decides_each_arm_by_the_rule_with_the_arms_as_its_family(safex, tmp_path):
@@ -481,3 +483,117 @@ def test_only_starts_the_named_cells_runs_on_the_models_of_models_dir(safex, hop
         assert cfg["safety_model"] == "models/hopper/safety.pt"
     assert not Path("data").exists()  # nothing recorded, nothing pretrained
     assert read_rule(Path("results/o")).cells == ("sac/idp", "sac/hopper")
+
+
+COST_RULE = StoppingRule((3, 5, 8), ("sac/hopper",), margin_pct=10, metric="acc_reward")
+
+
+@pytest.mark.parametrize("spread", [0.05, 0.3])
+def test_a_rule_on_acc_reward_says_no_cost_wrongly_at_most_its_one_sided_share(spread):
+    """paper-task's rule (one cell, looks 3, 5, 8, a -10% margin on Acc Reward), under its own
+    stopping: where the true change is the margin's -10%, it claims no cost beyond the margin in
+    at most one side of the cell's 5% (2.5%, + 3 Monte Carlo SE); where the truth is no change,
+    it claims a cost as rarely. At a spread of 0.05, a true 0 is found no cost beyond the margin
+    in nearly every experiment and a true -30% a cost, never no cost."""
+    from safex_cli.report.sequential import COST, NO_COST
+
+    rng = np.random.default_rng(13)
+    n = 20_000
+    z = rng.standard_normal((n, 1, 8))
+    at_margin = simulate(COST_RULE, math.log(0.9) + spread * z)
+    wrong = (at_margin.decision == DECISIONS.index(NO_COST)).mean()
+    assert wrong <= 0.025 + 3 * mc_se(0.025, n), wrong
+    none = simulate(COST_RULE, spread * z)
+    assert (none.decision == DECISIONS.index(COST)).mean() <= 0.025 + 3 * mc_se(0.025, n)
+    if spread == 0.05:
+        assert (none.decision == DECISIONS.index(NO_COST)).mean() > 0.95
+        costly = simulate(COST_RULE, math.log(0.7) + spread * z)
+        assert (costly.decision == DECISIONS.index(COST)).mean() > 0.95
+        assert (costly.decision == DECISIONS.index(NO_COST)).sum() == 0
+    decided = set(DECISIONS[i] for i in np.unique(none.decision))  # only the cost question's
+    assert decided <= {NO_COST, COST, UNDECIDED}, decided
+
+
+def test_a_rule_on_acc_reward_decides_in_its_order_and_as_simulate_does():
+    from safex_cli.report.sequential import COST, NO_COST, decide_cost
+
+    assert decide_cost(-0.05, 0.3, 10) == NO_COST  # a loss beyond 10% ruled out
+    assert decide_cost(0.01, 0.05, 10) == NO_COST  # a gain: no cost, not "a change"
+    assert decide_cost(math.log1p(-0.1), 0.3, 10) == UNDECIDED  # the lower end at the margin
+    assert decide_cost(-0.5, -0.01, 10) == COST
+    assert decide_cost(-0.08, -0.01, 10) == NO_COST  # a small cost inside the margin: first
+    rng = np.random.default_rng(17)
+    for _ in range(30):
+        d = rng.choice([0.0, -0.1, -0.4]) + rng.choice([0.02, 0.1, 0.3]) * rng.standard_normal(8)
+        sim = simulate(COST_RULE, d.reshape(1, 1, 8))
+        n = int(sim.seeds[0, 0])
+        look = look_at(COST_RULE, "sac/hopper", {s: 3000.0 for s in range(n)},
+                       {s: 3000.0 * math.exp(d[s]) for s in range(n)}, paper_pct=60.0)  # fmt: skip
+        assert look.n == n and look.decision == DECISIONS[sim.decision[0, 0]]
+        assert look.low == pytest.approx(sim.low[0, 0])
+        assert (next_seeds(COST_RULE, look) is None) == (look.decision != UNDECIDED or n == 8)
+
+
+def test_a_rule_file_keeps_its_metric_and_an_older_one_decides_on_exploration_length(tmp_path):
+    """rule.json round-trips the metric; a file written before rules had one reads as the
+    exploration length's rule (the documented default); an unknown metric, or a NaN or
+    non-positive value of it (a run with no task phase has no Acc Reward), is refused in one
+    sentence naming it."""
+    from safex_cli.report.sequential import keep_rule, read_rule
+
+    keep_rule(COST_RULE, tmp_path / "new")
+    assert read_rule(tmp_path / "new") == COST_RULE
+    assert json.loads((tmp_path / "new" / "rule.json").read_text())["metric"] == "acc_reward"
+    (tmp_path / "old").mkdir()
+    older = {"looks": [3, 5, 8], "cells": ["sac/hopper"], "margin_pct": 10.0, "level": 0.95}
+    (tmp_path / "old" / "rule.json").write_text(json.dumps(older))
+    old = read_rule(tmp_path / "old")
+    assert old.metric == "exp_length" and not old.asks_cost and COST_RULE.asks_cost
+    with pytest.raises(SafexError, match="decides on exp_length or acc_reward, not 'return'"):
+        StoppingRule((3, 5), ("sac/hopper",), metric="return")
+    plain = {0: 3000.0, 1: 2900.0, 2: 3100.0}
+    for bad in (float("nan"), 0.0, -12.0):
+        with pytest.raises(SafexError, match=r"sac/hopper's \+safety seed 1 has Acc Reward"):
+            look_at(COST_RULE, "sac/hopper", plain, {0: 3000.0, 1: bad, 2: 3000.0})
+
+
+def test_a_report_under_a_rule_on_acc_reward_decides_on_acc_reward(safex, tmp_path):
+    """The medium scale's committed Hopper SAC runs (both phases, 5 seeds an arm), under a rule
+    on Acc Reward (looks 3, 5): report.md, results.md and the cell page give the look at 5 on
+    Acc Reward (what look_at computes from the runs' Acc Reward), the arms' Acc Reward and Task
+    Length, and no exploration-length decision; a grid in rounds on Acc Reward whose runs play
+    no task phase is refused in one sentence."""
+    import shutil
+
+    from safex_cli.report.metrics import find_runs, per_run_table
+    from safex_cli.report.sequential import keep_rule
+
+    source = Path(__file__).parents[1] / "docs" / "results" / "medium" / "runs" / "hopper"
+    folder = tmp_path / "results" / "cost"
+    shutil.copytree(source, folder / "hopper")
+    rule = StoppingRule((3, 5), ("sac/hopper",), 10.0, 0.95, "acc_reward")
+    keep_rule(rule, folder)
+    done = safex("report", folder, "--out", "rep", "--no-figures")
+    assert done.code == 0, done.err
+    table = per_run_table(find_runs(folder)[0])
+    arms = [{int(r.seed): r.acc_reward for r in table[table.safety == s].itertuples()}
+            for s in (False, True)]  # fmt: skip
+    look = look_at(rule, "sac/hopper", *arms)
+    est, low, high = look.change_pct
+    text = (tmp_path / "rep" / "report.md").read_text()
+    assert "## Decisions by the stopping rule, on Acc Reward" in text
+    assert f"| sac/hopper | 5 | {look.said} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%] |" in text
+    assert "equivalent" not in text.split("## Decisions by the stopping rule")[1]
+    results = (tmp_path / "rep" / "results.md").read_text()
+    mean = [np.mean(list(a.values())) for a in arms]
+    assert f"| SAC on Hopper | 5 | {look.said} | {est:+.1f}% [" in results
+    assert f"{mean[0]:.1f} ± " in results and f"{mean[1]:.1f} ± " in results
+    assert "| 3659 -> 3539 |" in results  # the paper's Acc Reward beside them
+    page = (tmp_path / "rep" / "cells" / "sac-hopper.md").read_text()
+    assert f"**{look.said}** at the look of 5 seeds per arm: the change in Acc Reward" in page
+    (tmp_path / "grid.toml").write_text(
+        'tasks = ["hopper"]\nalgos = ["sac"]\nprofile = "smoke"\nexperiment = "x"\n'
+        'looks = [2, 3]\nmetric = "acc_reward"\n[set]\nphases = "explore"\n'
+    )
+    refused = safex("grid", "--config", "grid.toml", "--dry-run")
+    one_sentence_error(refused, "acc_reward decides on the task phase", "phases = explore")

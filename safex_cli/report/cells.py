@@ -143,8 +143,9 @@ def _look_lines(look: Look | None, rule: StoppingRule) -> list[str]:
                 f"0-{rule.looks[0] - 1} of both arms.", ""]  # fmt: skip
     paper = "" if look.paper_pct is None else f"; the paper's change {look.paper_pct:+.1f}%"
     low, high = _pct(look.low), _pct(look.high)
+    metric = "the change in Acc Reward " if rule.asks_cost else ""
     return [
-        f"**{look.said}** at the look of {look.n} seeds per arm: "
+        f"**{look.said}** at the look of {look.n} seeds per arm: {metric}"
         f"{_pct(look.estimate)} [{low}, {high}] ({look.design}, the rule's sequential "
         f"interval{paper}; inside +-{look.smallest_margin_pct:.1f}%)."
         + (f" {look.note[:1].upper()}{look.note[1:]}." if look.note else ""),

@@ -537,8 +537,9 @@ def _render(
     files = _write_tables(out, md, summary, per_run, gain)
     looks = cell_looks(rule, per_run, paper_change) if rule is not None else {}
     every = {**looks, **(over_tasks(rule, looks) if rule is not None else {})}
-    if figures:
-        files.update(_draw(out, runs, gain, every, scalar_data, window))
+    if figures:  # the effects figure draws exploration lengths: decisions on a cost are not its
+        drawn_looks = every if rule is None or not rule.asks_cost else {}
+        files.update(_draw(out, runs, gain, drawn_looks, scalar_data, window))
     gain_lines = stats_lines(gain, compare_paper, findings=rule is None)
     gain_lines += degenerate_lines(per_run)
     report = _head_lines(name or str(results), runs, md, compare_paper, summary, rule, gain_lines)

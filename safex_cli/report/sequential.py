@@ -11,10 +11,14 @@ error, ``(1 - level) / cells`` (Bonferroni over the declared family). The t stat
 looks are pivots, free of the mean and the spread, so ``a`` depends only on the looks and that
 share; it is found once on a fixed set of simulated experiments.
 
-Decisions, in this order, each from the cell's interval at its look: **a change** when it
-excludes 0; **equivalent** when it lies inside the declared margin; where the paper's change is
-positive, **the paper's change excluded** when its upper end lies below it; otherwise
+The rule decides on one per-run metric, declared with it: the exploration length (the
+question of a change) or the task phase's Acc Reward (the question of a cost). Decisions on the
+exploration length, in this order, each from the cell's interval at its look: **a change** when
+it excludes 0; **equivalent** when it lies inside the declared margin; where the paper's change
+is positive, **the paper's change excluded** when its upper end lies below it; otherwise
 **undecided**, and the cell gets the next look's seeds (at the last look it stays undecided).
+On Acc Reward: **no cost beyond the margin** when the interval's lower end lies above -margin;
+otherwise **a cost** when its upper end lies below 0; otherwise **undecided**.
 """
 
 from __future__ import annotations
@@ -37,13 +41,18 @@ from safex_cli.report.stats import Estimate, one_ratio, paired, unpaired
 CALIBRATION_EXPERIMENTS = 400_000  # the simulated experiments the per-look level is fitted on
 CALIBRATION_SEED = 20261218
 
-CHANGE, EQUIVALENT, PAPER_EXCLUDED, UNDECIDED = (
+CHANGE, EQUIVALENT, PAPER_EXCLUDED, UNDECIDED, NO_COST, COST = (
     "a change",
     "equivalent",
     "the paper's change excluded",
     "undecided",
+    "no cost beyond the margin",
+    "a cost",
 )
-DECISIONS = (CHANGE, EQUIVALENT, PAPER_EXCLUDED, UNDECIDED)
+DECISIONS = (CHANGE, EQUIVALENT, PAPER_EXCLUDED, UNDECIDED, NO_COST, COST)
+# the per-run metrics a rule may decide on (metrics.per_run_table's columns), as a reader names
+# them; exploration length asks whether the enhancement changes it, Acc Reward whether it costs
+METRICS = {"exp_length": "Exp. Length", "acc_reward": "Acc Reward"}
 
 
 @dataclass(frozen=True)
@@ -51,12 +60,14 @@ class StoppingRule:
     """Everything the rule needs, fixed before the data: the looks (seeds per arm, increasing),
     the declared family of cells (``algo/task`` names: the plan, not whatever has run), the
     equivalence margin in % (an interval inside [-margin, +margin] is "equivalent") and the
-    family-wise confidence level."""
+    family-wise confidence level; and the per-run metric it decides on (a key of
+    :data:`METRICS`: ``exp_length``, the question of a change, or ``acc_reward``, of a cost)."""
 
     looks: tuple[int, ...]
     cells: tuple[str, ...]
     margin_pct: float = 10.0
     level: float = 0.95
+    metric: str = "exp_length"
 
     def __post_init__(self) -> None:
         looks = tuple(int(n) for n in self.looks)
@@ -71,6 +82,10 @@ class StoppingRule:
             raise SafexError(f"The equivalence margin {self.margin_pct}% must lie in (0, 100).")
         if not 0.5 < self.level < 1:
             raise SafexError(f"The confidence level {self.level} must lie in (0.5, 1).")
+        if self.metric not in METRICS:
+            raise SafexError(
+                f"A stopping rule decides on {' or '.join(METRICS)}, not {self.metric!r}."
+            )
         object.__setattr__(self, "looks", looks)
         object.__setattr__(self, "cells", tuple(self.cells))
 
@@ -83,6 +98,17 @@ class StoppingRule:
     def look_alpha(self) -> float:
         """The two-sided level every look's interval is taken at (Pocock, p-value scale)."""
         return look_alpha(self.looks, self.cell_alpha)
+
+    @property
+    def asks_cost(self) -> bool:
+        """Whether the rule asks the question of a cost (Acc Reward) rather than of a change."""
+        return self.metric == "acc_reward"
+
+    def decide(self, low: float, high: float, paper_pct: float | None) -> str:
+        """The rule's decision from an interval of the log ratio of its metric."""
+        if self.asks_cost:
+            return decide_cost(low, high, self.margin_pct)
+        return decide(low, high, self.margin_pct, paper_pct)
 
     def critical(self, n: int, df: float | None = None) -> float:
         """The t critical value of the look at ``n`` seeds (``df``: its degrees of freedom,
@@ -169,6 +195,16 @@ def decide(low: float, high: float, margin_pct: float, paper_pct: float | None) 
     return UNDECIDED
 
 
+def decide_cost(low: float, high: float, margin_pct: float) -> str:
+    """The rule's decision on Acc Reward from an interval of its log ratio: no cost beyond the
+    margin when the lower end lies above -margin, else a cost when the upper end lies below 0."""
+    if low > math.log1p(-margin_pct / 100):
+        return NO_COST
+    if high < 0:
+        return COST
+    return UNDECIDED
+
+
 def interval(
     rule: StoppingRule, plain: np.ndarray, safe: np.ndarray
 ) -> tuple[str, Estimate, float]:
@@ -189,9 +225,10 @@ def look_at(
     paper_pct: float | None = None,
 ) -> Look | None:
     """The cell at its latest complete look: seeds 0..n-1 of both arms for the largest look n
-    they cover (``plain`` and ``safe``: exploration length by seed). Seeds beyond that look are
+    they cover (``plain`` and ``safe``: the rule's metric by seed). Seeds beyond that look are
     ignored and said so; a missing seed below the next look is awaited and said so. None before
-    the first look is complete."""
+    the first look is complete. A value that has no logarithm (not positive, or NaN: a run that
+    played no task phase has no Acc Reward) is refused in one sentence, never left out."""
     if cell not in rule.cells:
         raise SafexError(
             f"{cell} is not one of the rule's declared cells ({', '.join(rule.cells)})."
@@ -211,9 +248,17 @@ def look_at(
         notes.append(f"seed {whole} missing in an arm: the next look waits for it")
     xs = np.array([plain[s] for s in range(n)], dtype=float)
     ys = np.array([safe[s] for s in range(n)], dtype=float)
+    for arm, values in (("plain", xs), ("+safety", ys)):
+        bad = [s for s in range(n) if not (np.isfinite(values[s]) and values[s] > 0)]
+        if bad:
+            raise SafexError(
+                f"{cell}'s {arm} seed {bad[0]} has {METRICS[rule.metric]} {values[bad[0]]:g}: the "
+                "rule decides on its logarithm, which needs a positive value (a run without a "
+                "task phase has no Acc Reward)."
+            )
     design, est, crit = interval(rule, xs, ys)
     low, high = est.value - crit * est.se, est.value + crit * est.se
-    decision = decide(low, high, rule.margin_pct, paper_pct)
+    decision = rule.decide(low, high, paper_pct)
     return Look(
         cell, n, design, est.value, low, high, decision, "; ".join(notes), paper_pct,
         rule.margin_pct,
@@ -261,10 +306,14 @@ def simulate(
         crit = rule.critical(n)
         a, b = mean - crit * se, mean + crit * se
         now = np.full((e, m), DECISIONS.index(UNDECIDED))
-        excluded = np.array([math.log1p(p / 100) if p and p > 0 else -np.inf for p in paper])
-        now = np.where(b < excluded, DECISIONS.index(PAPER_EXCLUDED), now)
-        now = np.where((lo_m <= a) & (b <= hi_m), DECISIONS.index(EQUIVALENT), now)
-        now = np.where((a > 0) | (b < 0), DECISIONS.index(CHANGE), now)
+        if rule.asks_cost:  # the later np.where wins: the declared order, reversed
+            now = np.where(b < 0, DECISIONS.index(COST), now)
+            now = np.where(a > lo_m, DECISIONS.index(NO_COST), now)
+        else:
+            excluded = np.array([math.log1p(p / 100) if p and p > 0 else -np.inf for p in paper])
+            now = np.where(b < excluded, DECISIONS.index(PAPER_EXCLUDED), now)
+            now = np.where((lo_m <= a) & (b <= hi_m), DECISIONS.index(EQUIVALENT), now)
+            now = np.where((a > 0) | (b < 0), DECISIONS.index(CHANGE), now)
         for target, value in ((decision, now), (low, a), (high, b)):
             target[open_] = value[open_]
         seeds[open_] = n
@@ -281,19 +330,25 @@ def rule_dict(rule: StoppingRule) -> dict:
         "cells": list(rule.cells),
         "margin_pct": rule.margin_pct,
         "level": rule.level,
+        "metric": rule.metric,
     }
 
 
 def read_rule(folder: Path) -> StoppingRule | None:
     """The rule an experiment's rounds run by, kept in its folder; None for an experiment not
-    run in rounds."""
+    run in rounds. A rule file without a metric (written before rules had one) decides on the
+    exploration length, as every rule did then."""
     path = Path(folder) / RULE_FILE
     if not path.is_file():
         return None
     try:
         saved = json.loads(path.read_text())
         return StoppingRule(
-            tuple(saved["looks"]), tuple(saved["cells"]), saved["margin_pct"], saved["level"]
+            tuple(saved["looks"]),
+            tuple(saved["cells"]),
+            saved["margin_pct"],
+            saved["level"],
+            saved.get("metric", "exp_length"),
         )
     except (ValueError, KeyError, TypeError) as e:
         raise SafexError(f"{path} is not a stopping rule, or it is damaged.") from e
@@ -319,8 +374,8 @@ def check_rule(rule: StoppingRule, folder: Path) -> bool:
         raise SafexError(
             f"{Path(folder) / RULE_FILE} holds the rule this experiment's rounds began under "
             f"(looks {list(saved.looks)}, {len(saved.cells)} cells, margin {saved.margin_pct}%, "
-            f"level {saved.level}); this grid declares another: a rule is not changed once its "
-            "rounds have begun (give the grid another experiment)."
+            f"level {saved.level}, on {saved.metric}); this grid declares another: a rule is not "
+            "changed once its rounds have begun (give the grid another experiment)."
         )
     return True
 
@@ -333,8 +388,9 @@ def cell_looks(
     rule: StoppingRule, per_run: pd.DataFrame, paper: Callable[[str, str], float | None]
 ) -> dict[str, Look | None]:
     """Every declared cell at its latest complete look, from a per-run table of finished runs
-    (``metrics.per_run_table``: task, algo, safety, seed, exp_length); ``paper(algo, task)``:
-    the paper's change in %, or None."""
+    (``metrics.per_run_table``: task, algo, safety, seed and the rule's metric);
+    ``paper(algo, task)``: the paper's change in exploration length in %, or None (a rule on
+    Acc Reward reads none)."""
     out: dict[str, Look | None] = {}
     if per_run.empty:  # no finished run yet: every cell before its first look
         return dict.fromkeys(rule.cells)
@@ -342,10 +398,14 @@ def cell_looks(
         algo, task = cell.split("/", 1)
         rows = per_run[(per_run.algo == algo) & (per_run.task == task)]
         arms = [
-            {int(r.seed): float(r.exp_length) for r in rows[rows.safety == safety].itertuples()}
+            {
+                int(r.seed): float(getattr(r, rule.metric))
+                for r in rows[rows.safety == safety].itertuples()
+            }
             for safety in (False, True)
         ]
-        out[cell] = look_at(rule, cell, *arms, paper_pct=paper(algo, task))
+        paper_pct = None if rule.asks_cost else paper(algo, task)
+        out[cell] = look_at(rule, cell, *arms, paper_pct=paper_pct)
     return out
 
 
@@ -353,12 +413,13 @@ def over_tasks(rule: StoppingRule, looks: dict[str, Look | None]) -> dict[str, L
     """Per algorithm whose every declared cell has a look: the mean of its cells' log ratios,
     with the mean of their sequential intervals as its interval, and the rule's decision from
     it. Where every cell's interval covers its own change (the family's 95%, simultaneously),
-    their mean covers the mean change: valid at the family's level, conservative."""
+    their mean covers the mean change: valid at the family's level, conservative. An algorithm
+    of one declared cell has no such row: its mean is that cell."""
     out = {}
     for algo in dict.fromkeys(cell.split("/", 1)[0] for cell in rule.cells):
         cells = [c for c in rule.cells if c.split("/", 1)[0] == algo]
         got = [looks.get(c) for c in cells]
-        if not got or any(g is None for g in got):
+        if len(got) < 2 or any(g is None for g in got):
             continue
         papers = [g.paper_pct for g in got]
         mean_paper = None if None in papers else float(np.mean(papers))
@@ -367,15 +428,22 @@ def over_tasks(rule: StoppingRule, looks: dict[str, Look | None]) -> dict[str, L
         out[f"{algo}/all"] = Look(
             f"{algo}/all", min(g.n for g in got), "mean of the cells' intervals",
             float(np.mean([g.estimate for g in got])), low, high,
-            decide(low, high, rule.margin_pct, mean_paper),
+            rule.decide(low, high, mean_paper),
             f"{len(cells)} task{'s' if len(cells) > 1 else ''}", mean_paper, rule.margin_pct,
         )  # fmt: skip
     return out
 
 
-def decision_row(name: str, seeds: str, look: Look) -> str:
-    """One row of the report's decisions table."""
+def decision_row(name: str, seeds: str, look: Look, cost: bool = False) -> str:
+    """One row of the report's decisions table (``cost``: of a rule on Acc Reward)."""
     est, low, high = look.change_pct
+    if cost:  # the loss the interval rules out: all of it beyond its lower end
+        ruled_out = "any loss" if low >= 0 else f"a loss beyond {-low:.1f}%"
+        note = f" ({look.note})" if look.note and not name.endswith(look.note) else ""
+        return (
+            f"| {name} | {seeds} | {look.said}{note} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%] | "
+            f"{ruled_out} | {look.design} |"
+        )
     paper = look.paper_pct
     shown = "" if paper is None else f"{paper:+.1f}%"
     excluded = "" if paper is None else ("yes" if high < paper else "no")
@@ -384,6 +452,48 @@ def decision_row(name: str, seeds: str, look: Look) -> str:
         f"| {name} | {seeds} | {look.said}{note} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%] | "
         f"{look.smallest_margin_pct:.1f}% | {shown} | {excluded} | {look.design} |"
     )
+
+
+def _rule_line(rule: StoppingRule) -> str:
+    return (
+        f"Looks {', '.join(map(str, rule.looks))} seeds per arm; {len(rule.cells)} declared "
+        f"cell{'s' if len(rule.cells) > 1 else ''}, each at {100 * rule.cell_alpha:.3g}% of the "
+        f"family's {100 * (1 - rule.level):.3g}% (Bonferroni); every look's interval at the level "
+        f"{rule.look_alpha:.4g}, simultaneous over the looks (docs/statistics.md)"
+    )
+
+
+def cost_decision_lines(rule: StoppingRule, looks: dict[str, Look | None]) -> list[str]:
+    """decision_lines for a rule on Acc Reward: the question of a cost, +safety against plain."""
+    lines = [
+        "## Decisions by the stopping rule, on Acc Reward",
+        "",
+        f"{_rule_line(rule)}; on the per-seed log ratio of Acc Reward (the highest task-phase "
+        f"return), +safety over plain: *no cost beyond the margin* when the interval's lower end "
+        f"lies above -{rule.margin_pct:g}%, else *a cost* when its upper end lies below 0, else "
+        "*undecided*.",
+        "",
+        "| cell | seeds | decision | change in Acc Reward [sequential interval] | ruled out "
+        "| design |",
+        "|---|---|---|---|---|---|",
+    ]
+    for cell in rule.cells:
+        look = looks.get(cell)
+        if look is None:
+            lines.append(f"| {cell} | - | no complete look yet | | | |")
+        else:
+            lines.append(decision_row(cell, str(look.n), look, cost=True))
+    for cell, look in over_tasks(rule, looks).items():
+        name = f"{cell.split('/', 1)[0]} over {look.note}"
+        lines.append(decision_row(name, f"{look.n}+", look, cost=True))
+    lines += [
+        "",
+        "'ruled out' is the loss of Acc Reward the interval excludes at the declared level: "
+        "every loss beyond its lower end. The inference holds for the one demonstrator and the "
+        "one pretrained safety model each task's cell uses.",
+        "",
+    ]
+    return lines
 
 
 # Said above the fixed-sample statistics of an experiment run in rounds: read at the seed counts
@@ -403,14 +513,14 @@ def decision_lines(
 ) -> list[str]:
     """The report's section on the rule: each declared cell's decision, seeds, sequential
     interval, the smallest symmetric margin the interval lies inside and whether it excludes the
-    paper's change; the rule itself; and the scope of the inference."""
+    paper's change (for a rule on Acc Reward: the loss it rules out); the rule itself; and the
+    scope of the inference."""
+    if rule.asks_cost:
+        return cost_decision_lines(rule, looks)
     lines = [
         "## Decisions by the stopping rule",
         "",
-        f"Looks {', '.join(map(str, rule.looks))} seeds per arm; {len(rule.cells)} declared "
-        f"cells, each at {100 * rule.cell_alpha:.3g}% of the family's {100 * (1 - rule.level):.3g}%"
-        f" (Bonferroni); every look's interval at the level {rule.look_alpha:.4g}, simultaneous "
-        f"over the looks (docs/statistics.md); equivalence margin +-{rule.margin_pct:g}%.",
+        f"{_rule_line(rule)}; equivalence margin +-{rule.margin_pct:g}%.",
         "",
         "| cell | seeds | decision | change [sequential interval] | inside +- | paper | paper's"
         " change excluded | design |",

@@ -28,11 +28,13 @@ def cell_title(cell: str) -> str:
     return f"{label(algo, False)} on {TASK_NAMES.get(task, task)}"
 
 
-def _arm(per_run: pd.DataFrame, algo: str, task: str, safety: bool, n: int) -> str:
+def _arm(
+    per_run: pd.DataFrame, algo: str, task: str, safety: bool, n: int, column: str = "exp_length"
+) -> str:
     rows = per_run[
         (per_run.algo == algo) & (per_run.task == task) & (per_run.safety == safety)
         & (per_run.seed < n)
-    ].exp_length  # fmt: skip
+    ][column]  # fmt: skip
     if rows.empty:
         return "-"
     if len(rows) == 1:
@@ -40,12 +42,14 @@ def _arm(per_run: pd.DataFrame, algo: str, task: str, safety: bool, n: int) -> s
     return f"{rows.mean():.1f} ± {rows.std(ddof=1):.1f}"
 
 
-def _paper_arms(algo: str, task: str) -> str:
+def _paper_arms(algo: str, task: str, column: int = 1) -> str:
+    """The paper's plain -> +safety figures of one Table 1 column (0 Acc Reward, 1 Exp. Length,
+    2 Task Length)."""
     table = PAPER_TABLE1.get(task)
     plain, safe = label(algo, False), label(algo, True)
     if table is None or plain not in table:
         return "-"
-    return f"{table[plain][1]:g} -> {table[safe][1]:g}"
+    return f"{table[plain][column]:g} -> {table[safe][column]:g}"
 
 
 def price_lines(rule: StoppingRule, looks: dict[str, Look | None], runs: list[Run]) -> list[str]:
@@ -104,6 +108,8 @@ def rule_lines(
     per_run: pd.DataFrame,
 ) -> list[str]:  # fmt: skip
     """Each declared cell's decision with both arms at its look beside the paper's."""
+    if rule.asks_cost:
+        return cost_rule_lines(rule, every, per_run)
     lines = [
         f"By the stopping rule (looks {', '.join(map(str, rule.looks))} seeds per arm, "
         f"{len(rule.cells)} cells, +-{rule.margin_pct:g}% margin, {100 * rule.level:g}% over the "
@@ -135,6 +141,45 @@ def rule_lines(
         lines.append(
             f"| {name} | {look.n} | {look.said} | {change:+.1f}% [{low:+.1f}%, {high:+.1f}%] "
             f"| {arms} | {paper} | {paper_pct} |"
+        )
+    return [*lines, ""]
+
+
+def cost_rule_lines(
+    rule: StoppingRule, every: dict[str, Look | None], per_run: pd.DataFrame
+) -> list[str]:
+    """rule_lines for a rule on Acc Reward: each cell's decision on a cost, both arms' Acc Reward
+    and Task Length at its look beside the paper's."""
+    lines = [
+        f"By the stopping rule on Acc Reward (looks {', '.join(map(str, rule.looks))} seeds per "
+        f"arm, {len(rule.cells)} cell{'s' if len(rule.cells) > 1 else ''}, no cost beyond "
+        f"-{rule.margin_pct:g}%, {100 * rule.level:g}% over the family: docs/statistics.md):",
+        "",
+        "| cell | seeds per arm | decision | change in Acc Reward [sequential interval] "
+        "| Acc Reward, plain -> +safety | the paper's | Task Length, plain -> +safety "
+        "| the paper's |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for cell in [*rule.cells, *[c for c in every if c not in rule.cells]]:
+        look = every.get(cell)
+        algo, task = cell.split("/", 1)
+        own = cell in rule.cells
+        name = cell_title(cell) if own else f"{label(algo, False)} over its tasks"
+        papers = [_paper_arms(algo, task, c) if own else "-" for c in (0, 2)]
+        if look is None:
+            lines.append(f"| {name} | - | no complete look yet | | | {papers[0]} | | {papers[1]} |")
+            continue
+        change, low, high = look.change_pct
+        arms = [
+            f"{_arm(per_run, algo, task, False, look.n, col)} -> "
+            f"{_arm(per_run, algo, task, True, look.n, col)}"
+            if own
+            else "-"
+            for col in ("acc_reward", "task_length")
+        ]
+        lines.append(
+            f"| {name} | {look.n} | {look.said} | {change:+.1f}% [{low:+.1f}%, {high:+.1f}%] "
+            f"| {arms[0]} | {papers[0]} | {arms[1]} | {papers[1]} |"
         )
     return [*lines, ""]
 
