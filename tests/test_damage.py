@@ -87,6 +87,9 @@ DAMAGES = [
     ("scalars of a wrong type", RUN / "scalars.csv",
      lambda p: p.write_text("step,losses/critic\n1000,high\n"), "scalars.csv is damaged"),
     ("rule cut", Path("rule.json"), lambda p: p.write_text('{"looks": [2'), "rule.json"),
+    ("a rule's unknown metric", Path("rule.json"),
+     lambda p: p.write_text(json.dumps({**json.loads(p.read_text()), "metric": "return"})),
+     "rule.json holds a rule that cannot work: a stopping rule decides on exp_length or"),
     ("an older config", RUN / "config.json", _config(_older), None),
 ]
 

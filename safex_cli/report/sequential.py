@@ -352,6 +352,11 @@ def read_rule(folder: Path) -> StoppingRule | None:
         )
     except (ValueError, KeyError, TypeError) as e:
         raise SafexError(f"{path} is not a stopping rule, or it is damaged.") from e
+    except SafexError as e:  # well formed, but a rule that cannot work (an unknown metric...)
+        said = str(e)
+        raise SafexError(
+            f"{path} holds a rule that cannot work: {said[0].lower()}{said[1:]}"
+        ) from e
 
 
 def keep_rule(rule: StoppingRule, folder: Path) -> None:
