@@ -13,12 +13,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
 from safex_cli.agents.base import learning_reward, make_module
-from safex_cli.agents.sac import SAC
 from safex_cli.backends import pick
 from safex_cli.buffer import Batch, ReplayBuffer
 from safex_cli.config import RunConfig
@@ -38,6 +38,9 @@ from safex_cli.scalars import (
     safety_row,
 )
 from safex_cli.streams import Streams
+
+if TYPE_CHECKING:  # a type hint only: the reward side needs no SAC to run
+    from safex_cli.agents.sac import SAC
 
 
 class Rewards:
