@@ -24,8 +24,9 @@ demo: install
 lint: install
 	.venv/bin/ruff check .
 
+# --durations: the slowest tests, printed by every CI run (the suite must stay under 15 minutes)
 test: install lint
-	$(PY) -m pytest -q -n auto --dist loadgroup
+	$(PY) -m pytest -q -n auto --dist loadgroup --durations=15
 
 test-fast: install
 	$(PY) -m pytest -q -n auto --dist loadgroup -m "not slow"
