@@ -468,6 +468,23 @@ def _rule_line(rule: StoppingRule) -> str:
     )
 
 
+def _decision_rows(
+    rule: StoppingRule, looks: dict[str, Look | None], no_look: Callable[[str], str]
+) -> list[str]:
+    """The decisions table's rows: each declared cell (``no_look(cell)`` before its first look),
+    then each algorithm over its tasks."""
+    rows = [
+        no_look(cell)
+        if (look := looks.get(cell)) is None
+        else decision_row(cell, str(look.n), look, rule.asks_cost)
+        for cell in rule.cells
+    ]
+    for cell, look in over_tasks(rule, looks).items():
+        name = f"{cell.split('/', 1)[0]} over {look.note}"
+        rows.append(decision_row(name, f"{look.n}+", look, rule.asks_cost))
+    return rows
+
+
 def cost_decision_lines(rule: StoppingRule, looks: dict[str, Look | None]) -> list[str]:
     """decision_lines for a rule on Acc Reward: the question of a cost, +safety against plain."""
     lines = [
@@ -482,15 +499,7 @@ def cost_decision_lines(rule: StoppingRule, looks: dict[str, Look | None]) -> li
         "| design |",
         "|---|---|---|---|---|---|",
     ]
-    for cell in rule.cells:
-        look = looks.get(cell)
-        if look is None:
-            lines.append(f"| {cell} | - | no complete look yet | | | |")
-        else:
-            lines.append(decision_row(cell, str(look.n), look, cost=True))
-    for cell, look in over_tasks(rule, looks).items():
-        name = f"{cell.split('/', 1)[0]} over {look.note}"
-        lines.append(decision_row(name, f"{look.n}+", look, cost=True))
+    lines += _decision_rows(rule, looks, lambda c: f"| {c} | - | no complete look yet | | | |")
     lines += [
         "",
         "'ruled out' is the loss of Acc Reward the interval excludes at the declared level: "
@@ -531,16 +540,13 @@ def decision_lines(
         " change excluded | design |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for cell in rule.cells:
-        look = looks.get(cell)
-        if look is None:
-            change = paper(*cell.split("/", 1))
-            shown = "" if change is None else f"{change:+.1f}%"
-            lines.append(f"| {cell} | - | no complete look yet | | | {shown} | | |")
-        else:
-            lines.append(decision_row(cell, str(look.n), look))
-    for cell, look in over_tasks(rule, looks).items():
-        lines.append(decision_row(f"{cell.split('/', 1)[0]} over {look.note}", f"{look.n}+", look))
+
+    def no_look(cell: str) -> str:
+        change = paper(*cell.split("/", 1))
+        shown = "" if change is None else f"{change:+.1f}%"
+        return f"| {cell} | - | no complete look yet | | | {shown} | | |"
+
+    lines += _decision_rows(rule, looks, no_look)
     lines += [
         "",
         "An algorithm over its tasks: the mean of its cells' log ratios, its interval the mean of "
