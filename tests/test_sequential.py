@@ -511,7 +511,8 @@ def test_a_rule_on_acc_reward_says_no_cost_wrongly_at_most_its_one_sided_share(s
         assert (costly.decision == DECISIONS.index(COST)).mean() > 0.95
         assert (costly.decision == DECISIONS.index(NO_COST)).sum() == 0
     decided = set(DECISIONS[i] for i in np.unique(none.decision))  # only the cost question's
-    assert decided <= {NO_COST, COST, UNDECIDED}, decided
+    assert decided <= set(COST_RULE.decisions) == {NO_COST, COST, UNDECIDED}, decided
+    assert UNDECIDED in RULE.decisions and NO_COST not in RULE.decisions
 
 
 def test_a_rule_on_acc_reward_decides_in_its_order_and_as_simulate_does():

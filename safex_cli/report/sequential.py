@@ -104,6 +104,13 @@ class StoppingRule:
         """Whether the rule asks the question of a cost (Acc Reward) rather than of a change."""
         return self.metric == "acc_reward"
 
+    @property
+    def decisions(self) -> tuple[str, ...]:
+        """The decisions this rule's question can end in (a subset of :data:`DECISIONS`)."""
+        if self.asks_cost:
+            return (NO_COST, COST, UNDECIDED)
+        return (CHANGE, EQUIVALENT, PAPER_EXCLUDED, UNDECIDED)
+
     def decide(self, low: float, high: float, paper_pct: float | None) -> str:
         """The rule's decision from an interval of the log ratio of its metric."""
         if self.asks_cost:
@@ -253,8 +260,8 @@ def look_at(
         if bad:
             raise SafexError(
                 f"{cell}'s {arm} seed {bad[0]} has {METRICS[rule.metric]} {values[bad[0]]:g}: the "
-                "rule decides on its logarithm, which needs a positive value (a run without a "
-                "task phase has no Acc Reward)."
+                "rule decides on its logarithm, which needs a positive value"
+                + (" (a run without a task phase has no Acc Reward)." if rule.asks_cost else ".")
             )
     design, est, crit = interval(rule, xs, ys)
     low, high = est.value - crit * est.se, est.value + crit * est.se
@@ -442,21 +449,15 @@ def over_tasks(rule: StoppingRule, looks: dict[str, Look | None]) -> dict[str, L
 def decision_row(name: str, seeds: str, look: Look, cost: bool = False) -> str:
     """One row of the report's decisions table (``cost``: of a rule on Acc Reward)."""
     est, low, high = look.change_pct
+    note = f" ({look.note})" if look.note and not name.endswith(look.note) else ""
+    head = f"| {name} | {seeds} | {look.said}{note} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%] |"
     if cost:  # the loss the interval rules out: all of it beyond its lower end
         ruled_out = "any loss" if low >= 0 else f"a loss beyond {-low:.1f}%"
-        note = f" ({look.note})" if look.note and not name.endswith(look.note) else ""
-        return (
-            f"| {name} | {seeds} | {look.said}{note} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%] | "
-            f"{ruled_out} | {look.design} |"
-        )
+        return f"{head} {ruled_out} | {look.design} |"
     paper = look.paper_pct
     shown = "" if paper is None else f"{paper:+.1f}%"
     excluded = "" if paper is None else ("yes" if high < paper else "no")
-    note = f" ({look.note})" if look.note and not name.endswith(look.note) else ""
-    return (
-        f"| {name} | {seeds} | {look.said}{note} | {est:+.1f}% [{low:+.1f}%, {high:+.1f}%] | "
-        f"{look.smallest_margin_pct:.1f}% | {shown} | {excluded} | {look.design} |"
-    )
+    return f"{head} {look.smallest_margin_pct:.1f}% | {shown} | {excluded} | {look.design} |"
 
 
 def _rule_line(rule: StoppingRule) -> str:
