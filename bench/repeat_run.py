@@ -23,15 +23,12 @@ import sys
 import tempfile
 from pathlib import Path
 
-import pandas as pd
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from safex_cli.machine import cpu_id_text  # noqa: E402
 from safex_cli.provenance import provenance  # noqa: E402
-
-IGNORED = ("wall_s",)  # the clock: the one column two machines cannot share
+from safex_cli.report.replays import IGNORED, first_difference, text_log  # noqa: E402
 
 
 def worktree(commit: str, scratch: Path) -> Path:
@@ -87,10 +84,7 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as scratch:
         out = repeat(args.run, args.steps, args.safety_model, Path(scratch))
-        # as text, an empty cell as "": two logs are the same where their files' cells are
-        published = pd.read_csv(args.run / "episodes.csv", dtype=str, keep_default_na=False)
-        here = pd.read_csv(out / "episodes.csv", dtype=str, keep_default_na=False)
-        published, here = (t.drop(columns=list(IGNORED)) for t in (published, here))
+        published, here = text_log(args.run / "episodes.csv"), text_log(out / "episodes.csv")
         subprocess.run(["git", "-C", str(ROOT), "worktree", "prune"], check=False)
     made = json.loads((args.run / "provenance.json").read_text())["segments"][0]
     now = provenance()
@@ -107,18 +101,15 @@ def main() -> None:
             "step budget: it is not compared")
         here = here.iloc[:-1]
     prefix = published.head(len(here))
-    equal = prefix.reset_index(drop=True).eq(here.reset_index(drop=True)).all(axis=1)
     steps = int(here.env_steps.astype(int).iloc[-1]) if len(here) else 0
-    if equal.all():
+    diff = first_difference(prefix, here)
+    if diff is None:
         say(f"the same episodes: all {len(here)} (to step {steps}) equal, every column but "
               f"{', '.join(IGNORED)}")
     else:
-        first = int(equal.idxmin())
-        a, b = prefix.reset_index(drop=True).iloc[first], here.reset_index(drop=True).iloc[first]
-        columns = [c for c in here.columns if a[c] != b[c]]
-        say(f"they differ from episode {first} of {len(here)} (step "
-              f"{int(here.env_steps.astype(int).iloc[first])}), in "
-              + ", ".join(f"{c} ({a[c]} published, {b[c]} here)" for c in columns))  # fmt: skip
+        say(f"they differ from episode {diff.row} of {len(here)} (step "
+              f"{int(here.env_steps.astype(int).iloc[diff.row])}), in "
+              + ", ".join(f"{c} ({p} published, {h} here)" for c, (p, h) in diff.cells.items()))
         same_length = prefix.length.reset_index(drop=True).eq(here.length.reset_index(drop=True))
         if same_length.all():
             say(f"every episode's length is the same ({len(here)} episodes)")

@@ -650,15 +650,23 @@ def report_cmd(
         "the cell pages of an experiment in rounds give how often the shaping used predictions "
         "above each model's largest training label.",
     ),
+    replays: Path = typer.Option(
+        None,
+        help="Published runs whose exploration phase these runs play again (an experiment on "
+        "the task phase: docs/results/paper-explore/runs): the report checks, run by run, that "
+        "the phase repeats their episodes, beside the CPUs that made both.",
+    ),
 ) -> None:
     """Table 1 (md, tex, csv), the exploration-length change, Figures 2-3, and report.md."""
     from safex_cli.report.render import make_report
 
     if models is not None and not models.is_dir():
         raise SafexError(f"--models {models} is not a folder of <task>/safety.pt.")
+    if replays is not None and not replays.is_dir():
+        raise SafexError(f"--replays {replays} is not a folder of published runs.")
     report = make_report(
         results, out_dir, compare_paper, window, scalar or [], keep_runs=keep_runs,
-        figures=figures, models=models,
+        figures=figures, models=models, replays=replays,
     )  # fmt: skip
     for note in report.notes:
         Console(stderr=True).print(f"note: {escape(note)}", highlight=False)

@@ -59,6 +59,25 @@ def _made_by(run: Run, rounds: list[dict[str, str]], root: Path) -> tuple[set, s
     return cpus, machines
 
 
+def cpus_of(run: Run, rounds: list[dict[str, str]], root: Path, below: int) -> set[tuple]:
+    """The CPUs, as (name, identity or None where not recorded), that made the first ``below``
+    episodes of ``run``'s log: its driver's rounds where it recorded any (a round from episode
+    0 replaces all before it: the run started again), its own segments for the episodes before
+    them."""
+    rel = _rel(run, root)
+    live: list[dict[str, str]] = []
+    for r in sorted((r for r in rounds if r["run"] == rel), key=lambda r: r["started"]):
+        start = int(r["episodes_before"])  # it rewrote the log from there on
+        live = [x for x in live if int(x["episodes_before"]) < start] + [r]
+    cpus = {(r["cpu"], r["cpu_id"] or None) for r in live if int(r["episodes_before"]) < below}
+    first = min((int(r["episodes_before"]) for r in live), default=below)
+    for seg in run.provenance or []:
+        if int(seg.get("from_episode") or 0) < min(first, below):
+            ident = seg.get("cpu_id")
+            cpus.add((str(seg.get("cpu")), cpu_id_text(ident) if isinstance(ident, dict) else None))
+    return cpus
+
+
 def provenance_lines(runs: list[Run], root: Path) -> list[str]:
     """The report's section on which code, CPUs and machines made its runs: each commit and CPU
     with the run segments it ran, the runs that keep no provenance, every seed whose two arms ran

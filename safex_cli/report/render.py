@@ -22,6 +22,7 @@ from safex_cli.report.metrics import (
     summary_table,
 )
 from safex_cli.report.paper import IDP_NOTE, PAPER_TABLE1, PAPER_TEXT_GAIN, exp_length_gains
+from safex_cli.report.replays import replay_lines
 from safex_cli.report.sequential import (
     FIXED_SAMPLE_HEADING,
     FIXED_SAMPLE_NOTE,
@@ -475,6 +476,7 @@ def make_report(
     keep_runs: bool = False,
     figures: bool = True,
     models: Path | None = None,
+    replays: Path | None = None,
 ) -> Report:
     """Render everything for the runs under ``results``; plus a figure of each training scalar
     in ``scalars`` (tags of ``scalars.csv``); without ``figures``, the tables alone.
@@ -482,12 +484,14 @@ def make_report(
     ``out`` (default ``./report``). With ``keep_runs``, each finished run's files that a report
     reads (``storage.REPORTED``) are copied under ``out/runs/`` in their layout, so that ``out``
     holds what regenerates its tables and figures. ``models``: the experiment's pretrained models
-    (``<task>/safety.pt``), whose label ranges the cell pages read."""
+    (``<task>/safety.pt``), whose label ranges the cell pages read. ``replays``: published runs
+    whose exploration phase these runs play again, checked episode for episode
+    (``replays.replay_lines``)."""
     from safex_cli.storage import is_uri
 
     if is_uri(str(results)):
         return _report_from_storage(
-            str(results), out, compare_paper, window, scalars, keep_runs, figures
+            str(results), out, compare_paper, window, scalars, keep_runs, figures, models, replays
         )
     results = Path(results)
     if not results.is_dir():
@@ -512,7 +516,7 @@ def make_report(
         staged_copies = {src: stage / dst.relative_to(final) for src, dst in copies.items()}
         report = _render(
             results, runs, notes, stage, compare_paper, window, scalars, scalar_data, name,
-            keep_runs, figures, staged_copies, models,
+            keep_runs, figures, staged_copies, models, replays,
         )  # fmt: skip
     report.files = {k: final / Path(p).relative_to(stage) for k, p in report.files.items()}
     return report
@@ -520,7 +524,7 @@ def make_report(
 
 def _render(
     results, runs, notes, out, compare_paper, window, scalars, scalar_data, name, keep_runs,
-    figures, copies, models,
+    figures, copies, models, replays,
 ) -> Report:  # fmt: skip
     """make_report's outputs for runs already read and checked, written under ``out``."""
     for source, dest in copies.items():
@@ -555,6 +559,8 @@ def _render(
     if figures:
         report += _figure_lines("effects" in files, scalars or [])
     machine_lines = provenance_lines(runs, results)
+    if replays is not None:  # which CPU made each exploration phase, beside which made the runs
+        machine_lines += replay_lines(runs, results, replays)
     report += machine_lines
     drawn = [*(["effects.png"] if not gain.empty else []), "figure2.png", "figure3.png"]
     files["results"] = out / "results.md"  # the generated part of the experiment's page
@@ -700,7 +706,9 @@ def _run_copies(results: Path, runs: list[Run], dest: Path, source_name: str) ->
     return copies
 
 
-def _report_from_storage(uri, out, compare_paper, window, scalars, keep_runs, figures) -> Report:
+def _report_from_storage(
+    uri, out, compare_paper, window, scalars, keep_runs, figures, models, replays
+) -> Report:
     import tempfile
 
     from safex_cli.storage import Storage
@@ -711,7 +719,7 @@ def _report_from_storage(uri, out, compare_paper, window, scalars, keep_runs, fi
             raise SafexError(f"{uri} holds no run (config.json, episodes.csv, done).")
         return make_report(
             Path(tmp), Path(out or "report"), compare_paper, window, scalars, uri, keep_runs,
-            figures,
+            figures, models, replays,
         )  # fmt: skip
 
 

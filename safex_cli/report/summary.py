@@ -243,5 +243,6 @@ def results_lines(
     if pages:
         links.append("each cell's page: " + ", ".join(f"[{p}](cells/{p}.md)" for p in pages))
     lines += ["More: " + "; ".join(links) + ".", ""]
-    lines += [ln for ln in machine_lines if ln.startswith("- arms of one seed")]
+    lines += [ln for ln in machine_lines if ln.startswith(("- arms of one seed",
+                                                            "- the exploration phase played"))]
     return [*lines, ""]
