@@ -106,6 +106,13 @@ READERS = [
     ),
     # a grid prices a round from its plain runs' lengths and plans it from the finished runs
     ("grid --dry-run", lambda g, o: ["grid", "--config", _grid_file(g), "--dry-run"], set()),
+    # the damaged grid as the published runs an undamaged one's exploration phases play again
+    (
+        "report --replays",
+        lambda g, o: ["report", make_grid(g.parent / "replaying"), "--out", o, "--no-figures",
+                      "--replays", g],
+        {"rule.json"},
+    ),
 ]
 
 

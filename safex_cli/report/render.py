@@ -560,7 +560,9 @@ def _render(
         report += _figure_lines("effects" in files, scalars or [])
     machine_lines = provenance_lines(runs, results)
     if replays is not None:  # which CPU made each exploration phase, beside which made the runs
-        machine_lines += replay_lines(runs, results, replays)
+        lines, replay_notes = replay_lines(runs, results, replays)
+        machine_lines += lines
+        notes += replay_notes
     report += machine_lines
     drawn = [*(["effects.png"] if not gain.empty else []), "figure2.png", "figure3.png"]
     files["results"] = out / "results.md"  # the generated part of the experiment's page

@@ -73,11 +73,14 @@ def same_model(a: set[tuple[str, str | None]], b: set[tuple[str, str | None]]) -
     return "yes" if all(i for _, i in a | b) else "by name"
 
 
-def replay_rows(runs: list[Run], root: Path, published_root: Path) -> list[list[str]]:
+def replay_rows(
+    runs: list[Run], root: Path, published_root: Path
+) -> tuple[list[list[str]], list[str]]:
     """A row per run of ``runs`` (under ``root``): the CPUs that made its exploration phase and
     the published run's (of ``published_root``, its twin by task, algorithm, arm and seed),
-    whether they are one model, and whether its exploration episodes are the published ones."""
-    published_runs, _ = find_runs(published_root)
+    whether they are one model, and whether its exploration episodes are the published ones;
+    and the notes of reading the published runs (those left out, the defaults read)."""
+    published_runs, notes = find_runs(published_root)
     twins = {(r.task, r.algo, r.safety, r.seed): r for r in published_runs}
     rounds, published_rounds = read_rounds(root), read_rounds(published_root)
     rows = []
@@ -101,15 +104,18 @@ def replay_rows(runs: list[Run], root: Path, published_root: Path) -> list[list[
             cells = ", ".join(f"{c} ({p} published, {h} here)" for c, (p, h) in diff.cells.items())
             result = f"differs from episode {diff.row} of {n}: {cells}"
         rows.append([name, _cpu_text(mine), _cpu_text(theirs), same_model(mine, theirs), result])
-    return rows
+    return rows, [f"the published runs of --replays: {n}" for n in notes]
 
 
-def replay_lines(runs: list[Run], root: Path, published_root: Path) -> list[str]:
-    """The report's section on the exploration phase played again: its table, and how many runs
-    made on their published run's CPU model repeat its episodes."""
+def replay_lines(
+    runs: list[Run], root: Path, published_root: Path
+) -> tuple[list[str], list[str]]:
+    """The report's section on the exploration phase played again (its table, and how many runs
+    made on their published run's CPU model repeat its episodes), and the notes of reading the
+    published runs."""
     if not Path(published_root).is_dir():
         raise SafexError(f"--replays {published_root} is not a folder of published runs.")
-    rows = replay_rows(runs, root, published_root)
+    rows, notes = replay_rows(runs, root, published_root)
     on_model = [r for r in rows if r[3] in ("yes", "by name")]
     differ = [r[0] for r in on_model if not r[4].startswith("the same")]
     summary = (
@@ -121,7 +127,7 @@ def replay_lines(runs: list[Run], root: Path, published_root: Path) -> list[str]
     if len(rows) > len(on_model):
         summary += (f"; {len(rows) - len(on_model)} on another CPU model or without a published "
                     "run are compared, not checked")  # fmt: skip
-    return [
+    lines = [
         "## The exploration phase played again",
         "",
         f"Each run's exploration phase against the published run it plays again ({published_root}"
@@ -136,3 +142,4 @@ def replay_lines(runs: list[Run], root: Path, published_root: Path) -> list[str]
         summary,
         "",
     ]
+    return lines, notes
