@@ -3,6 +3,7 @@ played again here, from the commit that made it, and its episode log compared ro
 column but the wall clock) with the published one.
 
     .venv/bin/python bench/repeat_run.py RUN [--steps N] [--safety-model MODEL] [--out FILE]
+        [--code here] [--profile NAME]
 
 RUN is a run folder (its ``config.json``, ``episodes.csv`` and ``provenance.json``); the repeat
 runs from a git worktree at the commit its ``provenance.json`` names, with this virtual
@@ -11,6 +12,11 @@ paper's 5,000 warm-up steps), and is checked to be the same run (its ``config.js
 RUN's but for ``max_env_steps``). It prints both machines (CPU and boot) and the first episode
 that differs, or that the whole prefix is equal (with ``--out``, also into FILE, as Markdown,
 for a results page to cite). A +safety run needs its pretrained model.
+
+``--code here`` plays it with this checkout's safex instead: whether today's code computes
+what the run's commit did (a refactor must not change a run). ``--profile NAME`` plays it
+under another profile, its phases too (an experiment on the task phase plays a published
+exploration run again under ``paper``); every other setting must still agree.
 """
 
 from __future__ import annotations
@@ -42,17 +48,20 @@ def worktree(commit: str, scratch: Path) -> Path:
     return tree
 
 
-def repeat(run: Path, steps: int, model: Path | None, scratch: Path) -> Path:
-    """Play ``run``'s first ``steps`` steps again into a folder under ``scratch``."""
+def repeat(
+    run: Path, steps: int, model: Path | None, scratch: Path, here: bool, profile: str | None
+) -> Path:
+    """Play ``run``'s first ``steps`` steps again into a folder under ``scratch``: with the
+    run's commit, or (``here``) this checkout's; under its profile, or ``profile``."""
     cfg = json.loads((run / "config.json").read_text())
     commit = json.loads((run / "provenance.json").read_text())["segments"][0]["commit"]
-    tree = worktree(commit.removesuffix("+dirty"), scratch)
+    tree = ROOT if here else worktree(commit.removesuffix("+dirty"), scratch)
     out = scratch / "repeat"
+    phases = [] if profile else ["--set", f"phases={cfg['phases']}"]  # else the profile's
     cmd = [
         str(ROOT / ".venv/bin/python"), "-m", "safex_cli", "train", "--task", cfg["task"],
-        "--algo", cfg["algo"], "--seed", str(cfg["seed"]), "--profile", cfg["profile"],
-        "--set", f"phases={cfg['phases']}", "--threads", str(cfg["threads"]),
-        "--max-env-steps", str(steps), "--out", str(out),
+        "--algo", cfg["algo"], "--seed", str(cfg["seed"]), "--profile", profile or cfg["profile"],
+        *phases, "--threads", str(cfg["threads"]), "--max-env-steps", str(steps), "--out", str(out),
     ]  # fmt: skip
     if cfg["safety"]:
         if model is None:
@@ -61,7 +70,8 @@ def repeat(run: Path, steps: int, model: Path | None, scratch: Path) -> Path:
     env = {**os.environ, "PYTHONPATH": str(tree)}  # the commit's safex, not this checkout's
     subprocess.run(cmd, cwd=tree, env=env, check=True, stdout=subprocess.DEVNULL)
     again = json.loads((out / "config.json").read_text())
-    differs = sorted(k for k in cfg if k != "max_env_steps" and again.get(k) != cfg[k])
+    chosen = {"max_env_steps", *(("profile", "phases") if profile else ())}
+    differs = sorted(k for k in cfg if k not in chosen and again.get(k) != cfg[k])
     if cfg["safety"]:
         differs.remove("safety_model")  # its path: where this machine keeps the same file
     if differs:
@@ -75,6 +85,9 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--safety-model", type=Path)
     parser.add_argument("--out", type=Path, help="also write the result here, as Markdown")
+    parser.add_argument("--code", choices=("run", "here"), default="run",
+                        help="the run's commit (a worktree), or this checkout's code")
+    parser.add_argument("--profile", help="play it under this profile (and its phases)")
     args = parser.parse_args()
     said: list[str] = []
 
@@ -83,7 +96,8 @@ def main() -> None:
         said.append(line)
 
     with tempfile.TemporaryDirectory() as scratch:
-        out = repeat(args.run, args.steps, args.safety_model, Path(scratch))
+        out = repeat(args.run, args.steps, args.safety_model, Path(scratch), args.code == "here",
+                     args.profile)  # fmt: skip
         published, here = text_log(args.run / "episodes.csv"), text_log(out / "episodes.csv")
         subprocess.run(["git", "-C", str(ROOT), "worktree", "prune"], check=False)
     made = json.loads((args.run / "provenance.json").read_text())["segments"][0]
@@ -93,6 +107,12 @@ def main() -> None:
         ident = cpu_id_text(ident) if isinstance(ident, dict) else ident
         say(f"{who}: {seg['cpu']}, {ident or 'cpu identity not recorded'}, "
               f"machine {seg.get('machine', 'not recorded')}, torch {seg['torch_cpu_capability']}")
+    played = json.loads((args.run / "config.json").read_text())["profile"]
+    say(f"code: published {str(made['commit'])[:12]}, repeated "
+        + (f"with this checkout's, {str(now['commit'])[:12]}" if args.code == "here" else
+           "with the same commit")
+        + (f"; the repeat under profile {args.profile}, the run under {played}"
+           if args.profile else ""))  # fmt: skip
     last = here.iloc[-1] if len(here) else None
     if last is not None and int(last.env_steps) == args.steps and last.terminated == "0" and (
         last.truncated == "0"
