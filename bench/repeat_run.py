@@ -48,6 +48,19 @@ def worktree(commit: str, scratch: Path) -> Path:
     return tree
 
 
+def differences(run: dict, again: dict, prefix: str = "") -> tuple[list[str], list[str]]:
+    """The settings (dotted) whose values differ between a run's config and its repeat's, and
+    those only the repeat's has (settings added since the run's code, at their defaults)."""
+    differ, added = [], [f"{prefix}{k}={again[k]!r}" for k in again if k not in run]
+    for key, value in run.items():
+        if isinstance(value, dict) and isinstance(again.get(key), dict):
+            d, a = differences(value, again[key], f"{prefix}{key}.")
+            differ, added = differ + d, added + a
+        elif again.get(key) != value:
+            differ.append(prefix + key)
+    return differ, added
+
+
 def repeat(
     run: Path, steps: int, model: Path | None, scratch: Path, here: bool, profile: str | None
 ) -> Path:
@@ -71,12 +84,13 @@ def repeat(
     subprocess.run(cmd, cwd=tree, env=env, check=True, stdout=subprocess.DEVNULL)
     again = json.loads((out / "config.json").read_text())
     chosen = {"max_env_steps", *(("profile", "phases") if profile else ())}
-    differs = sorted(k for k in cfg if k not in chosen and again.get(k) != cfg[k])
     if cfg["safety"]:
-        differs.remove("safety_model")  # its path: where this machine keeps the same file
+        chosen.add("safety_model")  # its path: where this machine keeps the same file
+    differs, added = differences(cfg, again)
+    differs = [k for k in differs if k not in chosen]
     if differs:
         sys.exit(f"the repeat is not the same run: {', '.join(differs)} differ")
-    return out
+    return out, added
 
 
 def main() -> None:
@@ -96,8 +110,9 @@ def main() -> None:
         said.append(line)
 
     with tempfile.TemporaryDirectory() as scratch:
-        out = repeat(args.run, args.steps, args.safety_model, Path(scratch), args.code == "here",
-                     args.profile)  # fmt: skip
+        here_code = args.code == "here"
+        out, added = repeat(args.run, args.steps, args.safety_model, Path(scratch), here_code,
+                            args.profile)  # fmt: skip
         published, here = text_log(args.run / "episodes.csv"), text_log(out / "episodes.csv")
         subprocess.run(["git", "-C", str(ROOT), "worktree", "prune"], check=False)
     made = json.loads((args.run / "provenance.json").read_text())["segments"][0]
@@ -113,6 +128,9 @@ def main() -> None:
            "with the same commit")
         + (f"; the repeat under profile {args.profile}, the run under {played}"
            if args.profile else ""))  # fmt: skip
+    if added:
+        say("settings the run's code did not have, the repeat's at their defaults: "
+            + ", ".join(added))
     last = here.iloc[-1] if len(here) else None
     if last is not None and int(last.env_steps) == args.steps and last.terminated == "0" and (
         last.truncated == "0"
