@@ -138,6 +138,10 @@ def main() -> None:
         say(f"the repeat's last episode, {last.episode}, was cut at step {args.steps} by its "
             "step budget: it is not compared")
         here = here.iloc[:-1]
+    if len(here) > len(published):  # a budget past the published run's end
+        say(f"the repeat played on past the published run's {len(published)} episodes: those "
+            "are compared")
+        here = here.head(len(published))
     prefix = published.head(len(here))
     steps = int(here.env_steps.astype(int).iloc[-1]) if len(here) else 0
     diff = first_difference(prefix, here)

@@ -118,3 +118,31 @@ def test_backends_bench_times_each_learners_plain_module_and_backend():
         times = [float(v) for v in re.findall(r"([\d.]+) ms \[", row)]
         assert len(times) == 2 and all(t > 0 for t in times), row  # plain, backend
         assert re.search(r"backend vs plain: [\d.]+x", row), row
+
+
+def test_repeat_run_plays_a_run_again_with_this_checkouts_code_and_finds_the_same_episodes(
+    tmp_path,
+):
+    """A smoke run (both phases, updates from step 64) played again to step 120 with this
+    checkout's code: the same episodes; then the published log with one cell changed: named."""
+    run = tmp_path / "hopper" / "sac" / "seed-0"
+    train = [sys.executable, "-m", "safex_cli", "train", "--task", "hopper", "--profile", "smoke"]
+    subprocess.run([*train, "--out", str(run)], cwd=ROOT, capture_output=True, check=True)
+    log = pd.read_csv(run / "episodes.csv")
+    assert log.env_steps.iloc[-1] > 120 > 64  # the repeat stops inside it, past the warm-up
+    out = bench("repeat_run", str(run), "--steps", "120", "--code", "here")
+    assert "code: published " in out and "repeated with this checkout's" in out, out
+    assert re.search(r"the same episodes: all \d+ \(to step \d+\) equal", out), out
+    log.loc[1, "length"] += 1
+    log.to_csv(run / "episodes.csv", index=False)
+    out = bench("repeat_run", str(run), "--steps", "120", "--code", "here")
+    assert "they differ from episode 1 of " in out and "length (" in out, out
+
+
+def test_repeat_run_compares_configs_setting_by_setting_and_lists_the_added_ones():
+    from bench.repeat_run import differences
+
+    run = {"seed": 0, "shaping": {"lr": 0.1, "clip": False}, "sac": {"tau": 0.005}}
+    again = {"seed": 0, "shaping": {"lr": 0.1, "clip": False, "form": "paper"},
+             "sac": {"tau": 0.01}, "val_episodes": 10}  # fmt: skip
+    assert differences(run, again) == (["sac.tau"], ["val_episodes=10", "shaping.form='paper'"])
