@@ -73,6 +73,11 @@ def same_model(a: set[tuple[str, str | None]], b: set[tuple[str, str | None]]) -
     return "yes" if all(i for _, i in a | b) else "by name"
 
 
+def _exploration(run: Run) -> pd.DataFrame:
+    log = text_log(run.path / "episodes.csv")
+    return log[log.phase == "explore"]
+
+
 def replay_rows(
     runs: list[Run], root: Path, published_root: Path
 ) -> tuple[list[list[str]], list[str]]:
@@ -93,9 +98,7 @@ def replay_rows(
             rows.append([name, _cpu_text(mine), "no published run", "", "not compared"])
             continue
         theirs = cpus_of(twin, published_rounds, published_root, n)
-        here, there = (
-            (log := text_log(r.path / "episodes.csv"))[log.phase == "explore"] for r in (run, twin)
-        )
+        here, there = _exploration(run), _exploration(twin)
         if len(here) != len(there):
             result = f"not comparable: {len(here)} and {len(there)} exploration episodes"
         elif (diff := first_difference(there, here)) is None:
