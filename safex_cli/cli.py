@@ -662,8 +662,6 @@ def report_cmd(
 
     if models is not None and not models.is_dir():
         raise SafexError(f"--models {models} is not a folder of <task>/safety.pt.")
-    if replays is not None and not replays.is_dir():
-        raise SafexError(f"--replays {replays} is not a folder of published runs.")
     report = make_report(
         results, out_dir, compare_paper, window, scalar or [], keep_runs=keep_runs,
         figures=figures, models=models, replays=replays,
