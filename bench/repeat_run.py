@@ -63,9 +63,10 @@ def differences(run: dict, again: dict, prefix: str = "") -> tuple[list[str], li
 
 def repeat(
     run: Path, steps: int, model: Path | None, scratch: Path, here: bool, profile: str | None
-) -> Path:
+) -> tuple[Path, list[str]]:
     """Play ``run``'s first ``steps`` steps again into a folder under ``scratch``: with the
-    run's commit, or (``here``) this checkout's; under its profile, or ``profile``."""
+    run's commit, or (``here``) this checkout's; under its profile, or ``profile``. Returns the
+    repeat's folder and the settings only its code has (``differences``)."""
     cfg = json.loads((run / "config.json").read_text())
     commit = json.loads((run / "provenance.json").read_text())["segments"][0]["commit"]
     tree = ROOT if here else worktree(commit.removesuffix("+dirty"), scratch)
@@ -110,9 +111,8 @@ def main() -> None:
         said.append(line)
 
     with tempfile.TemporaryDirectory() as scratch:
-        here_code = args.code == "here"
-        out, added = repeat(args.run, args.steps, args.safety_model, Path(scratch), here_code,
-                            args.profile)  # fmt: skip
+        out, added = repeat(args.run, args.steps, args.safety_model, Path(scratch),
+                            args.code == "here", args.profile)  # fmt: skip
         published, here = text_log(args.run / "episodes.csv"), text_log(out / "episodes.csv")
         subprocess.run(["git", "-C", str(ROOT), "worktree", "prune"], check=False)
     made = json.loads((args.run / "provenance.json").read_text())["segments"][0]
