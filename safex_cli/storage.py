@@ -117,8 +117,9 @@ class Storage:
         rest = [n for n in names if n not in {*buffers, *logs, *last}]
         for name in [*(b for b in buffers if b not in stored), *rest, *logs, *last]:
             self.put(local / name, f"{rel}/{name}")
-        for name in stored:  # buffer files the new checkpoint no longer names
-            if name.startswith("buffer-") and name not in buffers:
+        for name in stored:  # buffer files the new checkpoint no longer names, and the
+            # half-uploads of a writer killed mid-put (one writer a run: none is this one's)
+            if (name.startswith("buffer-") and name not in buffers) or name.endswith(".part"):
                 self.delete(f"{rel}/{name}")
 
     def pull_run(self, rel: str, local: Path) -> bool:
