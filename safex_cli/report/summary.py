@@ -104,83 +104,61 @@ def price_lines(rule: StoppingRule, looks: dict[str, Look | None], runs: list[Ru
 
 
 def rule_lines(
-    rule: StoppingRule, looks: dict[str, Look | None], every: dict[str, Look | None],
-    per_run: pd.DataFrame,
-) -> list[str]:  # fmt: skip
-    """Each declared cell's decision with both arms at its look beside the paper's."""
-    if rule.asks_cost:
-        return cost_rule_lines(rule, every, per_run)
-    lines = [
-        f"By the stopping rule (looks {', '.join(map(str, rule.looks))} seeds per arm, "
-        f"{len(rule.cells)} cells, +-{rule.margin_pct:g}% margin, {100 * rule.level:g}% over the "
-        "family: docs/statistics.md):",
-        "",
-        "| cell | seeds per arm | decision | change [sequential interval] "
-        "| Exp. Length, plain -> +safety | the paper's | the paper's change |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for cell in [*rule.cells, *[c for c in every if c not in rule.cells]]:
-        look = every.get(cell)
-        if cell in rule.cells:
-            algo, task = cell.split("/", 1)
-            name, paper = cell_title(cell), _paper_arms(algo, task)
-        else:  # an algorithm over its tasks
-            algo, task, paper = cell, None, "-"
-            name = f"{label(cell.split('/')[0], False)} over its tasks"
-        if look is None:
-            lines.append(f"| {name} | - | no complete look yet | | | {paper} | |")
-            continue
-        change, low, high = look.change_pct
-        arms = (
-            f"{_arm(per_run, algo, task, False, look.n)} -> "
-            f"{_arm(per_run, algo, task, True, look.n)}"
-            if task is not None
-            else "-"
-        )
-        paper_pct = "-" if look.paper_pct is None else f"{look.paper_pct:+.1f}%"
-        lines.append(
-            f"| {name} | {look.n} | {look.said} | {change:+.1f}% [{low:+.1f}%, {high:+.1f}%] "
-            f"| {arms} | {paper} | {paper_pct} |"
-        )
-    return [*lines, ""]
-
-
-def cost_rule_lines(
     rule: StoppingRule, every: dict[str, Look | None], per_run: pd.DataFrame
 ) -> list[str]:
-    """rule_lines for a rule on Acc Reward: each cell's decision on a cost, both arms' Acc Reward
-    and Task Length at its look beside the paper's."""
+    """Each declared cell's decision at its latest look (then each algorithm's over its tasks),
+    with both arms' figures of the rule's Table 1 column beside the paper's: Exp. Length and the
+    paper's change, or, under the rule on Acc Reward, Acc Reward and Task Length."""
+    if rule.asks_cost:
+        shown = [("acc_reward", "Acc Reward", 0), ("task_length", "Task Length", 2)]
+        intro = (
+            f"By the stopping rule on Acc Reward (looks {', '.join(map(str, rule.looks))} seeds "
+            f"per arm, {len(rule.cells)} cell{'s' if len(rule.cells) > 1 else ''}, no cost "
+            f"beyond -{rule.margin_pct:g}%"
+        )
+        change = "change in Acc Reward"
+    else:
+        shown = [("exp_length", "Exp. Length", 1)]
+        intro = (
+            f"By the stopping rule (looks {', '.join(map(str, rule.looks))} seeds per arm, "
+            f"{len(rule.cells)} cells, +-{rule.margin_pct:g}% margin"
+        )
+        change = "change"
+    heads = ["cell", "seeds per arm", "decision", f"{change} [sequential interval]"]
+    for _, title, _ in shown:
+        heads += [f"{title}, plain -> +safety", "the paper's"]
+    heads += [] if rule.asks_cost else ["the paper's change"]
     lines = [
-        f"By the stopping rule on Acc Reward (looks {', '.join(map(str, rule.looks))} seeds per "
-        f"arm, {len(rule.cells)} cell{'s' if len(rule.cells) > 1 else ''}, no cost beyond "
-        f"-{rule.margin_pct:g}%, {100 * rule.level:g}% over the family: docs/statistics.md):",
+        f"{intro}, {100 * rule.level:g}% over the family: docs/statistics.md):",
         "",
-        "| cell | seeds per arm | decision | change in Acc Reward [sequential interval] "
-        "| Acc Reward, plain -> +safety | the paper's | Task Length, plain -> +safety "
-        "| the paper's |",
-        "|---|---|---|---|---|---|---|---|",
+        "| " + " | ".join(heads) + " |",
+        "|" + "---|" * len(heads),
     ]
     for cell in [*rule.cells, *[c for c in every if c not in rule.cells]]:
         look = every.get(cell)
         algo, task = cell.split("/", 1)
         own = cell in rule.cells
         name = cell_title(cell) if own else f"{label(algo, False)} over its tasks"
-        papers = [_paper_arms(algo, task, c) if own else "-" for c in (0, 2)]
+        papers = [_paper_arms(algo, task, paper) if own else "-" for _, _, paper in shown]
         if look is None:
-            lines.append(f"| {name} | - | no complete look yet | | | {papers[0]} | | {papers[1]} |")
-            continue
-        change, low, high = look.change_pct
-        arms = [
-            f"{_arm(per_run, algo, task, False, look.n, col)} -> "
-            f"{_arm(per_run, algo, task, True, look.n, col)}"
-            if own
-            else "-"
-            for col in ("acc_reward", "task_length")
-        ]
-        lines.append(
-            f"| {name} | {look.n} | {look.said} | {change:+.1f}% [{low:+.1f}%, {high:+.1f}%] "
-            f"| {arms[0]} | {papers[0]} | {arms[1]} | {papers[1]} |"
-        )
+            row = [name, "-", "no complete look yet", ""]
+            for paper in papers:
+                row += ["", paper]
+            row += [] if rule.asks_cost else [""]
+        else:
+            pct, low, high = look.change_pct
+            row = [name, str(look.n), look.said, f"{pct:+.1f}% [{low:+.1f}%, {high:+.1f}%]"]
+            for (column, _, _), paper in zip(shown, papers, strict=True):
+                arms = (
+                    f"{_arm(per_run, algo, task, False, look.n, column)} -> "
+                    f"{_arm(per_run, algo, task, True, look.n, column)}"
+                    if own
+                    else "-"
+                )
+                row += [arms, paper]
+            if not rule.asks_cost:
+                row.append("-" if look.paper_pct is None else f"{look.paper_pct:+.1f}%")
+        lines.append("|" + "".join(f" {c} |" if c else " |" for c in row))
     return [*lines, ""]
 
 
@@ -230,7 +208,7 @@ def results_lines(
     """The whole generated part, as lines of Markdown."""
     lines = ["*Generated by `safex report` from the runs; regenerate.sh remakes it.*", ""]
     if rule is not None:
-        lines += rule_lines(rule, looks, every, per_run)
+        lines += rule_lines(rule, every, per_run)
         lines += price_lines(rule, looks, runs)
     else:
         lines += ["Table 1 (mean ± standard deviation over seeds):", "", table_md.rstrip(), ""]
