@@ -53,10 +53,12 @@ def test_the_report_names_each_seed_whose_arms_ran_on_other_machines_or_cpus(tmp
     plain, safe = _pair(root, 3)
     _provenance(plain, _segment("2026-12-22T01:00:00Z", None))
     _provenance(safe, _segment("2026-12-24T01:00:00Z", None))
-    text = make_report(root, tmp_path / "rep", figures=False).files["report"].read_text()
-    lines = text.splitlines()
+    files = make_report(root, tmp_path / "rep", figures=False).files
+    lines = files["report"].read_text().splitlines()
     cpus = next(ln for ln in lines if ln.startswith("- arms of one seed on different CPU"))
     machines = next(ln for ln in lines if "different machines" in ln)
+    page = files["results"].read_text().splitlines()  # the page repeats both findings
+    assert cpus in page and machines in page, page
     assert cpus.endswith(": hopper sac seed 2"), cpus
     assert ": hopper sac seed 1;" in machines and "seed 0" not in machines, machines
     assert "; the machines of 1 seed are not recorded" in machines, machines

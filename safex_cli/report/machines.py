@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import NamedTuple
 
 from safex_cli.errors import SafexError
 from safex_cli.files import read_rows
@@ -27,6 +28,13 @@ from safex_cli.rounds import ROUNDS_FILE, read_rounds
 LOST_FILE = "lost.csv"
 LOST_COLUMNS = ("run", "episodes_lost", "noted")
 UNKNOWN = "not recorded"
+
+
+class Section(NamedTuple):
+    """A report section's lines, and its findings: the lines of it the results page repeats."""
+
+    lines: list[str]
+    findings: list[str]
 
 
 def _rel(run: Run, root: Path) -> str:
@@ -78,11 +86,12 @@ def cpus_of(run: Run, rounds: list[dict[str, str]], root: Path, below: int) -> s
     return cpus
 
 
-def provenance_lines(runs: list[Run], root: Path) -> list[str]:
+def provenance_lines(runs: list[Run], root: Path) -> Section:
     """The report's section on which code, CPUs and machines made its runs: each commit and CPU
-    with the run segments it ran, the runs that keep no provenance, every seed whose two arms ran
-    on different CPU models or commits, or on different machines, and how many runs' machines
-    are not recorded (their pairing is weaker where they differ; nothing is biased)."""
+    with the run segments it ran, the runs that keep no provenance, and its findings: every seed
+    whose two arms ran on different CPU models or commits, or on different machines, and how
+    many runs' machines are not recorded (their pairing is weaker where they differ; nothing is
+    biased)."""
     rounds = read_rounds(root)
     made: dict[tuple[str, str], int] = {}
     unknown = 0
@@ -128,7 +137,6 @@ def provenance_lines(runs: list[Run], root: Path) -> list[str]:
         ", ".join(other_cpu) if other_cpu else
         f"none of the {compared} seeds with both arms' provenance" if compared else "none known"
     )  # fmt: skip
-    lines.append(cpu_line + unknown_pairs)
     machine_line = "- arms of one seed on different machines (boots): " + (
         ", ".join(other_machine) if other_machine else "none recorded"
     )
@@ -138,7 +146,8 @@ def provenance_lines(runs: list[Run], root: Path) -> list[str]:
             "(runs made before safex or its driver recorded the machine: the experiment's page "
             "says what is known of them)"
         )
-    return [*lines, machine_line, ""]
+    findings = [cpu_line + unknown_pairs, machine_line]
+    return Section([*lines, *findings, ""], findings)
 
 
 def read_lost(root: Path) -> list[dict[str, str]]:

@@ -558,17 +558,18 @@ def _render(
             atomic_write(out / "runs" / record, (results / record).read_bytes())
     if figures:
         report += _figure_lines("effects" in files, scalars or [])
-    machine_lines = provenance_lines(runs, results)
+    sections = [provenance_lines(runs, results)]
     if replays is not None:  # which CPU made each exploration phase, beside which made the runs
-        lines, replay_notes = replay_lines(runs, results, replays)
-        machine_lines += lines
+        section, replay_notes = replay_lines(runs, results, replays)
+        sections.append(section)
         notes += replay_notes
-    report += machine_lines
+    for section in sections:
+        report += section.lines
     drawn = [*(["effects.png"] if not gain.empty else []), "figure2.png", "figure3.png"]
     files["results"] = out / "results.md"  # the generated part of the experiment's page
     atomic_write(files["results"], "\n".join(results_lines(
         rule, looks, every, per_run, runs, md, [ln for ln in gain_lines if ln.startswith("- ")],
-        machine_lines, drawn, [p.stem for p in pages],
+        [ln for section in sections for ln in section.findings], drawn, [p.stem for p in pages],
     )))  # fmt: skip
     files["sittings"] = out / "sittings.md"
     atomic_write(files["sittings"], "\n".join(sitting_lines(runs, results)))

@@ -20,7 +20,7 @@ import pandas as pd
 
 from safex_cli.algorithms import label
 from safex_cli.errors import SafexError
-from safex_cli.report.machines import UNKNOWN, cpus_of
+from safex_cli.report.machines import UNKNOWN, Section, cpus_of
 from safex_cli.report.metrics import Run, find_runs
 from safex_cli.rounds import read_rounds
 
@@ -112,10 +112,10 @@ def replay_rows(
 
 def replay_lines(
     runs: list[Run], root: Path, published_root: Path
-) -> tuple[list[str], list[str]]:
-    """The report's section on the exploration phase played again (its table, and how many runs
-    made on their published run's CPU model repeat its episodes), and the notes of reading the
-    published runs."""
+) -> tuple[Section, list[str]]:
+    """The report's section on the exploration phase played again (its table, and its finding:
+    how many runs made on their published run's CPU model repeat its episodes), and the notes of
+    reading the published runs."""
     if not Path(published_root).is_dir():
         raise SafexError(f"--replays {published_root} is not a folder of published runs.")
     rows, notes = replay_rows(runs, root, published_root)
@@ -145,4 +145,4 @@ def replay_lines(
         summary,
         "",
     ]
-    return lines, notes
+    return Section(lines, [summary]), notes
