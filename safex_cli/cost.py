@@ -25,14 +25,15 @@ from pathlib import Path
 import torch
 
 from safex_cli.agents.base import learning_reward, make_module
-from safex_cli.agents.sac_fast import FastSAC as SAC
+from safex_cli.agents.sac import SAC
+from safex_cli.backends import pick
 from safex_cli.buffer import random_buffer
 from safex_cli.config import PROFILES, RunConfig, make_config
 from safex_cli.envs import make_env, resolve_task
 from safex_cli.grid import GridSpec
 from safex_cli.price import about, calibration_key, hours, known_speed, remember_speed, run_steps
 from safex_cli.rewards import reward_step, training_step
-from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
+from safex_cli.safety.learner import SafetyLearner, SafetyModel
 from safex_cli.safety.shaping import SafetyShaping
 
 # While a checkpoint is written a run holds three, each with its buffer file: the new one, the
@@ -93,12 +94,14 @@ def calibrate(cfg: RunConfig, steps: int = 150, seconds: float = 2.0) -> tuple:
         env = make_env(cfg.task, env_kwargs=cfg.env_kwargs)
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
         low, high = env.action_space.low, env.action_space.high
-        agent = SAC(obs_dim, act_dim, low, high, cfg.sac, batch_size=batch_size)
+        # the backend, as calibration_key says: a price is a floor for the fastest learner
+        agent = pick(SAC, "auto")(obs_dim, act_dim, low, high, cfg.sac, batch_size=batch_size)
         module = make_module(cfg, obs_dim, act_dim, torch.device("cpu"))
         explore = (lambda b: learning_reward(module, b)[0]) if module is not None else None
         learner, shaping = None, None
         if cfg.safety:
-            learner = FastSafetyLearner(FastSafetyModel(obs_dim), lr=cfg.shaping.lr)
+            model = pick(SafetyModel, "auto")(obs_dim)
+            learner = pick(SafetyLearner, "auto")(model, lr=cfg.shaping.lr)
             shaping = SafetyShaping(learner, torch.tensor(1.0))
         step = training_step(agent, lambda b: reward_step(b, explore, shaping))
         buffer = random_buffer(env, 2 * batch_size, capacity=steps + 2 * batch_size)

@@ -157,3 +157,21 @@ def test_a_plain_module_never_imports_its_backend():
     for plain, backend in backends.items():
         path = root / Path(*plain.__module__.split(".")).with_suffix(".py")
         assert backend not in _imports(path, {backend}), f"{path} imports {backend}"
+
+
+def test_a_backend_is_chosen_in_one_place():
+    """No module of safex_cli imports a learner's backend but the backends themselves: every run,
+    price and pretraining gets its class from ``backends.pick`` (the tests and benchmarks, which
+    measure one implementation against another, name theirs)."""
+    from pathlib import Path
+
+    package = Path(__file__).parents[1] / "safex_cli"
+    backends = {
+        ".".join(p.relative_to(package.parent).with_suffix("").parts)
+        for p in package.rglob("*_fast.py")
+    }
+    assert len(backends) >= 4  # SAC, Proto, L2E, the safety model and its learner
+    for path in package.rglob("*.py"):
+        if path.name.endswith("_fast.py"):
+            continue
+        assert not _imports(path, backends), f"{path} imports {_imports(path, backends)}"

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from safex_cli import config
 from safex_cli.config import make_config
 from safex_cli.policies import evaluate, load_policy
 from safex_cli.train import COLUMNS, train
@@ -244,7 +245,8 @@ def test_train_says_its_profile_and_price_first_and_remembers_its_speed(safex, m
     assert "not yet measured on this CPU" in lines[0]
     assert any("steps/s here" in line for line in lines[1:]), first.err
     cache = json.loads(Path("cache/speeds.json").read_text())
-    assert [k for k in cache if "hopper SAC; 1 threads; eager" in k], cache
+    threads = config.DEFAULT_THREADS  # 1 under xdist (conftest), else the machine's default
+    assert [k for k in cache if f"hopper SAC; {threads} threads; eager" in k], cache
     again = safex(*args, "--out", "b")
     head = again.err.splitlines()[0]
     assert again.code == 0 and "steps/s measured on 20" in head and "not yet" not in head, head

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from safex_cli.backends import pick
 from safex_cli.config import DEFAULT_THREADS
 from safex_cli.demos.store import (
     ASSUMED,
@@ -40,8 +41,7 @@ from safex_cli.errors import Interrupted, SafexError
 from safex_cli.files import exclusive, replacing
 from safex_cli.interrupts import StopRequest
 from safex_cli.progress import note, progress_bar
-from safex_cli.safety.learner import CLIP, SafetyModel
-from safex_cli.safety.learner_fast import FastSafetyLearner, FastSafetyModel
+from safex_cli.safety.learner import CLIP, SafetyLearner, SafetyModel
 
 # The input normalisation's version, kept in every model file: a model of an older safex (which
 # divided a dimension constant in the demonstrations by 1e-6) is neither reused nor resumed.
@@ -220,11 +220,11 @@ def _pretrain(
     x_val, y_val = _states(demos, val_ids)
 
     torch.manual_seed(seed)
-    model = FastSafetyModel(x_train.shape[1])
+    model = pick(SafetyModel, "auto")(x_train.shape[1])  # pretraining runs the backend
     model.obs_mean.copy_(torch.from_numpy(x_train.mean(0)))
     spread, constant = input_spread(x_train)
     model.obs_std.copy_(torch.from_numpy(spread))
-    learner = FastSafetyLearner(model, lr=lr)
+    learner = pick(SafetyLearner, "auto")(model, lr=lr)
     xt, yt = torch.from_numpy(x_train), torch.from_numpy(y_train)
     xv, yv = torch.from_numpy(x_val), torch.from_numpy(y_val)
     val_obs = [demos.episodes[k].observations for k in val_ids]
@@ -386,19 +386,19 @@ def load_safety_model(
     path: Path,
     env_id: str | None = None,
     obs_dim: int | None = None,
-    kind: type[SafetyModel] = FastSafetyModel,
+    kind: type[SafetyModel] | None = None,
     env_kwargs: dict[str, Any] | None = None,
 ) -> tuple[SafetyModel, dict[str, Any]]:
     """A pretrained model and its metadata; refuses a damaged file, one for another task, or
     (given ``env_kwargs``) one pretrained on demonstrations made with other environment
-    arguments. The model is a ``kind`` (the hand-written backend's :class:`FastSafetyModel` by
-    default; a run's is ``backends.pick``'s)."""
+    arguments. The model is a ``kind`` (``backends.pick``'s: by default the one a run with
+    ``impl=auto`` builds)."""
     path = Path(path)
     if not path.is_file():
         raise SafexError(f"{path} does not exist.")
     try:
         saved = torch.load(path, weights_only=True, map_location="cpu")
-        model = kind(int(saved["obs_dim"]))
+        model = (kind or pick(SafetyModel, "auto"))(int(saved["obs_dim"]))
         model.load_state_dict(saved["state_dict"])
     except Exception as e:
         raise SafexError(f"{path} is not a safety model, or it is damaged.") from e
