@@ -94,7 +94,7 @@ def calibrate(cfg: RunConfig, steps: int = 150, seconds: float = 2.0) -> tuple:
         env = make_env(cfg.task, env_kwargs=cfg.env_kwargs)
         obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
         low, high = env.action_space.low, env.action_space.high
-        # the backend, as calibration_key says: a price is a floor for the fastest learner
+        # the backend, as calibration_key says (a run with impl=reference is slower)
         agent = pick(SAC, "auto")(obs_dim, act_dim, low, high, cfg.sac, batch_size=batch_size)
         module = make_module(cfg, obs_dim, act_dim, torch.device("cpu"))
         explore = (lambda b: learning_reward(module, b)[0]) if module is not None else None

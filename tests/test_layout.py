@@ -133,9 +133,12 @@ def test_a_report_of_safety_runs_loads_no_torch(tmp_path):
     assert done.stdout.strip() == "False"
 
 
-def test_a_plain_module_never_imports_its_backend():
-    """Each learner's plain file stands alone (the backend beneath it names the plain class,
-    never the other way round but by ``BACKEND``'s string, imported only by ``backends.pick``)."""
+def test_a_backend_is_chosen_in_one_place():
+    """Each learner's plain file stands alone, and so does every other module: the backend
+    beneath a plain class is named by ``BACKEND``'s string, imported only by ``backends.pick``,
+    so no module of safex_cli imports a backend but another backend (every run, price and
+    pretraining gets its class from ``pick``; the tests and benchmarks, which measure one
+    implementation against another, name theirs)."""
     import importlib
     import inspect
     from pathlib import Path
@@ -152,26 +155,9 @@ def test_a_plain_module_never_imports_its_backend():
             plains += [c for _, c in inspect.getmembers(importlib.import_module(where),
                                                          inspect.isclass)
                        if c.__module__ == where and getattr(c, "BACKEND", None)]  # fmt: skip
-    backends = {c: c.BACKEND.split(":")[0] for c in plains if getattr(c, "BACKEND", None)}
-    assert len(backends) >= 5  # SAC, Proto, L2E, the safety model and its learner
-    for plain, backend in backends.items():
-        path = root / Path(*plain.__module__.split(".")).with_suffix(".py")
-        assert backend not in _imports(path, {backend}), f"{path} imports {backend}"
-
-
-def test_a_backend_is_chosen_in_one_place():
-    """No module of safex_cli imports a learner's backend but the backends themselves: every run,
-    price and pretraining gets its class from ``backends.pick`` (the tests and benchmarks, which
-    measure one implementation against another, name theirs)."""
-    from pathlib import Path
-
-    package = Path(__file__).parents[1] / "safex_cli"
-    backends = {
-        ".".join(p.relative_to(package.parent).with_suffix("").parts)
-        for p in package.rglob("*_fast.py")
-    }
-    assert len(backends) >= 4  # SAC, Proto, L2E, the safety model and its learner
-    for path in package.rglob("*.py"):
-        if path.name.endswith("_fast.py"):
-            continue
-        assert not _imports(path, backends), f"{path} imports {_imports(path, backends)}"
+    backends = {c.BACKEND.split(":")[0] for c in plains if getattr(c, "BACKEND", None)}
+    assert len(backends) >= 4  # SAC's, Proto's, L2E's, the safety model's and its learner's
+    for path in (root / "safex_cli").rglob("*.py"):
+        module = ".".join(path.relative_to(root).with_suffix("").parts)
+        if module not in backends:
+            assert not _imports(path, backends), f"{path} imports {_imports(path, backends)}"

@@ -245,7 +245,7 @@ def test_train_says_its_profile_and_price_first_and_remembers_its_speed(safex, m
     assert "not yet measured on this CPU" in lines[0]
     assert any("steps/s here" in line for line in lines[1:]), first.err
     cache = json.loads(Path("cache/speeds.json").read_text())
-    threads = config.DEFAULT_THREADS  # 1 under xdist (conftest), else the machine's default
+    threads = config.DEFAULT_THREADS  # SAFEX_THREADS's (1 under xdist: conftest), else 2
     assert [k for k in cache if f"hopper SAC; {threads} threads; eager" in k], cache
     again = safex(*args, "--out", "b")
     head = again.err.splitlines()[0]

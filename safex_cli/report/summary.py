@@ -124,10 +124,11 @@ def rule_lines(
             f"{len(rule.cells)} cells, +-{rule.margin_pct:g}% margin"
         )
         change = "change"
+    paper_change = not rule.asks_cost  # the paper's change in Exp. Length, its last column
     heads = ["cell", "seeds per arm", "decision", f"{change} [sequential interval]"]
     for _, title, _ in shown:
         heads += [f"{title}, plain -> +safety", "the paper's"]
-    heads += [] if rule.asks_cost else ["the paper's change"]
+    heads += ["the paper's change"] if paper_change else []
     lines = [
         f"{intro}, {100 * rule.level:g}% over the family: docs/statistics.md):",
         "",
@@ -144,7 +145,7 @@ def rule_lines(
             row = [name, "-", "no complete look yet", ""]
             for paper in papers:
                 row += ["", paper]
-            row += [] if rule.asks_cost else [""]
+            row += [""] if paper_change else []
         else:
             pct, low, high = look.change_pct
             row = [name, str(look.n), look.said, f"{pct:+.1f}% [{low:+.1f}%, {high:+.1f}%]"]
@@ -156,9 +157,9 @@ def rule_lines(
                     else "-"
                 )
                 row += [arms, paper]
-            if not rule.asks_cost:
+            if paper_change:
                 row.append("-" if look.paper_pct is None else f"{look.paper_pct:+.1f}%")
-        lines.append("|" + "".join(f" {c} |" if c else " |" for c in row))
+        lines.append("|" + "".join(f" {c} |" if c else " |" for c in row))  # empty: "| |"
     return [*lines, ""]
 
 
